@@ -1,0 +1,28 @@
+# Two entry points: `make demo` and `make test`. Both create or update .venv only when pyproject.toml changed.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.stamp-$(shell sha1sum pyproject.toml | cut -c1-12)
+
+.PHONY: demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	rm -f $(VENV)/.stamp-*
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/hap-gym demo
+
+test: $(STAMP)
+	$(BIN)/ruff check hap_gym tests
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check hap_gym tests
+	$(BIN)/ruff format --check hap_gym tests
+
+clean:
+	rm -rf $(VENV) .pytest_cache build dist
