@@ -1,0 +1,43 @@
+# Sawyer on its pedestal in front of a 2 x 3 bookshelf (the paper's Sawyer experiment, Sec. VI).
+name: bookshelf-sawyer
+gym_id: hap_gym/Bookshelf-Sawyer-v0
+robot:
+  urdf: assets/sawyer/sawyer.urdf
+  tool_frame: tool_tip
+  acceleration_limits: [8.0]      # rad/s^2, all joints
+  ik:
+    solver: numeric
+    seeds: 96
+    iterations: 60
+    dedupe_tol: 0.05
+    seed: 0
+base:
+  poses: [[0.0, 0.0, 0.60, 0.0]]  # the pedestal (part of the URDF) stands on the floor
+home:
+  position: [0.48, 0.0, 0.85]
+  rpy: [0.0, 1.5707963267948966, 0.0]
+shelf:
+  front_x: 0.60
+  center_y: 0.0
+  bottom_z: 0.30
+  width: 0.90
+  depth: 0.30
+  height: 0.96
+  thickness: 0.02
+  rows: 3
+  columns: 2
+grid:
+  spacing: 0.06
+  depths: [0.05, 0.13, 0.21]
+  margin: 0.07
+  front_plane_offset: 0.10
+tasks:
+  max_tasks: 30
+  default_tasks: 10
+  depth_range: [0.04, 0.20]
+objects:
+  count: [2, 5]
+  size_range: [0.04, 0.09]
+  height_range: [0.05, 0.14]
+  back_band: 0.08
+motion: {}

@@ -1,0 +1,46 @@
+# UR5 on a mobile base that stops at one of three poses along the shelf (y axis): the paper's HAP-mobile.
+name: bookshelf-ur5-mobile
+gym_id: hap_gym/Bookshelf-UR5Mobile-v0
+robot:
+  urdf: assets/ur5/ur5.urdf
+  tool_frame: tool_tip
+  acceleration_limits: [10.0]     # rad/s^2, all joints (common UR5 planning value)
+  ik:
+    solver: ur_analytic
+    ur_model: ur5
+base:
+  poses:                          # x y z yaw of base_link in the world, one per base stop
+    - [0.0, -0.25, 0.45, 0.0]
+    - [0.0, 0.0, 0.45, 0.0]
+    - [0.0, 0.25, 0.45, 0.0]
+  pedestal_radius: 0.10
+  pedestal_height: 0.45
+  home_index: 1
+home:
+  position: [0.32, 0.0, 0.75]     # tool tip, in front of the shelf, pointing into it
+  rpy: [0.0, 1.5707963267948966, 0.0]
+shelf:
+  front_x: 0.40
+  center_y: 0.0
+  bottom_z: 0.20
+  width: 0.80
+  depth: 0.30
+  height: 0.90
+  thickness: 0.02
+  rows: 3
+  columns: 2
+grid:
+  spacing: 0.05
+  depths: [0.05, 0.12, 0.19]
+  margin: 0.07
+  front_plane_offset: 0.10
+tasks:
+  max_tasks: 30
+  default_tasks: 10
+  depth_range: [0.04, 0.20]
+objects:
+  count: [2, 5]
+  size_range: [0.04, 0.09]
+  height_range: [0.05, 0.14]
+  back_band: 0.08
+motion: {}

@@ -1,0 +1,42 @@
+# Static UR5 in front of a 2 x 3 bookshelf (the paper's UR5 experiment, Sec. VI).
+name: bookshelf-ur5
+gym_id: hap_gym/Bookshelf-UR5-v0
+robot:
+  urdf: assets/ur5/ur5.urdf
+  tool_frame: tool_tip
+  acceleration_limits: [10.0]     # rad/s^2, all joints (common UR5 planning value)
+  ik:
+    solver: ur_analytic
+    ur_model: ur5
+base:
+  poses: [[0.0, 0.0, 0.45, 0.0]]  # x y z yaw of base_link in the world
+  pedestal_radius: 0.10
+  pedestal_height: 0.45
+home:
+  position: [0.32, 0.0, 0.75]     # tool tip, in front of the shelf, pointing into it
+  rpy: [0.0, 1.5707963267948966, 0.0]
+shelf:
+  front_x: 0.40
+  center_y: 0.0
+  bottom_z: 0.20
+  width: 0.80
+  depth: 0.30
+  height: 0.90
+  thickness: 0.02
+  rows: 3
+  columns: 2
+grid:
+  spacing: 0.05
+  depths: [0.05, 0.12, 0.19]
+  margin: 0.07
+  front_plane_offset: 0.10
+tasks:
+  max_tasks: 30
+  default_tasks: 10
+  depth_range: [0.04, 0.20]
+objects:
+  count: [2, 5]
+  size_range: [0.04, 0.09]
+  height_range: [0.05, 0.14]
+  back_band: 0.08
+motion: {}

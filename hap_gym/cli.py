@@ -1,0 +1,81 @@
+"""The `hap-gym` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from hap_gym.spec import SpecError, available_envs
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from hap_gym import bench
+
+    if args.what == "kinematics":
+        result = bench.bench_kinematics(args.env, checks=args.checks, seed=args.seed)
+    else:
+        raise SystemExit(f"unknown benchmark {args.what!r}")
+    _emit(result, args.json)
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from hap_gym import bench
+
+    print("hap-gym demo: the environments", file=sys.stderr)
+    rows = []
+    for env in available_envs():
+        r = bench.bench_kinematics(env, checks=5000)
+        rows.append(r)
+    cols = ["env", "robot", "dof", "grid_poses", "grid_reachable_fraction", "ik_solutions_mean",
+            "ik_poses_per_s", "collision_checks_per_s"]
+    _table(rows, cols)
+    return 0
+
+
+def _table(rows: list[dict], cols: list[str]) -> None:
+    def fmt(v):
+        return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+    cells = [[fmt(r[c]) for c in cols] for r in rows]
+    widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(cols)]
+    print("  ".join(c.ljust(w) for c, w in zip(cols, widths, strict=True)))
+    for row in cells:
+        print("  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)))
+
+
+def _emit(result: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(result, indent=2))
+    else:
+        for k, v in result.items():
+            print(f"{k}: {v}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="hap-gym", description=__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+    b = sub.add_parser("bench", help="benchmarks, printed as JSON with --json")
+    b.add_argument("what", choices=["kinematics"])
+    b.add_argument("env")
+    b.add_argument("--json", action="store_true")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--checks", type=int, default=20000, help="collision checks to time")
+    b.set_defaults(func=_cmd_bench)
+    d = sub.add_parser("demo", help="the main job (what `make demo` runs)")
+    d.set_defaults(func=_cmd_demo)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except SpecError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

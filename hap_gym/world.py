@@ -1,0 +1,403 @@
+"""The PyBullet bookshelf world: one object owns one DIRECT client.
+
+The world holds the robot (loaded from the project's URDF), the bookshelf built from the spec as
+boxes, an optional pedestal, and unknown objects (boxes and cylinders) placed on the boards. It
+answers validity queries (limits, self-collision with adjacent and always-touching links excluded,
+robot–environment collision), checks straight C-space segments at a resolution, and returns signed
+distances with their joint gradients for the trajectory optimiser.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from hap_gym._quiet import c_stdout_to_stderr
+
+with c_stdout_to_stderr():
+    import pybullet as p
+    from pybullet_utils.bullet_client import BulletClient
+
+from hap_gym.robot import IKSolutions, Robot, base_transform
+from hap_gym.spec import EnvSpec, ShelfSpec
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box obstacle: centre and half extents (world frame)."""
+
+    center: tuple[float, float, float]
+    half: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class UnknownObject:
+    """An object on a board: kind 'box' (size = full x, y, z) or 'cylinder' (radius, -, height)."""
+
+    kind: str
+    position: tuple[float, float, float]
+    size: tuple[float, float, float]
+    yaw: float = 0.0
+
+
+def shelf_boxes(shelf: ShelfSpec) -> list[Box]:
+    """Boards, sides, dividers and back of the bookshelf, open towards -x."""
+    t, w, d, h = shelf.thickness, shelf.width, shelf.depth, shelf.height
+    x0, y0, z0 = shelf.front_x, shelf.center_y, shelf.bottom_z
+    cx = x0 + d / 2
+    boxes = []
+    for i in range(shelf.rows + 1):
+        z = z0 + i * (h - t) / shelf.rows + t / 2
+        boxes.append(Box((cx, y0, z), (d / 2, w / 2, t / 2)))
+    for j in range(shelf.columns + 1):
+        y = y0 - w / 2 + t / 2 + j * (w - t) / shelf.columns
+        boxes.append(Box((cx, y, z0 + h / 2), (d / 2, t / 2, h / 2)))
+    boxes.append(Box((x0 + d + t / 2, y0, z0 + h / 2), (t / 2, w / 2, h / 2)))
+    if z0 > 1e-6:  # a plinth under the shelf down to the floor
+        boxes.append(Box((cx, y0, z0 / 2), (d / 2, w / 2, z0 / 2)))
+    return boxes
+
+
+def shelf_cells(shelf: ShelfSpec) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Inner (lo, hi) corners of every cell."""
+    t, w, d, h = shelf.thickness, shelf.width, shelf.depth, shelf.height
+    cells = []
+    row_h = (h - t) / shelf.rows
+    col_w = (w - t) / shelf.columns
+    for i in range(shelf.rows):
+        for j in range(shelf.columns):
+            lo = np.array([shelf.front_x, shelf.center_y - w / 2 + t + j * col_w, shelf.bottom_z + t + i * row_h])
+            hi = np.array([shelf.front_x + d, lo[1] + col_w - t, lo[2] + row_h - t])
+            cells.append((lo, hi))
+    return cells
+
+
+class World:
+    """A PyBullet DIRECT world for one robot in one bookshelf scene."""
+
+    def __init__(self, spec: EnvSpec, robot: Robot | None = None) -> None:
+        self.spec = spec
+        self.robot = robot if robot is not None else Robot.from_spec(spec)
+        self.dof = self.robot.dof
+        self.lower, self.upper = self.robot.lower, self.robot.upper
+        with c_stdout_to_stderr():
+            self._client: BulletClient | None = BulletClient(connection_mode=p.DIRECT)
+        c = self._client
+        flags = p.URDF_USE_SELF_COLLISION | p.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
+        self.body = c.loadURDF(str(self.robot.urdf), useFixedBase=True, flags=flags)
+        self._map_joints()
+        self.base_index = 0
+        self.static_bodies: list[int] = []
+        for b in shelf_boxes(spec.shelf):
+            self.static_bodies.append(self._add_box(b.center, b.half))
+        if spec.shelf.floor:
+            self.static_bodies.append(self._add_box((0.0, 0.0, -0.01), (5.0, 5.0, 0.01)))
+        self._pedestal: int | None = None
+        if spec.base.pedestal_height > 0 and spec.base.pedestal_radius > 0:
+            ped = c.createCollisionShape(
+                p.GEOM_CYLINDER, radius=spec.base.pedestal_radius, height=spec.base.pedestal_height
+            )
+            self._pedestal = c.createMultiBody(0, ped)
+            self.static_bodies.append(self._pedestal)
+        self.objects: list[UnknownObject] = []
+        self.object_bodies: list[int] = []
+        self.set_base(spec.base.home_index)
+        self._disable_always_colliding_pairs()
+        self.home_solutions = self._solve_home()
+
+    # --- lifecycle ------------------------------------------------------------------------------
+    @property
+    def client(self) -> BulletClient:
+        if self._client is None:
+            raise RuntimeError("this World is closed")
+        return self._client
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.disconnect()
+            self._client = None
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # --- scene ----------------------------------------------------------------------------------
+    def _add_box(self, center, half, yaw: float = 0.0) -> int:
+        c = self.client
+        shape = c.createCollisionShape(p.GEOM_BOX, halfExtents=list(half))
+        return c.createMultiBody(0, shape, basePosition=list(center),
+                                 baseOrientation=c.getQuaternionFromEuler([0, 0, yaw]))
+
+    def set_base(self, index: int) -> None:
+        """Move the arm (and its pedestal) to base pose `index` of the spec."""
+        poses = self.spec.base.poses
+        if not 0 <= index < len(poses):
+            raise ValueError(f"base index {index} out of range 0..{len(poses) - 1}")
+        x, y, z, yaw = poses[index]
+        self.base_index = index
+        T = base_transform(x, y, z, yaw)
+        self.robot.set_base(T)
+        c = self.client
+        c.resetBasePositionAndOrientation(self.body, [x, y, z], c.getQuaternionFromEuler([0, 0, yaw]))
+        if self._pedestal is not None:
+            hgt = self.spec.base.pedestal_height
+            c.resetBasePositionAndOrientation(self._pedestal, [x, y, z - hgt / 2], [0, 0, 0, 1])
+
+    def set_objects(self, objects: list[UnknownObject]) -> None:
+        """Replace the unknown objects on the shelf."""
+        c = self.client
+        for b in self.object_bodies:
+            c.removeBody(b)
+        self.object_bodies = []
+        for o in objects:
+            if o.kind == "box":
+                shape = c.createCollisionShape(p.GEOM_BOX, halfExtents=[s / 2 for s in o.size])
+            elif o.kind == "cylinder":
+                shape = c.createCollisionShape(p.GEOM_CYLINDER, radius=o.size[0], height=o.size[2])
+            else:
+                raise ValueError(f"unknown object kind {o.kind!r}: use 'box' or 'cylinder'")
+            self.object_bodies.append(c.createMultiBody(
+                0, shape, basePosition=list(o.position),
+                baseOrientation=c.getQuaternionFromEuler([0, 0, o.yaw])))
+        self.objects = list(objects)
+
+    @property
+    def obstacle_bodies(self) -> list[int]:
+        return self.static_bodies + self.object_bodies
+
+    def _solve_home(self) -> np.ndarray:
+        """Valid IK solutions of the spec's home pose (valid at every base pose)."""
+        from hap_gym.robot import pose_from_xyz_rpy
+        from hap_gym.spec import SpecError
+
+        H = pose_from_xyz_rpy(self.spec.home.position, self.spec.home.rpy)
+        sols = valid_ik(self, H[None]).configs
+        keep = np.ones(len(sols), dtype=bool)
+        for b in range(len(self.spec.base.poses)):
+            if b != self.spec.base.home_index:
+                self.set_base(b)
+                keep &= self.are_valid(sols)
+        self.set_base(self.spec.base.home_index)
+        if not keep.any():
+            raise SpecError(
+                f"{self.spec.source}: home: pose {list(self.spec.home.position)} rpy "
+                f"{list(self.spec.home.rpy)} has no collision-free IK solution"
+                + (" valid at every base pose" if len(sols) else "")
+            )
+        return sols[keep]
+
+    # --- robot state ----------------------------------------------------------------------------
+    def _map_joints(self) -> None:
+        c = self.client
+        names = {}
+        self.link_names: dict[int, str] = {-1: c.getBodyInfo(self.body)[0].decode()}
+        self._parent: dict[int, int] = {}
+        for j in range(c.getNumJoints(self.body)):
+            info = c.getJointInfo(self.body, j)
+            names[info[1].decode()] = j
+            self.link_names[j] = info[12].decode()
+            self._parent[j] = info[16]
+        self.joint_indices = [names[n] for n in self.robot.joint_names]
+        self._frame_of_link = {j: self.robot.model.getFrameId(n) for j, n in self.link_names.items()}
+
+    def set_q(self, q: np.ndarray) -> None:
+        self.client.resetJointStatesMultiDof(self.body, self.joint_indices, [[float(v)] for v in q])
+
+    def link_poses(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """World poses (4x4) of all robot links at q, for drawing."""
+        self.set_q(q)
+        c = self.client
+        out = {}
+        for j, name in self.link_names.items():
+            if j == -1:
+                pos, orn = c.getBasePositionAndOrientation(self.body)
+            else:
+                st = c.getLinkState(self.body, j, computeForwardKinematics=True)
+                pos, orn = st[4], st[5]
+            T = np.eye(4)
+            T[:3, :3] = np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)
+            T[:3, 3] = pos
+            out[name] = T
+        return out
+
+    def tool_pose_bullet(self, q: np.ndarray) -> np.ndarray:
+        """Tool-tip pose from PyBullet's own FK (to cross-check pinocchio)."""
+        return self.link_poses(q)[self.robot.tool_frame]
+
+    # --- collision ------------------------------------------------------------------------------
+    def _disable_always_colliding_pairs(self, samples: int = 300) -> None:
+        """Exclude link pairs that touch in (nearly) every configuration, as MoveIt's setup does."""
+        c = self.client
+        links = list(self.link_names)
+        rng = np.random.default_rng(0)
+        Q = rng.uniform(self.lower, self.upper, size=(samples, self.dof))
+        counts: dict[tuple[int, int], int] = {}
+        for q in Q:
+            self.set_q(q)
+            c.performCollisionDetection()
+            seen = set()
+            for cp in c.getContactPoints(self.body, self.body):
+                if cp[8] < 0:
+                    seen.add((min(cp[3], cp[4]), max(cp[3], cp[4])))
+            for pair in seen:
+                counts[pair] = counts.get(pair, 0) + 1
+        self.disabled_pairs = {pair for pair, n in counts.items() if n >= 0.95 * samples}
+        for a, b in self.disabled_pairs:
+            c.setCollisionFilterPair(self.body, self.body, a, b, 0)
+        self._self_pairs_excluded = self.disabled_pairs | {
+            (min(j, pj), max(j, pj)) for j, pj in self._parent.items()
+        }
+        del links
+
+    def _in_collision(self) -> bool:
+        c = self.client
+        c.performCollisionDetection()
+        for cp in c.getContactPoints(bodyA=self.body):
+            if cp[8] < 0.0:
+                if cp[2] == self.body:
+                    pair = (min(cp[3], cp[4]), max(cp[3], cp[4]))
+                    if pair in self._self_pairs_excluded:
+                        continue
+                return True
+        return False
+
+    def is_valid(self, q: np.ndarray) -> bool:
+        """Within limits and collision-free (self and environment, unknown objects included)."""
+        q = np.asarray(q, dtype=float)
+        if not self.robot.within_limits(q)[0]:
+            return False
+        self.set_q(q)
+        return not self._in_collision()
+
+    def are_valid(self, Q: np.ndarray) -> np.ndarray:
+        """Batched `is_valid` over configurations (B, dof)."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        ok = self.robot.within_limits(Q)
+        reset = self.client.resetJointStatesMultiDof
+        body, joints = self.body, self.joint_indices
+        for i in np.flatnonzero(ok):
+            reset(body, joints, Q[i][:, None].tolist())
+            ok[i] = not self._in_collision()
+        return ok
+
+    def segment_points(self, qa: np.ndarray, qb: np.ndarray, resolution: float) -> np.ndarray:
+        """Points on the straight segment qa→qb with no joint gap larger than `resolution`."""
+        n = max(1, int(np.ceil(np.max(np.abs(qb - qa)) / resolution)))
+        s = np.linspace(0.0, 1.0, n + 1)[:, None]
+        return qa + s * (qb - qa)
+
+    def segment_valid(self, qa: np.ndarray, qb: np.ndarray, resolution: float = 0.05) -> bool:
+        """Is every point of the straight C-space segment valid (checked at `resolution` rad)?"""
+        pts = self.segment_points(np.asarray(qa, float), np.asarray(qb, float), resolution)
+        # check endpoints first, then bisection order: collisions are found early
+        order = _bisection_order(len(pts))
+        for i in order:
+            if not self.is_valid(pts[i]):
+                return False
+        return True
+
+    def segments_valid(self, QA: np.ndarray, QB: np.ndarray, resolution: float = 0.05) -> np.ndarray:
+        """Batched `segment_valid` over rows of QA, QB."""
+        return np.array([self.segment_valid(a, b, resolution) for a, b in zip(QA, QB, strict=True)],
+                        dtype=bool)
+
+    def closest_points(self, q: np.ndarray, margin: float) -> list[tuple]:
+        """Robot link vs obstacle / other link pairs closer than `margin` at q.
+
+        Rows: (link_a, body_b, link_b, point_on_a (3,), point_on_b (3,), normal_b_to_a (3,), distance).
+        """
+        self.set_q(q)
+        c = self.client
+        rows = []
+        for b in self.obstacle_bodies:
+            for cp in c.getClosestPoints(self.body, b, margin):
+                rows.append((cp[3], b, cp[4], np.array(cp[5]), np.array(cp[6]), np.array(cp[7]), cp[8]))
+        for cp in c.getClosestPoints(self.body, self.body, margin):
+            a, bl = cp[3], cp[4]
+            if a >= bl or (a, bl) in self._self_pairs_excluded:
+                continue
+            rows.append((a, self.body, bl, np.array(cp[5]), np.array(cp[6]), np.array(cp[7]), cp[8]))
+        return rows
+
+    def distance_terms(self, Q: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Signed distances of all pairs within `margin` at each waypoint, with joint gradients.
+
+        Returns waypoint index (M,), distance (M,), d distance / d q (M, dof). PyBullet's normal
+        points from B to A, so moving A's witness point along it increases the distance.
+        """
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        model, data = self.robot.model, self.robot.data
+        R_wb = self.robot.T_world_base[:3, :3]
+        T_bw = np.linalg.inv(self.robot.T_world_base)
+        idx, dist, grads = [], [], []
+        for k, q in enumerate(Q):
+            rows = self.closest_points(q, margin)
+            if not rows:
+                continue
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            for la, body_b, lb, pa, pb, n, d in rows:
+                g = n @ R_wb @ self._point_jacobian(la, T_bw, pa)
+                if body_b == self.body:
+                    g = g - n @ R_wb @ self._point_jacobian(lb, T_bw, pb)
+                idx.append(k)
+                dist.append(d)
+                grads.append(g)
+        if not idx:
+            return np.zeros(0, dtype=int), np.zeros(0), np.zeros((0, self.dof))
+        return np.array(idx), np.array(dist), np.array(grads)
+
+    def _point_jacobian(self, link: int, T_bw: np.ndarray, p_world: np.ndarray) -> np.ndarray:
+        """3 x dof linear Jacobian (base-frame axes) of a world point fixed to `link`."""
+        model, data = self.robot.model, self.robot.data
+        fid = self._frame_of_link[link]
+        J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        p_base = T_bw[:3, :3] @ p_world + T_bw[:3, 3]
+        r = p_base - data.oMf[fid].translation
+        return J[:3] - _skew(r) @ J[3:]
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def _bisection_order(n: int) -> list[int]:
+    """Indices 0..n-1: ends first, then midpoints of ever finer halves."""
+    if n <= 2:
+        return list(range(n))
+    order = [0, n - 1]
+    seen = {0, n - 1}
+    queue = [(0, n - 1)]
+    while queue:
+        nxt = []
+        for a, b in queue:
+            if b - a < 2:
+                continue
+            m = (a + b) // 2
+            if m not in seen:
+                order.append(m)
+                seen.add(m)
+            nxt += [(a, m), (m, b)]
+        queue = nxt
+    return order
+
+
+def valid_ik(world: World, poses: np.ndarray) -> IKSolutions:
+    """All collision-free IK solutions of poses (N,4,4): one check per physical arm pose (twins
+    share their group's result)."""
+    sols = world.robot.ik_batch(poses)
+    if len(sols.configs) == 0:
+        return sols
+    groups, first, inverse = np.unique(sols.group, return_index=True, return_inverse=True)
+    ok_group = world.are_valid(sols.configs[first])
+    return sols.select(ok_group[inverse])
