@@ -28,8 +28,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     for env in available_envs():
         r = bench.bench_kinematics(env, checks=5000)
         rows.append(r)
-    cols = ["env", "robot", "dof", "grid_poses", "grid_reachable_fraction", "ik_solutions_mean",
-            "ik_poses_per_s", "collision_checks_per_s"]
+    cols = [
+        "env",
+        "robot",
+        "dof",
+        "grid_poses",
+        "grid_reachable_fraction",
+        "ik_solutions_mean",
+        "ik_poses_per_s",
+        "collision_checks_per_s",
+    ]
     _table(rows, cols)
     return 0
 

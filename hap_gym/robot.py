@@ -167,14 +167,19 @@ class _Chain:
 
     @classmethod
     def from_model(cls, model: pin.Model, tool_id: int) -> _Chain:
-        placements = np.array([model.jointPlacements[j].homogeneous for j in range(1, model.njoints)])
+        placements = np.array(
+            [model.jointPlacements[j].homogeneous for j in range(1, model.njoints)]
+        )
         axes = []
         for j in range(1, model.njoints):
             sc = model.joints[j].shortname()
             if not sc.startswith("JointModelR"):
                 raise ValueError(f"only revolute joints are supported, got {sc}")
-            axes.append({"X": [1, 0, 0], "Y": [0, 1, 0], "Z": [0, 0, 1]}[sc[-1]] if sc[-1] in "XYZ"
-                        else np.asarray(model.joints[j].extract().axis).ravel())
+            axes.append(
+                {"X": [1, 0, 0], "Y": [0, 1, 0], "Z": [0, 0, 1]}[sc[-1]]
+                if sc[-1] in "XYZ"
+                else np.asarray(model.joints[j].extract().axis).ravel()
+            )
         frame = model.frames[tool_id]
         if frame.parentJoint != model.njoints - 1:
             raise ValueError("the tool frame must hang off the last joint")
@@ -258,8 +263,9 @@ class _URAnalyticIK(_IKSolver):
         N = len(poses_base)
         dof = len(self.lower)
         if not raw:
-            return IKSolutions(np.zeros((0, dof)), np.zeros(N + 1, dtype=np.int64),
-                               np.zeros(0, dtype=np.int64))
+            return IKSolutions(
+                np.zeros((0, dof)), np.zeros(N + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
+            )
         base = np.array(raw)
         owner = np.array(owner)
         finite = np.all(np.isfinite(base), axis=1)
@@ -282,7 +288,9 @@ class _URAnalyticIK(_IKSolver):
         return IKSolutions(Q[order], offsets, group[order])
 
 
-def _dedupe_exact(Q: np.ndarray, owner: np.ndarray, decimals: int = 8) -> tuple[np.ndarray, np.ndarray]:
+def _dedupe_exact(
+    Q: np.ndarray, owner: np.ndarray, decimals: int = 8
+) -> tuple[np.ndarray, np.ndarray]:
     """Drop repeated rows of the same owner (equal after rounding), keeping first occurrences."""
     key = np.column_stack([owner.astype(float), np.round(Q, decimals)])
     _, first = np.unique(key, axis=0, return_index=True)
@@ -371,8 +379,14 @@ def _pose_error(T: np.ndarray, T_goal: np.ndarray) -> np.ndarray:
     """6-vector error (position; rotation as axis-angle of R_goal R^T) in the base frame."""
     dp = T_goal[:, :3, 3] - T[:, :3, 3]
     Rerr = T_goal[:, :3, :3] @ T[:, :3, :3].transpose(0, 2, 1)
-    w = np.stack([Rerr[:, 2, 1] - Rerr[:, 1, 2], Rerr[:, 0, 2] - Rerr[:, 2, 0],
-                  Rerr[:, 1, 0] - Rerr[:, 0, 1]], axis=1)
+    w = np.stack(
+        [
+            Rerr[:, 2, 1] - Rerr[:, 1, 2],
+            Rerr[:, 0, 2] - Rerr[:, 2, 0],
+            Rerr[:, 1, 0] - Rerr[:, 0, 1],
+        ],
+        axis=1,
+    )
     s = np.linalg.norm(w, axis=1) / 2.0
     c = (np.trace(Rerr, axis1=1, axis2=2) - 1.0) / 2.0
     ang = np.arctan2(s, c)

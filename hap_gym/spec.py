@@ -99,7 +99,9 @@ class GridSpec(_Strict):
     spacing: float = Field(gt=0, description="grid step inside the cells (m)")
     depths: list[float] = Field(min_length=1, description="tip depth behind the shelf front (m)")
     margin: float = Field(0.06, ge=0, description="clearance from boards and sides (m)")
-    front_plane_offset: float | None = Field(0.12, description="plane x = front_x - offset; None: no plane")
+    front_plane_offset: float | None = Field(
+        0.12, description="plane x = front_x - offset; None: no plane"
+    )
     front_plane_spacing: float | None = None
 
 

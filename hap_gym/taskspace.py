@@ -44,9 +44,14 @@ def grid_positions(spec: EnvSpec) -> np.ndarray:
     if g.front_plane_offset is not None:
         step = g.front_plane_spacing or g.spacing
         t = shelf.thickness
-        ys = _axis_range(shelf.center_y - shelf.width / 2 + t + g.margin,
-                         shelf.center_y + shelf.width / 2 - t - g.margin, step)
-        zs = _axis_range(shelf.bottom_z + t + g.margin, shelf.bottom_z + shelf.height - t - g.margin, step)
+        ys = _axis_range(
+            shelf.center_y - shelf.width / 2 + t + g.margin,
+            shelf.center_y + shelf.width / 2 - t - g.margin,
+            step,
+        )
+        zs = _axis_range(
+            shelf.bottom_z + t + g.margin, shelf.bottom_z + shelf.height - t - g.margin, step
+        )
         Y, Z = np.meshgrid(ys, zs, indexing="ij")
         X = np.full_like(Y, shelf.front_x - g.front_plane_offset)
         pts.append(np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1))
@@ -96,7 +101,9 @@ def sample_objects(spec: EnvSpec, rng: np.random.Generator) -> list[UnknownObjec
         y = float(rng.uniform(lo[1] + size / 2, hi[1] - size / 2))
         z = float(lo[2] + height / 2)
         if rng.random() < 0.5:
-            out.append(UnknownObject("box", (x, y, z), (size, size, height), float(rng.uniform(0, np.pi))))
+            out.append(
+                UnknownObject("box", (x, y, z), (size, size, height), float(rng.uniform(0, np.pi)))
+            )
         else:
             out.append(UnknownObject("cylinder", (x, y, z), (size / 2, size / 2, height)))
     return out

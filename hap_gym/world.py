@@ -68,7 +68,13 @@ def shelf_cells(shelf: ShelfSpec) -> list[tuple[np.ndarray, np.ndarray]]:
     col_w = (w - t) / shelf.columns
     for i in range(shelf.rows):
         for j in range(shelf.columns):
-            lo = np.array([shelf.front_x, shelf.center_y - w / 2 + t + j * col_w, shelf.bottom_z + t + i * row_h])
+            lo = np.array(
+                [
+                    shelf.front_x,
+                    shelf.center_y - w / 2 + t + j * col_w,
+                    shelf.bottom_z + t + i * row_h,
+                ]
+            )
             hi = np.array([shelf.front_x + d, lo[1] + col_w - t, lo[2] + row_h - t])
             cells.append((lo, hi))
     return cells
@@ -85,15 +91,18 @@ class World:
         with c_stdout_to_stderr():
             self._client: BulletClient | None = BulletClient(connection_mode=p.DIRECT)
         c = self._client
+        # contacts are only wanted when penetrating: a small breaking threshold keeps the
+        # broadphase's AABBs tight and the manifolds few
+        c.setPhysicsEngineParameter(contactBreakingThreshold=0.001)
         flags = p.URDF_USE_SELF_COLLISION | p.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
         self.body = c.loadURDF(str(self.robot.urdf), useFixedBase=True, flags=flags)
         self._map_joints()
         self.base_index = 0
-        self.static_bodies: list[int] = []
-        for b in shelf_boxes(spec.shelf):
-            self.static_bodies.append(self._add_box(b.center, b.half))
+        boxes = shelf_boxes(spec.shelf)
         if spec.shelf.floor:
-            self.static_bodies.append(self._add_box((0.0, 0.0, -0.01), (5.0, 5.0, 0.01)))
+            boxes.append(Box((0.0, 0.0, -0.01), (5.0, 5.0, 0.01)))
+        self.shelf_body = self._add_compound(boxes)
+        self.static_bodies: list[int] = [self.shelf_body]
         self._pedestal: int | None = None
         if spec.base.pedestal_height > 0 and spec.base.pedestal_radius > 0:
             ped = c.createCollisionShape(
@@ -103,6 +112,9 @@ class World:
             self.static_bodies.append(self._pedestal)
         self.objects: list[UnknownObject] = []
         self.object_bodies: list[int] = []
+        for b in self.static_bodies:  # the base link never moves relative to the scene
+            c.setCollisionFilterPair(self.body, b, -1, -1, 0)
+        self._cid = c._client
         self.set_base(spec.base.home_index)
         self._disable_always_colliding_pairs()
         self.home_solutions = self._solve_home()
@@ -132,11 +144,15 @@ class World:
             pass
 
     # --- scene ----------------------------------------------------------------------------------
-    def _add_box(self, center, half, yaw: float = 0.0) -> int:
+    def _add_compound(self, boxes: list[Box]) -> int:
+        """One static body made of many boxes: one broadphase entry for the whole shelf."""
         c = self.client
-        shape = c.createCollisionShape(p.GEOM_BOX, halfExtents=list(half))
-        return c.createMultiBody(0, shape, basePosition=list(center),
-                                 baseOrientation=c.getQuaternionFromEuler([0, 0, yaw]))
+        shape = c.createCollisionShapeArray(
+            [p.GEOM_BOX] * len(boxes),
+            halfExtents=[list(b.half) for b in boxes],
+            collisionFramePositions=[list(b.center) for b in boxes],
+        )
+        return c.createMultiBody(0, shape)
 
     def set_base(self, index: int) -> None:
         """Move the arm (and its pedestal) to base pose `index` of the spec."""
@@ -148,7 +164,9 @@ class World:
         T = base_transform(x, y, z, yaw)
         self.robot.set_base(T)
         c = self.client
-        c.resetBasePositionAndOrientation(self.body, [x, y, z], c.getQuaternionFromEuler([0, 0, yaw]))
+        c.resetBasePositionAndOrientation(
+            self.body, [x, y, z], c.getQuaternionFromEuler([0, 0, yaw])
+        )
         if self._pedestal is not None:
             hgt = self.spec.base.pedestal_height
             c.resetBasePositionAndOrientation(self._pedestal, [x, y, z - hgt / 2], [0, 0, 0, 1])
@@ -166,9 +184,14 @@ class World:
                 shape = c.createCollisionShape(p.GEOM_CYLINDER, radius=o.size[0], height=o.size[2])
             else:
                 raise ValueError(f"unknown object kind {o.kind!r}: use 'box' or 'cylinder'")
-            self.object_bodies.append(c.createMultiBody(
-                0, shape, basePosition=list(o.position),
-                baseOrientation=c.getQuaternionFromEuler([0, 0, o.yaw])))
+            self.object_bodies.append(
+                c.createMultiBody(
+                    0,
+                    shape,
+                    basePosition=list(o.position),
+                    baseOrientation=c.getQuaternionFromEuler([0, 0, o.yaw]),
+                )
+            )
         self.objects = list(objects)
 
     @property
@@ -208,10 +231,17 @@ class World:
             self.link_names[j] = info[12].decode()
             self._parent[j] = info[16]
         self.joint_indices = [names[n] for n in self.robot.joint_names]
-        self._frame_of_link = {j: self.robot.model.getFrameId(n) for j, n in self.link_names.items()}
+        self._frame_of_link = {
+            j: self.robot.model.getFrameId(n) for j, n in self.link_names.items()
+        }
 
     def set_q(self, q: np.ndarray) -> None:
-        self.client.resetJointStatesMultiDof(self.body, self.joint_indices, [[float(v)] for v in q])
+        p.resetJointStatesMultiDof(
+            self.body,
+            self.joint_indices,
+            [[float(v)] for v in q],
+            physicsClientId=self.client._client,
+        )
 
     def link_poses(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """World poses (4x4) of all robot links at q, for drawing."""
@@ -260,9 +290,9 @@ class World:
         del links
 
     def _in_collision(self) -> bool:
-        c = self.client
-        c.performCollisionDetection()
-        for cp in c.getContactPoints(bodyA=self.body):
+        cid = self._cid
+        p.performCollisionDetection(physicsClientId=cid)
+        for cp in p.getContactPoints(bodyA=self.body, physicsClientId=cid):
             if cp[8] < 0.0:
                 if cp[2] == self.body:
                     pair = (min(cp[3], cp[4]), max(cp[3], cp[4]))
@@ -283,10 +313,11 @@ class World:
         """Batched `is_valid` over configurations (B, dof)."""
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         ok = self.robot.within_limits(Q)
-        reset = self.client.resetJointStatesMultiDof
-        body, joints = self.body, self.joint_indices
+        reset = p.resetJointStatesMultiDof
+        body, joints, cid = self.body, self.joint_indices, self.client._client
+        rows = Q[:, :, None].tolist()
         for i in np.flatnonzero(ok):
-            reset(body, joints, Q[i][:, None].tolist())
+            reset(body, joints, rows[i], physicsClientId=cid)
             ok[i] = not self._in_collision()
         return ok
 
@@ -306,30 +337,41 @@ class World:
                 return False
         return True
 
-    def segments_valid(self, QA: np.ndarray, QB: np.ndarray, resolution: float = 0.05) -> np.ndarray:
+    def segments_valid(
+        self, QA: np.ndarray, QB: np.ndarray, resolution: float = 0.05
+    ) -> np.ndarray:
         """Batched `segment_valid` over rows of QA, QB."""
-        return np.array([self.segment_valid(a, b, resolution) for a, b in zip(QA, QB, strict=True)],
-                        dtype=bool)
+        return np.array(
+            [self.segment_valid(a, b, resolution) for a, b in zip(QA, QB, strict=True)], dtype=bool
+        )
 
     def closest_points(self, q: np.ndarray, margin: float) -> list[tuple]:
         """Robot link vs obstacle / other link pairs closer than `margin` at q.
 
-        Rows: (link_a, body_b, link_b, point_on_a (3,), point_on_b (3,), normal_b_to_a (3,), distance).
+    def distance_terms(
+        self, Q: np.ndarray, margin: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """
         self.set_q(q)
         c = self.client
         rows = []
         for b in self.obstacle_bodies:
             for cp in c.getClosestPoints(self.body, b, margin):
-                rows.append((cp[3], b, cp[4], np.array(cp[5]), np.array(cp[6]), np.array(cp[7]), cp[8]))
+                rows.append(
+                    (cp[3], b, cp[4], np.array(cp[5]), np.array(cp[6]), np.array(cp[7]), cp[8])
+                )
         for cp in c.getClosestPoints(self.body, self.body, margin):
             a, bl = cp[3], cp[4]
             if a >= bl or (a, bl) in self._self_pairs_excluded:
                 continue
-            rows.append((a, self.body, bl, np.array(cp[5]), np.array(cp[6]), np.array(cp[7]), cp[8]))
+            rows.append(
+                (a, self.body, bl, np.array(cp[5]), np.array(cp[6]), np.array(cp[7]), cp[8])
+            )
         return rows
 
-    def distance_terms(self, Q: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def distance_terms(
+        self, Q: np.ndarray, margin: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Signed distances of all pairs within `margin` at each waypoint, with joint gradients.
 
         Returns waypoint index (M,), distance (M,), d distance / d q (M, dof). PyBullet's normal

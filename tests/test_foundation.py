@@ -1,0 +1,199 @@
+"""Robots, IK, world and specs: the foundation the planners stand on."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+import pytest
+import ur_analytic_ik
+import yaml
+
+from hap_gym.paths import assets_dir, envs_dir
+from hap_gym.robot import rotation_angle
+from hap_gym.spec import SpecError, load_env_spec
+from hap_gym.taskspace import grid_poses
+from hap_gym.world import World, shelf_boxes, valid_ik
+
+
+def _random_q(robot, n, seed=0):
+    return np.random.default_rng(seed).uniform(robot.lower, robot.upper, size=(n, robot.dof))
+
+
+@pytest.mark.parametrize("world_name", ["ur5_world", "sawyer_world"])
+def test_fk_pinocchio_matches_pybullet_and_batch(world_name, request):
+    world = request.getfixturevalue(world_name)
+    robot = world.robot
+    Q = _random_q(robot, 50)
+    T_batch = robot.fk_batch(Q)
+    for q, Tb in zip(Q, T_batch, strict=True):
+        T_pin = robot.fk(q)
+        T_pb = world.tool_pose_bullet(q)
+        assert np.abs(T_pin - Tb).max() < 1e-12
+        assert np.linalg.norm(T_pin[:3, 3] - T_pb[:3, 3]) < 1e-5
+        assert rotation_angle(T_pin[:3, :3], T_pb[:3, :3]) < 1e-5
+
+
+def test_ur5_frames_match_ur_analytic_ik(ur5_world):
+    """The URDF's base_link→tool0 equals Rz(π) · (ur-analytic-ik's DH FK)."""
+    robot = ur5_world.robot
+    Rz = np.diag([-1.0, -1.0, 1.0, 1.0])
+    for q in _random_q(robot, 100):
+        T_dh = ur_analytic_ik.ur5.forward_kinematics(*q)
+        T_urdf = np.linalg.inv(robot.T_world_base) @ robot.frame_pose(q, "tool0")
+        assert np.abs(Rz @ T_dh - T_urdf).max() < 1e-9
+
+
+def test_ur5_ik_roundtrip_and_twins(ur5_world):
+    robot = ur5_world.robot
+    Q = _random_q(robot, 600, seed=1)
+    poses = robot.fk_batch(Q)
+    sols = robot.ik_batch(poses)
+    assert (sols.counts() > 0).all()
+    T = robot.fk_batch(sols.configs)
+    idx = sols.pose_index()
+    assert np.abs(T - poses[idx]).max() < 1e-6
+    assert robot.within_limits(sols.configs).all()
+    for i in range(0, 600, 50):
+        S = sols.of(i)
+        assert np.min(np.max(np.abs(S - Q[i]), axis=1)) < 1e-6, "the generating q is found"
+        assert len(np.unique(np.round(S, 9), axis=0)) == len(S), "solutions are distinct"
+    # twins: a canonical solution in (-π, π) has 2^5 twins (elbow limited to ±π)
+    groups, counts = np.unique(sols.group, return_counts=True)
+    assert counts.max() == 32
+    S = sols.configs[sols.group == groups[np.argmax(counts)]]
+    d = S - S[0]
+    assert np.allclose(np.round(d / (2 * np.pi)) * 2 * np.pi, d, atol=1e-9)
+    assert np.all(d[:, 2] == 0.0)
+
+
+def test_sawyer_ik_roundtrip_many_distinct(sawyer_world):
+    robot = sawyer_world.robot
+    Q = _random_q(robot, 500, seed=2)
+    poses = robot.fk_batch(Q)
+    sols = robot.ik_batch(poses)
+    counts = sols.counts()
+    assert (counts > 0).mean() > 0.98
+    assert counts.mean() >= 20
+    T = robot.fk_batch(sols.configs)
+    idx = sols.pose_index()
+    assert np.linalg.norm(T[:, :3, 3] - poses[idx, :3, 3], axis=1).max() <= 1e-5
+    assert rotation_angle(T[:, :3, :3], poses[idx, :3, :3]).max() <= 1e-4
+    assert robot.within_limits(sols.configs).all()
+    S = sols.of(int(np.argmax(counts)))
+    gaps = np.max(np.abs(S[:, None] - S[None]), axis=2) + np.eye(len(S)) * 10
+    assert gaps.min() > 0.05 - 1e-12, "deduplicated at the configured tolerance"
+
+
+def test_shelf_board_collides_and_home_does_not(ur5_world):
+    world = ur5_world
+    assert world.is_valid(world.home_solutions[0])
+    board = shelf_boxes(world.spec.shelf)[1]  # the first board above the bottom
+    T = grid_poses(world.spec)[0].copy()
+    T[:3, 3] = (world.spec.shelf.front_x + 0.05, 0.15, board.center[2])
+    sols = world.robot.ik(T)
+    assert len(sols) > 0
+    assert not world.are_valid(sols).any()
+
+
+def test_self_collision_detected(ur5_world):
+    world = ur5_world
+    q = np.array([0.0, -1.57, 3.1, 0.0, 0.0, 0.0])  # forearm folded back onto the upper arm
+    assert not world.is_valid(q)
+    world.set_q(q)
+    world.client.performCollisionDetection()
+    contacts = [c for c in world.client.getContactPoints(world.body, world.body) if c[8] < 0]
+    assert contacts, "the collision is between two links of the robot"
+
+
+def test_segment_check_and_joint_limits(ur5_world):
+    world = ur5_world
+    home = world.home_solutions[0]
+    assert world.segment_valid(home, home + 0.01)
+    bad = home.copy()
+    bad[2] = 4.0  # elbow beyond ±π
+    assert not world.is_valid(bad)
+    folded = np.array([0.0, -1.57, 3.1, 0.0, 0.0, 0.0])
+    assert not world.segment_valid(home, folded, 0.05)
+
+
+def test_grid_reachability_targets(ur5_world, sawyer_world):
+    for world, target in ((ur5_world, 0.70), (sawyer_world, 0.90)):
+        poses = grid_poses(world.spec)[::4]
+        reach = (valid_ik(world, poses).counts() > 0).mean()
+        assert reach >= target
+
+
+def test_distance_terms_gradient_matches_finite_difference(ur5_world):
+    world = ur5_world
+    rng = np.random.default_rng(3)
+    checked = 0
+    for q in world.robot.ik(grid_poses(world.spec)[5])[:40]:
+        idx, d, g = world.distance_terms(q[None], margin=0.05)
+        if len(d) == 0:
+            continue
+        k = int(np.argmin(d))
+        dq = rng.normal(size=world.dof) * 1e-4
+        _, d2, _ = world.distance_terms((q + dq)[None], margin=0.2)
+        # the same pair is the closest one for a tiny step
+        assert abs(d2.min() - (d[k] + g[k] @ dq)) < 5e-4
+        checked += 1
+        if checked >= 5:
+            break
+    assert checked > 0
+
+
+def test_worlds_do_not_leak_clients():
+    spec = load_env_spec("bookshelf-ur5")
+    ids = []
+    for _ in range(50):
+        w = World(spec)
+        ids.append(w.client._client)
+        w.close()
+    assert not any(p.isConnected(physicsClientId=i) for i in set(ids))
+    assert max(ids) < 10, "client ids are reused, not accumulated"
+
+
+def _write_spec(tmp_path: Path, mutate) -> Path:
+    raw = yaml.safe_load((envs_dir() / "bookshelf-ur5.yaml").read_text())
+    raw["robot"]["urdf"] = str(assets_dir() / "ur5" / "ur5.urdf")
+    mutate(raw)
+    out = tmp_path / "bad.yaml"
+    out.write_text(yaml.safe_dump(raw))
+    return out
+
+
+@pytest.mark.parametrize(
+    ("mutate", "expected"),
+    [
+        (lambda r: r["shelf"].__setitem__("colour", "red"), "shelf.colour"),
+        (lambda r: r["shelf"].__setitem__("rows", "three"), "shelf.rows"),
+        (lambda r: r["shelf"].__setitem__("width", -0.5), "shelf.width"),
+        (lambda r: r["robot"].__setitem__("urdf", "/nonexistent/robot.urdf"), "robot.urdf"),
+        (
+            lambda r: r["robot"].__setitem__("acceleration_limits", [0.0]),
+            "robot.acceleration_limits",
+        ),
+        (lambda r: r.pop("shelf"), "shelf"),
+    ],
+)
+def test_bad_spec_errors_name_file_and_field(tmp_path, mutate, expected):
+    path = _write_spec(tmp_path, mutate)
+    with pytest.raises(SpecError) as e:
+        load_env_spec(path)
+    msg = str(e.value)
+    assert str(path) in msg and expected in msg
+
+
+def test_unreachable_home_is_a_spec_error(tmp_path):
+    path = _write_spec(tmp_path, lambda r: r["home"].__setitem__("position", [3.0, 0.0, 0.5]))
+    spec = load_env_spec(path)
+    with pytest.raises(SpecError) as e:
+        World(spec)
+    assert str(path) in str(e.value) and "home" in str(e.value)
+
+
+def test_unknown_env_name():
+    with pytest.raises(SpecError, match="unknown environment"):
+        load_env_spec("no-such-env")
