@@ -348,9 +348,7 @@ class World:
     def closest_points(self, q: np.ndarray, margin: float) -> list[tuple]:
         """Robot link vs obstacle / other link pairs closer than `margin` at q.
 
-    def distance_terms(
-        self, Q: np.ndarray, margin: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        Rows: (link_a, body_b, link_b, point_a, point_b, normal from b to a, distance).
         """
         self.set_q(q)
         c = self.client
