@@ -28,9 +28,9 @@ shelf:
   columns: 2
 grid:
   spacing: 0.06
-  depths: [0.05, 0.13, 0.21]
+  depths: [0.03, 0.11, 0.19]
   margin: 0.07
-  front_plane_offset: 0.10
+  front_plane_offset: 0.06
 tasks:
   max_tasks: 30
   default_tasks: 10

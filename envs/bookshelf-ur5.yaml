@@ -27,9 +27,9 @@ shelf:
   columns: 2
 grid:
   spacing: 0.05
-  depths: [0.05, 0.12, 0.19]
+  depths: [0.03, 0.10, 0.17]
   margin: 0.07
-  front_plane_offset: 0.10
+  front_plane_offset: 0.05
 tasks:
   max_tasks: 30
   default_tasks: 10

@@ -83,7 +83,8 @@ def shelf_cells(shelf: ShelfSpec) -> list[tuple[np.ndarray, np.ndarray]]:
 class World:
     """A PyBullet DIRECT world for one robot in one bookshelf scene."""
 
-    def __init__(self, spec: EnvSpec, robot: Robot | None = None) -> None:
+    def __init__(self, spec: EnvSpec, robot: Robot | None = None, with_shelf: bool = True) -> None:
+        """`with_shelf=False` builds an empty scene (robot, pedestal and floor only)."""
         self.spec = spec
         self.robot = robot if robot is not None else Robot.from_spec(spec)
         self.dof = self.robot.dof
@@ -98,7 +99,7 @@ class World:
         self.body = c.loadURDF(str(self.robot.urdf), useFixedBase=True, flags=flags)
         self._map_joints()
         self.base_index = 0
-        boxes = shelf_boxes(spec.shelf)
+        boxes = shelf_boxes(spec.shelf) if with_shelf else []
         if spec.shelf.floor:
             boxes.append(Box((0.0, 0.0, -0.01), (5.0, 5.0, 0.01)))
         self.shelf_body = self._add_compound(boxes)
@@ -441,3 +442,17 @@ def valid_ik(world: World, poses: np.ndarray) -> IKSolutions:
     groups, first, inverse = np.unique(sols.group, return_index=True, return_inverse=True)
     ok_group = world.are_valid(sols.configs[first])
     return sols.select(ok_group[inverse])
+
+
+def any_valid_ik(world: World, poses: np.ndarray) -> np.ndarray:
+    """Does each pose have at least one collision-free IK solution? Stops at the first one found
+    per pose (one check per physical arm pose, in the solver's order)."""
+    sols = world.robot.ik_batch(poses)
+    out = np.zeros(len(poses), dtype=bool)
+    owner = sols.pose_index()
+    _, first = np.unique(sols.group, return_index=True)
+    first = first[np.argsort(owner[first], kind="stable")]
+    for i in first:
+        if not out[owner[i]] and world.is_valid(sols.configs[i]):
+            out[owner[i]] = True
+    return out

@@ -1,0 +1,240 @@
+"""HAP's offline stage on a real world: task space T̂, graph G, the decomposition, and its cache.
+
+This adapts the PyBullet world to the array core in `hap_gym.decomposition`: IK solution sets (with
+2π-twin groups), edge feasibility by IK at interpolated poses, and a batched C-space segment
+checker. Results are cached as npz (no pickle) under `$HAP_GYM_CACHE` (default
+`~/.cache/hap-gym`), keyed by the spec, robot file, poses, parameters and format version.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import time
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from hap_gym.decomposition import (
+    HAPParams,
+    IKSet,
+    ProgressInfo,
+    decompose,
+    interpolated_segment_checker,
+    radius_edges,
+)
+from hap_gym.paths import agents_dir
+from hap_gym.roadmap import FORMAT_VERSION, CacheError, Decomposition
+from hap_gym.spec import EnvSpec
+from hap_gym.taskspace import grid_poses
+from hap_gym.world import World, any_valid_ik, valid_ik
+
+EDGE_CHECK_POINTS = 3  # interior poses per edge that must have a valid IK solution
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("HAP_GYM_CACHE", Path.home() / ".cache" / "hap-gym"))
+
+
+def robot_key(spec: EnvSpec) -> str:
+    """Section of agents/hap.yaml for this robot (file stem of its URDF)."""
+    return Path(spec.robot.urdf).stem
+
+
+def load_hap_params(spec: EnvSpec, overrides: dict[str, Any] | None = None) -> HAPParams:
+    """The paper's parameters for this robot from agents/hap.yaml, with overrides applied."""
+    path = agents_dir() / "hap.yaml"
+    raw = yaml.safe_load(path.read_text())
+    section = raw.get("decomposition", {}).get(robot_key(spec))
+    if section is None:
+        raise ValueError(f"{path}: decomposition.{robot_key(spec)}: no parameters for this robot")
+    merged = {**section, **(overrides or {})}
+    try:
+        return HAPParams.from_dict(merged)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{path} (with overrides {overrides or {}}): {e}") from None
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """`key=value` strings (values parsed as YAML scalars) into a dict."""
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--set {item!r}: expected key=value")
+        k, v = item.split("=", 1)
+        out[k.strip()] = yaml.safe_load(v)
+    return out
+
+
+def load_user_poses(path: Path) -> np.ndarray:
+    """An .npy of N x 4 x 4 tool-tip poses in the world frame (no pickle)."""
+    try:
+        P = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: cannot read poses: {e}") from None
+    if P.ndim != 3 or P.shape[1:] != (4, 4):
+        raise ValueError(f"{path}: poses must have shape (N, 4, 4), got {P.shape}")
+    if not np.isfinite(P).all():
+        raise ValueError(f"{path}: poses contain NaN or inf")
+    R = P[:, :3, :3]
+    err = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
+    if (err > 1e-6).any() or not np.allclose(P[:, 3], [0, 0, 0, 1]):
+        bad = int(np.argmax(err))
+        raise ValueError(
+            f"{path}: pose {bad} is not a rigid transform (rotation error {err[bad]:.2g})"
+        )
+    return P.astype(float)
+
+
+def _slerp_points(Ta: np.ndarray, Tb: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Poses at fractions s along each edge: position lerp, orientation slerp. (E, S, 4, 4)."""
+    from scipy.spatial.transform import Rotation
+
+    E, S = len(Ta), len(s)
+    out = np.zeros((E, S, 4, 4))
+    out[..., 3, 3] = 1.0
+    out[..., :3, 3] = Ta[:, None, :3, 3] + s[None, :, None] * (
+        Tb[:, None, :3, 3] - Ta[:, None, :3, 3]
+    )
+    Ra, Rb = Rotation.from_matrix(Ta[:, :3, :3]), Rotation.from_matrix(Tb[:, :3, :3])
+    rel = (Ra.inv() * Rb).as_rotvec()
+    for j, sj in enumerate(s):
+        out[:, j, :3, :3] = (Ra * Rotation.from_rotvec(sj * rel)).as_matrix()
+    return out
+
+
+def feasible_edges(world: World, poses: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Keep edges whose interpolated interior poses all have a valid IK solution."""
+    if len(edges) == 0:
+        return edges
+    s = np.arange(1, EDGE_CHECK_POINTS + 1) / (EDGE_CHECK_POINTS + 1)
+    mids = _slerp_points(poses[edges[:, 0]], poses[edges[:, 1]], s).reshape(-1, 4, 4)
+    ok = np.zeros(len(mids), dtype=bool)
+    for b in range(len(world.spec.base.poses)):
+        world.set_base(b)
+        todo = ~ok
+        ok[todo] = any_valid_ik(world, mids[todo])
+    world.set_base(world.spec.base.home_index)
+    return edges[ok.reshape(len(edges), -1).all(axis=1)]
+
+
+class OfflineProblem:
+    """T̂ with its IK sets per base pose and the feasible graph, ready for `decompose`."""
+
+    def __init__(self, world: World, poses: np.ndarray, params: HAPParams) -> None:
+        self.world, self.params = world, params
+        spec = world.spec
+        self.iksets: list[IKSet] = []
+        counts = np.zeros(len(poses), dtype=np.int64)
+        for b in range(len(spec.base.poses)):
+            world.set_base(b)
+            sols = valid_ik(world, poses)
+            self.iksets.append(IKSet(sols.configs, sols.offsets, sols.group))
+            counts += sols.counts()
+        world.set_base(spec.base.home_index)
+        self.valid = counts > 0
+        # T̂ keeps poses with at least one valid IK solution (at some base pose)
+        self.poses = poses
+        self.positions = poses[:, :3, 3]
+        cand = radius_edges(self.positions, params.edge_radius)
+        cand = cand[self.valid[cand[:, 0]] & self.valid[cand[:, 1]]]
+        self.edges = feasible_edges(world, poses, cand)
+
+    def segment_checkers(self) -> list[Callable[[np.ndarray, np.ndarray], np.ndarray]]:
+        """One batched C-space segment checker per base pose."""
+        world = self.world
+        res = self.params.cspace_resolution
+
+        def for_base(b: int):
+            def config_free(Q: np.ndarray) -> np.ndarray:
+                if world.base_index != b:
+                    world.set_base(b)
+                return world.are_valid(Q)
+
+            return interpolated_segment_checker(config_free, res)
+
+        return [for_base(b) for b in range(len(self.iksets))]
+
+
+def decomposition_key(spec: EnvSpec, poses: np.ndarray, params: HAPParams, empty: bool) -> str:
+    h = hashlib.sha256()
+    for part in (spec.digest(), params.to_json(), f"v{FORMAT_VERSION}", f"empty={empty}"):
+        h.update(part.encode())
+    h.update(np.ascontiguousarray(poses).tobytes())
+    return h.hexdigest()[:24]
+
+
+def run_decomposition(
+    spec: EnvSpec,
+    *,
+    params: HAPParams | None = None,
+    poses: np.ndarray | None = None,
+    empty_scene: bool = False,
+    use_cache: bool = True,
+    progress: Callable[[ProgressInfo], None] | None = None,
+) -> tuple[Decomposition, dict[str, Any]]:
+    """Decompose (or load from cache) the task space of `spec`. Returns the result and run info
+    (`cache`: hit|miss, `seconds`, `n_poses`, `n_valid`, `n_edges`)."""
+    params = params or load_hap_params(spec)
+    poses = grid_poses(spec) if poses is None else poses
+    key = decomposition_key(spec, poses, params, empty_scene)
+    path = cache_dir() / f"{spec.name}-{key}.npz"
+    if use_cache and path.exists():
+        t0 = time.perf_counter()
+        try:
+            dec = Decomposition.load_npz(path, expected_key=key)
+            info = dict(dec.stats.get("run_info", {}))
+            info.update(cache="hit", seconds=time.perf_counter() - t0, cache_file=str(path))
+            return dec, info
+        except CacheError as e:
+            warnings.warn(f"{path}: unusable cache ({e}); recomputing", stacklevel=2)
+    t0 = time.perf_counter()
+    with World(spec, with_shelf=not empty_scene) as world:
+        prob = OfflineProblem(world, poses, params)
+        t_prep = time.perf_counter() - t0
+        dec = decompose(
+            prob.positions,
+            prob.iksets if spec.mobile else prob.iksets[0],
+            prob.edges,
+            prob.segment_checkers() if spec.mobile else prob.segment_checkers()[0],
+            params,
+            progress,
+            poses=poses,
+            home_ik_solutions=world.home_solutions,
+            key=key,
+        )
+    seconds = time.perf_counter() - t0
+    info = {
+        "n_poses": int(len(poses)),
+        "n_valid": int(prob.valid.sum()),
+        "n_edges": int(len(prob.edges)),
+        "prep_seconds": t_prep,
+        "seconds": seconds,
+    }
+    dec.stats_json = json.dumps({**dec.stats, "run_info": info})
+    if use_cache:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        dec.save_npz(path)
+    info.update(cache="miss", cache_file=str(path) if use_cache else None)
+    return dec, info
+
+
+def tqdm_progress(params: HAPParams) -> Callable[[ProgressInfo], None]:
+    """A progress callback drawing a bar (subspaces found) on stderr."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=params.max_subspaces, desc="subspaces", file=sys.stderr, leave=False)
+
+    def cb(p: ProgressInfo) -> None:
+        bar.update(1)
+        bar.set_postfix(size=p.size, coverage=f"{p.coverage:.2f}", base=p.base_index)
+        if p.subspace + 1 >= params.max_subspaces:
+            bar.close()
+
+    return cb
