@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from hap_gym.spec import SpecError, available_envs
 
@@ -16,6 +17,63 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench.bench_kinematics(args.env, checks=args.checks, seed=args.seed)
     else:
         raise SystemExit(f"unknown benchmark {args.what!r}")
+    _emit(result, args.json)
+    return 0
+
+
+def _cmd_decompose(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from hap_gym.offline import (
+        load_hap_params,
+        load_user_poses,
+        parse_overrides,
+        run_decomposition,
+        tqdm_progress,
+    )
+    from hap_gym.spec import load_env_spec
+
+    spec = load_env_spec(args.env)
+    try:
+        params = load_hap_params(spec, parse_overrides(args.set))
+        poses = load_user_poses(args.poses) if args.poses else None
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    dec, info = run_decomposition(
+        spec,
+        params=params,
+        poses=poses,
+        empty_scene=args.empty_scene,
+        use_cache=not args.no_cache,
+        progress=tqdm_progress(params),
+    )
+    if args.out:
+        dec.save_npz(args.out)
+    if args.plot:
+        from hap_gym.plot import plot_decomposition
+
+        plot_decomposition(spec, dec, args.plot)
+    valid = dec.valid
+    covered = np.zeros(len(valid), dtype=bool)
+    for k in range(dec.n_subspaces):
+        covered[dec.mapped(k)] = True
+    result = {
+        "env": spec.name,
+        "n_poses": int(len(valid)),
+        "n_valid": int(valid.sum()),
+        "n_edges": info.get("n_edges"),
+        "subspaces": [
+            {"size": int(len(dec.mapped(k))), "base_index": int(dec.base_index[k])}
+            for k in range(dec.n_subspaces)
+        ],
+        "coverage": float(covered[valid].mean()) if valid.any() else 0.0,
+        "gha_violations": int(dec.gha_violations()),
+        "seconds": float(info["seconds"]),
+        "cache": info["cache"],
+        "stop_reason": dec.stats.get("stop_reason"),
+        "params": params.to_dict(),
+    }
     _emit(result, args.json)
     return 0
 
@@ -71,6 +129,24 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--checks", type=int, default=20000, help="collision checks to time")
     b.set_defaults(func=_cmd_bench)
+    dc = sub.add_parser("decompose", help="HAP offline stage: ε-GHA task-space decomposition")
+    dc.add_argument("env")
+    dc.add_argument("--poses", type=Path, help="an .npy of N x 4 x 4 tool-tip poses (world)")
+    dc.add_argument(
+        "--empty-scene", action="store_true", help="no shelf: robot self-collision only"
+    )
+    dc.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a parameter of agents/hap.yaml",
+    )
+    dc.add_argument("--out", type=Path, help="also write the result to this .npz")
+    dc.add_argument("--plot", type=Path, help="draw the poses coloured by subspace to this PNG")
+    dc.add_argument("--no-cache", action="store_true")
+    dc.add_argument("--json", action="store_true")
+    dc.set_defaults(func=_cmd_decompose)
     d = sub.add_parser("demo", help="the main job (what `make demo` runs)")
     d.set_defaults(func=_cmd_demo)
     return ap
