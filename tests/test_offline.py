@@ -1,0 +1,102 @@
+"""HAP's offline stage on the real bookshelf: a small task space, checked edge by edge."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hap_gym.offline import load_hap_params, load_user_poses, run_decomposition
+from hap_gym.roadmap import Decomposition
+from hap_gym.spec import load_env_spec
+from hap_gym.taskspace import grid_poses
+from hap_gym.world import World
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """bookshelf-ur5 with every 3rd grid pose of the bottom-left cell and front plane."""
+    cache = tmp_path_factory.mktemp("cache")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("HAP_GYM_CACHE", str(cache))
+    spec = load_env_spec("bookshelf-ur5")
+    P = grid_poses(spec)
+    pos = P[:, :3, 3]
+    sel = (pos[:, 1] < 0.0) & (pos[:, 2] < 0.55)
+    poses = P[sel]
+    params = load_hap_params(spec, {"max_subspaces": 3, "num_roots": 3, "min_subspace_size": 2})
+    dec, info = run_decomposition(spec, params=params, poses=poses)
+    yield spec, params, poses, dec, info, cache
+    mp.undo()
+
+
+def test_every_edge_is_within_epsilon_and_collision_free(small):
+    spec, params, _, dec, info, _ = small
+    assert info["cache"] == "miss" and dec.n_subspaces >= 1
+    assert dec.gha_violations() == 0
+    with World(spec) as world:
+        for k in range(dec.n_subspaces):
+            E = dec.subspace_edges(k)
+            for u, v in E:
+                qa, qb = dec.configs[k, u], dec.configs[k, v]
+                dc = np.max(np.abs(qa - qb))
+                dt = np.linalg.norm(dec.poses[u, :3, 3] - dec.poses[v, :3, 3])
+                assert abs(dc - dt) < params.epsilon
+                assert world.segment_valid(qa, qb, params.cspace_resolution)
+
+
+def test_mapped_configurations_reach_their_poses(small):
+    spec, _, poses, dec, _, _ = small
+    with World(spec) as world:
+        for k in range(dec.n_subspaces):
+            nodes = dec.mapped(k)
+            T = world.robot.fk_batch(dec.configs[k, nodes])
+            assert np.abs(T - poses[nodes]).max() < 1e-6
+            assert world.are_valid(dec.configs[k, nodes]).all()
+
+
+def test_subspaces_are_connected(small):
+    _, _, _, dec, _, _ = small
+    for k in range(dec.n_subspaces):
+        nodes = dec.mapped(k)
+        root = nodes[0]
+        for v in nodes[1:]:
+            assert len(dec.path(k, root, v)) >= 2
+
+
+def test_cache_hit_and_tampered_file_is_recomputed(small):
+    spec, params, poses, dec, _, cache = small
+    again, info = run_decomposition(spec, params=params, poses=poses)
+    assert info["cache"] == "hit"
+    assert np.array_equal(np.nan_to_num(again.configs, nan=9), np.nan_to_num(dec.configs, nan=9))
+    (path,) = cache.glob("*.npz")
+    data = dict(np.load(path, allow_pickle=False))
+    data["configs"] = data["configs"] + 0.01
+    np.savez(path, **data)
+    with pytest.warns(UserWarning, match="unusable cache"):
+        _, info = run_decomposition(spec, params=params, poses=poses)
+    assert info["cache"] == "miss"
+    loaded = Decomposition.load_npz(path)
+    assert json.loads(str(np.load(path, allow_pickle=False)["params_json"]))["epsilon"] == (
+        params.epsilon
+    )
+    assert loaded.n_subspaces == dec.n_subspaces
+
+
+def test_user_poses_file_is_validated(tmp_path):
+    bad = tmp_path / "bad.npy"
+    np.save(bad, np.zeros((3, 3, 3)))
+    with pytest.raises(ValueError, match="shape"):
+        load_user_poses(bad)
+    skew = np.tile(np.eye(4), (2, 1, 1))
+    skew[1, 0, 1] = 0.5
+    np.save(bad, skew)
+    with pytest.raises(ValueError, match="rigid"):
+        load_user_poses(bad)
+
+
+def test_unknown_parameter_is_named():
+    spec = load_env_spec("bookshelf-ur5")
+    with pytest.raises(ValueError, match="epsilonn"):
+        load_hap_params(spec, {"epsilonn": 0.3})
