@@ -192,17 +192,14 @@ class _Chain:
         s, c = np.sin(q)[:, None, None], np.cos(q)[:, None, None]
         return np.eye(3) + s * K + (1 - c) * (K @ K)
 
-    def fk(self, Q: np.ndarray, with_joints: bool = False):
+    def fk(self, Q: np.ndarray) -> np.ndarray:
         B = Q.shape[0]
         R = np.broadcast_to(np.eye(3), (B, 3, 3))
         p = np.zeros((B, 3))
-        zs, ps = [], []
         for j in range(len(self.axes)):
             P = self.placements[j]
             p = p + R @ P[:3, 3]
             R = R @ P[:3, :3]
-            zs.append(R @ self.axes[j])
-            ps.append(p)
             R = R @ self._rot(Q[:, j], j)
         p = p + R @ self.tool[:3, 3]
         R = R @ self.tool[:3, :3]
@@ -210,16 +207,7 @@ class _Chain:
         T[:, :3, :3] = R
         T[:, :3, 3] = p
         T[:, 3, 3] = 1.0
-        if with_joints:
-            return T, np.stack(zs, axis=1), np.stack(ps, axis=1)
         return T
-
-    def fk_jacobian(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Poses (B,4,4) and geometric Jacobians (B,6,dof) of the tool in the chain's base frame."""
-        T, z, p = self.fk(Q, with_joints=True)
-        Jv = np.cross(z, T[:, None, :3, 3] - p)
-        J = np.concatenate([Jv, z], axis=2).transpose(0, 2, 1)
-        return T, J
 
 
 class _IKSolver:
@@ -319,8 +307,8 @@ class _NumericIK(_IKSolver):
     """Batched damped-least-squares IK from a fixed set of seeds, for redundant arms.
 
     Every pose starts from the same seeds (so neighbouring poses converge to neighbouring
-    solutions), all poses x seeds iterate together as one numpy batch; converged results are
-    projected into the limits, verified, and deduplicated at `dedupe_tol` (L-inf, rad).
+    solutions); the (pose, seed) problems run compiled and in parallel (`hap_gym.ik_numeric`);
+    converged results stay inside the limits, are verified, and deduplicated at `dedupe_tol`.
     """
 
     def __init__(self, robot: Robot, spec: IKSpec) -> None:
@@ -329,7 +317,7 @@ class _NumericIK(_IKSolver):
         self.lower, self.upper = robot.lower, robot.upper
         rng = np.random.default_rng(spec.seed)
         self.seeds = rng.uniform(self.lower, self.upper, size=(spec.seeds, robot.dof))
-        self.chunk = max(1, 6000 // spec.seeds)
+        self.chunk = max(1, 20000 // spec.seeds)
 
     def solve(self, poses_base: np.ndarray) -> IKSolutions:
         parts_q, parts_own = [], []
@@ -345,50 +333,20 @@ class _NumericIK(_IKSolver):
         return IKSolutions(Q, offsets, np.arange(len(Q), dtype=np.int64))
 
     def _solve_chunk(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n, S = len(targets), len(self.seeds)
-        Q = np.tile(self.seeds, (n, 1))
-        T_goal = np.repeat(targets, S, axis=0)
-        lam2 = 1e-4
-        active = np.arange(len(Q))
-        for it in range(self.spec.iterations):
-            T, J = self.chain.fk_jacobian(Q[active])
-            e = _pose_error(T, T_goal[active])
-            err = np.linalg.norm(e, axis=1)
-            done = err < 1e-10
-            if it >= 8:
-                # give up on restarts that are clearly not converging
-                done |= err > (0.5 if it < 20 else 0.02)
-            keep = ~done
-            active, J, e = active[keep], J[keep], e[keep]
-            if len(active) == 0:
-                break
-            JJt = J @ J.transpose(0, 2, 1) + lam2 * np.eye(6)
-            dq = (J.transpose(0, 2, 1) @ np.linalg.solve(JJt, e[..., None]))[..., 0]
-            scale = np.minimum(1.0, 0.5 / np.maximum(np.max(np.abs(dq), axis=1), 1e-12))
-            Q[active] = np.clip(Q[active] + dq * scale[:, None], self.lower, self.upper)
-        T = self.chain.fk(Q)
-        pos_err = np.linalg.norm(T[:, :3, 3] - T_goal[:, :3, 3], axis=1)
-        rot_err = rotation_angle(T[:, :3, :3], T_goal[:, :3, :3])
-        ok = (pos_err < self.spec.tolerance_pos) & (rot_err < self.spec.tolerance_rot)
-        owner = np.repeat(np.arange(n), S)
-        Q, owner = Q[ok], owner[ok]
-        return _dedupe_tol(Q, owner, self.spec.dedupe_tol)
+        from hap_gym.ik_numeric import solve_dls
 
-
-def _pose_error(T: np.ndarray, T_goal: np.ndarray) -> np.ndarray:
-    """6-vector error (position; rotation as axis-angle of R_goal R^T) in the base frame."""
-    dp = T_goal[:, :3, 3] - T[:, :3, 3]
-    Rerr = T_goal[:, :3, :3] @ T[:, :3, :3].transpose(0, 2, 1)
-    w = np.stack(
-        [
-            Rerr[:, 2, 1] - Rerr[:, 1, 2],
-            Rerr[:, 0, 2] - Rerr[:, 2, 0],
-            Rerr[:, 1, 0] - Rerr[:, 0, 1],
-        ],
-        axis=1,
-    )
-    s = np.linalg.norm(w, axis=1) / 2.0
-    c = (np.trace(Rerr, axis1=1, axis2=2) - 1.0) / 2.0
-    ang = np.arctan2(s, c)
-    f = np.where(s > 1e-9, ang / (2.0 * np.maximum(s, 1e-12)), 0.5)
-    return np.concatenate([dp, w * f[:, None]], axis=1)
+        c, sp = self.chain, self.spec
+        Q, ok = solve_dls(
+            c.placements,
+            c.axes,
+            c.tool,
+            self.seeds,
+            np.ascontiguousarray(targets),
+            self.lower,
+            self.upper,
+            sp.iterations,
+            sp.tolerance_pos,
+            sp.tolerance_rot,
+        )
+        owner = np.repeat(np.arange(len(targets)), len(self.seeds))
+        return _dedupe_tol(Q[ok], owner[ok], sp.dedupe_tol)
