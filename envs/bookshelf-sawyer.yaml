@@ -30,7 +30,7 @@ grid:
   spacing: 0.06
   depths: [0.03, 0.11, 0.19]
   margin: 0.07
-  front_plane_offset: 0.06
+  front_plane_offset: 0.05
 tasks:
   max_tasks: 30
   default_tasks: 10
