@@ -1,0 +1,1363 @@
+"""ε-Gromov-Hausdorff task-space decomposition, HAP's offline stage (paper Alg. 1–4, Sec. IV-D).
+
+This module is PyBullet-free. It works on arrays and one callback:
+
+* the task graph: node positions (N, 3) and undirected edges (E, 2) that the caller already knows
+  to be feasible (IK along the interpolated edge), see :func:`radius_edges`;
+* the IK solutions of every node as CSR (:class:`IKSet`: ``solutions`` (S, dof), ``offsets``
+  (N + 1,), optional ``twin_group`` (S,)), or a list of them, one per base pose (mobile variant);
+* ``segments_free(qa (B, dof), qb (B, dof)) -> bool (B,)``: whether the straight configuration-space
+  segments qa→qb are collision-free (checked at ``params.cspace_resolution``; see
+  :func:`interpolated_segment_checker` to build one from a per-configuration checker).
+
+:func:`decompose` returns a :class:`hap_gym.roadmap.Decomposition`.
+
+Readings chosen where the paper / hap.md are loose (all documented again where they are used):
+
+* An edge t→u is admissible iff ``|d_C(θ(t), p) − d_T(t, u)| < ε`` and its segment is free. Alg. 3
+  only states ``d_C < ε + d_T``; the other side ``d_T − d_C < ε`` is *not* implied when an edge can
+  be longer than ε in task space (``edge_radius > ε``), e.g. two distant poses reached by nearly the
+  same configuration. hap.md requires both sides on every edge, so both are tested.
+* Edge cost ``l(t→u) = d_C(θ(t), θ(u)) + ρ·ω(u) + [i ≥ 1]·ρ_s·‖θ(u) − q_avg⁰‖₂``: the penalties
+  are charged on the node being entered. Alg. 3 picks the admissible solution of an unmapped node
+  minimising this full cost (the bias term is what "biases the chosen IK solutions" towards q_avg⁰);
+  ω(u) is the same for all solutions of u, so without ρ_s it is exactly the paper's min-d_C rule.
+  Ties go to the lowest solution index.
+* ``‖·‖₂`` is used for the subspace bias, the root threshold ζ and the home configuration (the
+  public reference implementation does the same).
+* E^i holds every edge whose relaxation improved its child (Alg. 4), not only the final
+  shortest-path tree; each is stored parent→child. Stored edge costs are pure d_C.
+* J sums the final path cost of every node except the root, unreached nodes counting c_max.
+* Roots are sampled without replacement from the open nodes that have at least one root-admissible
+  solution (within ζ of q_avg⁰ for i ≥ 1); "no admissible root" therefore means no such node.
+* Coverage is the share of valid nodes (≥ 1 IK solution under some base pose) mapped by at least
+  one kept subspace.
+
+Lazy collision checking (why it is exact) is explained in :func:`generate_map`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+from numba import njit, prange
+from scipy.spatial import cKDTree
+
+from hap_gym.roadmap import Decomposition
+
+__all__ = [
+    "HAPParams",
+    "IKSet",
+    "MapResult",
+    "ProgressInfo",
+    "SegmentsFree",
+    "cache_key",
+    "decompose",
+    "generate_map",
+    "home_config",
+    "interpolated_segment_checker",
+    "radius_edges",
+    "task_distances",
+]
+
+SegmentsFree = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""Batched segment checker: ``(qa (B, dof), qb (B, dof)) -> bool (B,)``, True = collision-free."""
+
+_METRICS = {"linf": 0, "l2": 1}
+_TWO_PI = 2.0 * math.pi
+_CHUNK_BYTES = 96 * 1024 * 1024
+
+
+# ---------------------------------------------------------------------------------------------
+# Parameters
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class HAPParams:
+    """Parameters of the decomposition; defaults follow the public reference implementation.
+
+    epsilon: ε of the ε-GHA (edge bound |d_C − d_T| < ε).
+    edge_radius: task-graph connection radius in metres (used by :func:`radius_edges`).
+    num_roots: roots sampled from T_open per iteration (Alg. 1 line 5).
+    max_subspaces: stop after this many subspaces.
+    min_subspace_size: a new subspace with fewer mapped nodes is discarded and the loop stops.
+    coverage_target: stop once this share of valid nodes is mapped (1.0 = only when T_open = ∅).
+    c_max: initial path cost of every node (also the cost of an unreached node in J).
+    rho: exploration penalty ρ per earlier mapping ω(u) of the entered node.
+    rho_s: subspace bias ρ_s·‖θ(u) − q_avg⁰‖₂ for subspaces i ≥ 1.
+    zeta: root threshold ‖q_root − q_avg⁰‖₂ < ζ for i ≥ 1; None disables it.
+    cspace_resolution: segment collision-check resolution in rad; read by the segment checker
+        (the core only forwards it, e.g. to :func:`interpolated_segment_checker`).
+    metric_c: configuration metric d_C, "linf" (paper) or "l2".
+    metric_t: task metric d_T on positions, "l2" (paper) or "linf".
+    seed: seed of the root-sampling numpy Generator.
+    """
+
+    epsilon: float = 1.0
+    edge_radius: float = 0.16
+    num_roots: int = 5
+    max_subspaces: int = 5
+    min_subspace_size: int = 1
+    coverage_target: float = 1.0
+    c_max: float = 5.0
+    rho: float = 0.0
+    rho_s: float = 0.0
+    zeta: float | None = 6.0
+    cspace_resolution: float = 0.1
+    metric_c: str = "linf"
+    metric_t: str = "l2"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        def num(name: str, positive: bool) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"HAPParams.{name} must be a finite number, got {v!r}")
+            if positive and v <= 0:
+                raise ValueError(f"HAPParams.{name} must be > 0, got {v!r}")
+            if not positive and v < 0:
+                raise ValueError(f"HAPParams.{name} must be >= 0, got {v!r}")
+
+        def integer(name: str, minimum: int) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < minimum:
+                raise ValueError(f"HAPParams.{name} must be an integer >= {minimum}, got {v!r}")
+
+        for name in ("epsilon", "edge_radius", "c_max", "cspace_resolution"):
+            num(name, positive=True)
+        for name in ("rho", "rho_s"):
+            num(name, positive=False)
+        for name, minimum in (("num_roots", 1), ("max_subspaces", 1), ("min_subspace_size", 1)):
+            integer(name, minimum)
+        integer("seed", 0)
+        num("coverage_target", positive=True)
+        if self.coverage_target > 1.0:
+            raise ValueError(
+                f"HAPParams.coverage_target must be in (0, 1], got {self.coverage_target}"
+            )
+        if self.zeta is not None:
+            num("zeta", positive=True)
+        if self.metric_c not in _METRICS:
+            raise ValueError(
+                f"HAPParams.metric_c must be one of {sorted(_METRICS)}, got {self.metric_c!r}"
+            )
+        if self.metric_t not in _METRICS:
+            raise ValueError(
+                f"HAPParams.metric_t must be one of {sorted(_METRICS)}, got {self.metric_t!r}"
+            )
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> HAPParams:
+        """Build from a mapping; an unknown key or an invalid value raises ValueError naming it."""
+        if not isinstance(d, dict):
+            raise ValueError(f"HAPParams.from_dict expects a dict, got {type(d).__name__}")
+        names = [f.name for f in dataclasses.fields(cls)]
+        for k in d:
+            if k not in names:
+                raise ValueError(f"unknown HAPParams key {k!r}; valid keys: {', '.join(names)}")
+        return cls(**d)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        """Canonical JSON (sorted keys) used in the cache file and the cache key."""
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+
+class IKSet(NamedTuple):
+    """IK solutions of all N nodes as CSR: node n owns ``solutions[offsets[n]:offsets[n + 1]]``.
+
+    ``twin_group`` (optional, (S,) int): solutions of the same node with equal id differ only by
+    multiples of 2π per joint (checked). It lets the core reuse one segment check for all pairs of
+    segments that are the same motion shifted by a common 2π vector; pass it only if
+    ``segments_free`` is invariant to such shifts (true for a pure collision checker: the endpoints
+    are valid solutions and a joint-limit box is convex).
+    """
+
+    solutions: np.ndarray
+    offsets: np.ndarray
+    twin_group: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ProgressInfo:
+    """Reported to the ``progress`` callback after each Alg. 1 iteration."""
+
+    subspace: int
+    size: int
+    kept: bool
+    objective: float
+    base_index: int
+    root: int
+    coverage: float
+    runs: int
+    segment_checks: int
+    elapsed: float
+
+
+@dataclass
+class MapResult:
+    """One Alg. 2 run: assignment (N,) global solution index or −1, path cost (N,), J, edges."""
+
+    assignment: np.ndarray
+    cost: np.ndarray
+    objective: float
+    edges: np.ndarray  # (M, 2) parent, child
+
+
+# ---------------------------------------------------------------------------------------------
+# Graph helpers
+# ---------------------------------------------------------------------------------------------
+
+
+def radius_edges(positions: np.ndarray, radius: float) -> np.ndarray:
+    """Undirected pairs (E, 2), i < j, of positions closer than ``radius`` (L2), sorted."""
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"positions must be (N, 3), got {pos.shape}")
+    if len(pos) < 2:
+        return np.empty((0, 2), dtype=np.int64)
+    pairs = cKDTree(pos).query_pairs(float(radius), output_type="ndarray").astype(np.int64)
+    pairs.sort(axis=1)
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
+def task_distances(positions: np.ndarray, edges: np.ndarray, metric: str = "l2") -> np.ndarray:
+    """d_T of each edge (E,) on positions."""
+    diff = positions[edges[:, 0]] - positions[edges[:, 1]]
+    if metric == "linf":
+        return np.abs(diff).max(axis=1) if len(diff) else np.empty(0)
+    return np.sqrt((diff * diff).sum(axis=1))
+
+
+def home_config(home_ik_solutions: np.ndarray, q_avg0: np.ndarray) -> np.ndarray:
+    """The home IK solution closest (L2) to the mean configuration of the first subspace."""
+    sols = np.atleast_2d(np.asarray(home_ik_solutions, dtype=np.float64))
+    if sols.shape[0] == 0:
+        raise ValueError("home pose has no IK solution")
+    return sols[int(np.argmin(np.linalg.norm(sols - np.asarray(q_avg0), axis=1)))].copy()
+
+
+def interpolated_segment_checker(
+    config_free: Callable[[np.ndarray], np.ndarray], resolution: float
+) -> SegmentsFree:
+    """Batched segment checker from a batched configuration checker ``(M, dof) -> bool (M,)``.
+
+    Each segment is sampled at ``ceil(L∞ length / resolution)`` steps; its interior points (the
+    endpoints are valid IK solutions already) are checked in one call for the whole batch.
+    """
+
+    def segments_free(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+        qa = np.asarray(qa, dtype=np.float64)
+        qb = np.asarray(qb, dtype=np.float64)
+        steps = np.maximum(np.ceil(np.abs(qb - qa).max(axis=1) / resolution).astype(np.int64), 1)
+        n_inner = steps - 1
+        out = np.ones(len(qa), dtype=bool)
+        if n_inner.sum() == 0:
+            return out
+        seg = np.repeat(np.arange(len(qa)), n_inner)
+        start = np.cumsum(n_inner) - n_inner
+        j = np.arange(len(seg)) - np.repeat(start, n_inner) + 1
+        s = (j / steps[seg])[:, None]
+        pts = qa[seg] + s * (qb[seg] - qa[seg])
+        ok = np.asarray(config_free(pts), dtype=bool)
+        bad = np.bincount(seg[~ok], minlength=len(qa)) > 0
+        out[bad] = False
+        return out
+
+    return segments_free
+
+
+def cache_key(params: HAPParams, *parts: Any) -> str:
+    """sha256 hex over the params JSON and the given arrays / strings (dtype, shape, bytes)."""
+    h = hashlib.sha256(params.to_json().encode())
+    for p in parts:
+        if isinstance(p, str):
+            h.update(b"s" + p.encode())
+        else:
+            a = np.ascontiguousarray(p)
+            h.update(f"a{a.dtype.str}{a.shape}".encode())
+            h.update(a.tobytes())
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------------------------------------
+# Numba kernels
+# ---------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, nogil=True)
+def _dist(sols, a, b, metric, cutoff):
+    """d_C(sols[a], sols[b]); returns inf as soon as a partial value reaches ``cutoff``."""
+    dof = sols.shape[1]
+    if metric == 0:
+        m = 0.0
+        for j in range(dof):
+            d = abs(sols[a, j] - sols[b, j])
+            if d > m:
+                m = d
+                if m >= cutoff:
+                    return np.inf
+        return m
+    s = 0.0
+    c2 = cutoff * cutoff
+    for j in range(dof):
+        d = sols[a, j] - sols[b, j]
+        s += d * d
+        if s >= c2:
+            return np.inf
+    return math.sqrt(s)
+
+
+@njit(cache=True, nogil=True)
+def _pair_key(a, b, key_mult):
+    if a < b:
+        return a * key_mult + b
+    return b * key_mult + a
+
+
+# Open-addressing hash set of non-negative int64 keys: a power-of-two table, -1 = empty slot.
+
+
+@njit(cache=True, nogil=True)
+def _hs_slot(key, bits):
+    h = np.uint64(key) * np.uint64(11400714819323198485)
+    return np.int64(h >> np.uint64(64 - bits))
+
+
+@njit(cache=True, nogil=True)
+def _hs_contains(table, bits, key):
+    mask = table.shape[0] - 1
+    i = _hs_slot(key, bits)
+    while True:
+        v = table[i]
+        if v == key:
+            return True
+        if v == -1:
+            return False
+        i = (i + 1) & mask
+
+
+@njit(cache=True, nogil=True)
+def _hs_insert(table, bits, key):
+    mask = table.shape[0] - 1
+    i = _hs_slot(key, bits)
+    while True:
+        v = table[i]
+        if v == key:
+            return False
+        if v == -1:
+            table[i] = key
+            return True
+        i = (i + 1) & mask
+
+
+@njit(cache=True)
+def _hs_insert_many(table, bits, keys):
+    added = 0
+    for k in keys:
+        added += _hs_insert(table, bits, k)
+    return added
+
+
+@njit(cache=True, parallel=True)
+def _hs_contains_many(table, bits, keys):
+    out = np.empty(keys.shape[0], dtype=np.bool_)
+    for i in prange(keys.shape[0]):
+        out[i] = _hs_contains(table, bits, keys[i])
+    return out
+
+
+class _KeySet:
+    """Growable hash set of int64 keys usable from numba kernels (``table``, ``bits``)."""
+
+    def __init__(self) -> None:
+        self.bits = 4
+        self.table = np.full(1 << self.bits, -1, dtype=np.int64)
+        self.count = 0
+
+    def add(self, keys: np.ndarray) -> None:
+        if keys.size == 0:
+            return
+        need = 2 * (self.count + keys.size)
+        if need > self.table.shape[0]:
+            old = self.table[self.table >= 0]
+            self.bits = max(4, int(need).bit_length())
+            self.table = np.full(1 << self.bits, -1, dtype=np.int64)
+            self.count = _hs_insert_many(self.table, self.bits, old)
+        self.count += _hs_insert_many(self.table, self.bits, keys)
+
+    def contains(self, keys: np.ndarray) -> np.ndarray:
+        return _hs_contains_many(self.table, self.bits, keys)
+
+
+@njit(cache=True, nogil=True)
+def _heap_push(hc, hn, size, c, n):
+    i = size
+    hc[i] = c
+    hn[i] = n
+    while i > 0:
+        p = (i - 1) >> 1
+        if hc[i] < hc[p] or (hc[i] == hc[p] and hn[i] < hn[p]):
+            tc = hc[i]
+            tn = hn[i]
+            hc[i] = hc[p]
+            hn[i] = hn[p]
+            hc[p] = tc
+            hn[p] = tn
+            i = p
+        else:
+            break
+    return size + 1
+
+
+@njit(cache=True, nogil=True)
+def _heap_pop(hc, hn, size):
+    c = hc[0]
+    n = hn[0]
+    size -= 1
+    hc[0] = hc[size]
+    hn[0] = hn[size]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= size:
+            break
+        m = left
+        right = left + 1
+        if right < size and (
+            hc[right] < hc[left] or (hc[right] == hc[left] and hn[right] < hn[left])
+        ):
+            m = right
+        if hc[m] < hc[i] or (hc[m] == hc[i] and hn[m] < hn[i]):
+            tc = hc[i]
+            tn = hn[i]
+            hc[i] = hc[m]
+            hn[i] = hn[m]
+            hc[m] = tc
+            hn[m] = tn
+            i = m
+        else:
+            break
+    return c, n, size
+
+
+@njit(cache=True, nogil=True)
+def _generate_map_kernel(
+    root,
+    root_sol,
+    sol_ptr,
+    sols,
+    nbr_ptr,
+    nbr_idx,
+    nbr_dt,
+    node_pen,
+    sol_bias,
+    ext,
+    key0,
+    sort_joint,
+    eps,
+    c_max,
+    metric,
+    blocked,
+    blocked_bits,
+    key_mult,
+    assign,
+    g,
+    flags,
+):
+    """Alg. 2 for one (root, root solution); writes assign/g/flags rows, returns J.
+
+    ``flags[s] = 1`` marks directed slot s (t → nbr_idx[s]) as an improving relaxation, i.e. an
+    edge of E; its configuration pair is (assign[t], assign[u]) since assignments never change.
+    """
+    n = nbr_ptr.shape[0] - 1
+    for i in range(n):
+        g[i] = c_max
+        assign[i] = -1
+    flags[:] = 0
+    done = np.zeros(n, dtype=np.bool_)
+    cap = nbr_idx.shape[0] + 1
+    hc = np.empty(cap, dtype=np.float64)
+    hn = np.empty(cap, dtype=np.int64)
+    g[root] = 0.0
+    assign[root] = root_sol
+    size = _heap_push(hc, hn, 0, 0.0, root)
+    while size > 0:
+        _, t, size = _heap_pop(hc, hn, size)
+        if done[t]:
+            continue
+        done[t] = True
+        gt = g[t]
+        st = assign[t]
+        for s in range(nbr_ptr[t], nbr_ptr[t + 1]):
+            u = nbr_idx[s]
+            if done[u]:
+                continue
+            dt = nbr_dt[s]
+            # Conservative early-exit bound: a partial d_C above it fails |d_C − d_T| < ε for sure;
+            # the exact test below decides everything else.
+            cutoff = (eps + dt) * (1.0 + 1e-12) + 1e-12
+            su = assign[u]
+            if su < 0:
+                # Candidates are sorted by key0; those with |key0 − θ(t)_j| ≥ cutoff cannot pass.
+                lo_val = sols[st, sort_joint] - cutoff
+                hi_val = sols[st, sort_joint] + cutoff
+                a = sol_ptr[u]
+                b = sol_ptr[u + 1]
+                while a < b:
+                    mid = (a + b) >> 1
+                    if key0[mid] <= lo_val:
+                        a = mid + 1
+                    else:
+                        b = mid
+                best = np.inf
+                bp = -1
+                for p in range(a, sol_ptr[u + 1]):
+                    if key0[p] >= hi_val:
+                        break
+                    dc = _dist(sols, st, p, metric, cutoff)
+                    if not abs(dc - dt) < eps:
+                        continue
+                    cost = dc + sol_bias[p]
+                    if cost < best or (cost == best and ext[p] < ext[bp]):
+                        if _hs_contains(blocked, blocked_bits, _pair_key(st, p, key_mult)):
+                            continue
+                        best = cost
+                        bp = p
+                if bp < 0:
+                    continue
+                cand = gt + best + node_pen[u]
+                if cand < g[u]:
+                    assign[u] = bp
+                    g[u] = cand
+                    size = _heap_push(hc, hn, size, cand, u)
+                    flags[s] = 1
+            else:
+                dc = _dist(sols, st, su, metric, cutoff)
+                if not abs(dc - dt) < eps:
+                    continue
+                cand = gt + (dc + sol_bias[su]) + node_pen[u]
+                if cand < g[u]:
+                    if _hs_contains(blocked, blocked_bits, _pair_key(st, su, key_mult)):
+                        continue
+                    g[u] = cand
+                    size = _heap_push(hc, hn, size, cand, u)
+                    flags[s] = 1
+    total = 0.0
+    for i in range(n):
+        if i != root:
+            total += g[i]
+    return total
+
+
+@njit(cache=True, parallel=True)
+def _generate_maps(
+    idx,
+    run_root,
+    run_sol,
+    run_base,
+    sol_ptrs,
+    sols,
+    nbr_ptr,
+    nbr_idx,
+    nbr_dt,
+    node_pen,
+    sol_bias,
+    ext,
+    key0,
+    sort_joint,
+    eps,
+    c_max,
+    metric,
+    blocked,
+    blocked_bits,
+    key_mult,
+    assign,
+    g,
+    flags,
+    objective,
+):
+    """Run the kernel for runs ``idx`` in parallel (rows of assign/g/flags indexed by run)."""
+    for i in prange(idx.shape[0]):
+        r = idx[i]
+        objective[r] = _generate_map_kernel(
+            run_root[r],
+            run_sol[r],
+            sol_ptrs[run_base[r]],
+            sols,
+            nbr_ptr,
+            nbr_idx,
+            nbr_dt,
+            node_pen,
+            sol_bias,
+            ext,
+            key0,
+            sort_joint,
+            eps,
+            c_max,
+            metric,
+            blocked,
+            blocked_bits,
+            key_mult,
+            assign[r],
+            g[r],
+            flags[r],
+        )
+
+
+@njit(cache=True, parallel=True)
+def _unverified_keys(idx, flags, assign, slot_src, nbr_idx, key_mult, known, known_bits):
+    """Pair keys (with repeats) of the improving relaxations of runs ``idx`` not in ``known``."""
+    m = idx.shape[0]
+    counts = np.zeros(m + 1, dtype=np.int64)
+    for i in prange(m):
+        r = idx[i]
+        row = flags[r]
+        a = assign[r]
+        c = 0
+        for s in range(row.shape[0]):
+            if row[s] and not _hs_contains(
+                known, known_bits, _pair_key(a[slot_src[s]], a[nbr_idx[s]], key_mult)
+            ):
+                c += 1
+        counts[i + 1] = c
+    start = np.cumsum(counts)
+    out = np.empty(start[m], dtype=np.int64)
+    for i in prange(m):
+        r = idx[i]
+        row = flags[r]
+        a = assign[r]
+        k = start[i]
+        for s in range(row.shape[0]):
+            if row[s]:
+                key = _pair_key(a[slot_src[s]], a[nbr_idx[s]], key_mult)
+                if not _hs_contains(known, known_bits, key):
+                    out[k] = key
+                    k += 1
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _runs_hit(idx, flags, assign, slot_src, nbr_idx, key_mult, keys, bits):
+    """Which runs in ``idx`` used a pair in the hash set (keys, bits)."""
+    hit = np.zeros(idx.shape[0], dtype=np.bool_)
+    for i in prange(idx.shape[0]):
+        r = idx[i]
+        row = flags[r]
+        a = assign[r]
+        for s in range(row.shape[0]):
+            if row[s] and _hs_contains(
+                keys, bits, _pair_key(a[slot_src[s]], a[nbr_idx[s]], key_mult)
+            ):
+                hit[i] = True
+                break
+    return hit
+
+
+@njit(cache=True)
+def _canonical_keys(keys, key_mult, group, gptr, gmem, shift_k):
+    """Map each pair key to the key of the physically identical pair (a', b') with a' the
+    representative of the lower twin group; keys without such a partner map to themselves."""
+    out = keys.copy()
+    dof = shift_k.shape[1]
+    for i in range(keys.shape[0]):
+        a = keys[i] // key_mult
+        b = keys[i] % key_mult
+        ga = group[a]
+        gb = group[b]
+        if ga == gb:
+            continue
+        if ga > gb:
+            a, b = b, a
+            ga, gb = gb, ga
+        for m in range(gptr[gb], gptr[gb + 1]):
+            c = gmem[m]
+            ok = True
+            for j in range(dof):
+                if shift_k[c, j] != shift_k[b, j] - shift_k[a, j]:
+                    ok = False
+                    break
+            if ok:
+                out[i] = _pair_key(gmem[gptr[ga]], c, key_mult)
+                break
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Problem setup
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Graph:
+    n: int
+    edges: np.ndarray  # (E, 2) u < v
+    dt: np.ndarray  # (E,)
+    nbr_ptr: np.ndarray  # (N + 1,)
+    nbr_idx: np.ndarray  # (2E,)
+    nbr_dt: np.ndarray  # (2E,)
+    slot_src: np.ndarray  # (2E,)
+
+
+@dataclass
+class _IK:
+    """All IK sets concatenated in *internal* order: within each node block the solutions are
+    sorted by ``sols[:, sort_joint]`` (``key0``) so the kernel can skip candidates by bisection.
+    ``ext[i]`` is the caller's global index of internal solution i (used for tie-breaks/outputs).
+    """
+
+    sols: np.ndarray  # (S, dof)
+    sol_ptr: np.ndarray  # (B, N + 1) global offsets
+    sol_node: np.ndarray  # (S,)
+    sol_base: np.ndarray  # (S,)
+    ext: np.ndarray  # (S,) internal -> caller's global index
+    key0: np.ndarray  # (S,) sols[:, sort_joint]
+    sort_joint: int
+    twins: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None  # group, gptr, gmem, shift
+
+    @property
+    def n_bases(self) -> int:
+        return self.sol_ptr.shape[0]
+
+    @property
+    def inv(self) -> np.ndarray:
+        """Caller's global index -> internal index."""
+        inv = np.empty_like(self.ext)
+        inv[self.ext] = np.arange(len(self.ext))
+        return inv
+
+
+def _build_graph(
+    positions: np.ndarray, edges: np.ndarray, edge_lengths: np.ndarray | None, metric_t: str
+) -> _Graph:
+    n = len(positions)
+    e = np.asarray(edges)
+    if e.size == 0:
+        e = np.empty((0, 2), dtype=np.int64)
+    if e.ndim != 2 or e.shape[1] != 2 or not np.issubdtype(e.dtype, np.integer):
+        raise ValueError(f"edges must be an (E, 2) integer array, got {e.shape} {e.dtype}")
+    e = e.astype(np.int64)
+    if len(e) and (e.min() < 0 or e.max() >= n):
+        raise ValueError("edges reference a node outside [0, N)")
+    if np.any(e[:, 0] == e[:, 1]):
+        raise ValueError("edges contain a self-loop")
+    if edge_lengths is not None:
+        lengths = np.asarray(edge_lengths, dtype=np.float64)
+        if lengths.shape != (len(e),) or not np.all(np.isfinite(lengths)) or np.any(lengths < 0):
+            raise ValueError("edge_lengths must be (E,) finite and >= 0")
+    e = np.sort(e, axis=1)
+    e, first = np.unique(e, axis=0, return_index=True)
+    e = e.reshape(-1, 2)
+    dt = lengths[first] if edge_lengths is not None else task_distances(positions, e, metric_t)
+    src = np.concatenate([e[:, 0], e[:, 1]])
+    dst = np.concatenate([e[:, 1], e[:, 0]])
+    ddt = np.concatenate([dt, dt])
+    order = np.lexsort((dst, src))
+    src, dst, ddt = src[order], dst[order], ddt[order]
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n), out=ptr[1:])
+    return _Graph(n, e, np.ascontiguousarray(dt), ptr, dst.copy(), ddt.copy(), src.copy())
+
+
+def _as_ikset(x: Any, where: str) -> IKSet:
+    if isinstance(x, IKSet):
+        return x
+    if isinstance(x, (tuple, list)) and len(x) in (2, 3):
+        return IKSet(*x)
+    raise ValueError(f"{where}: expected IKSet or (solutions, offsets[, twin_group])")
+
+
+def _build_ik(ik_sets: Any, n: int) -> tuple[_IK, bool]:
+    mobile = isinstance(ik_sets, list)
+    sets = (
+        [_as_ikset(s, f"ik_sets[{i}]") for i, s in enumerate(ik_sets)]
+        if mobile
+        else [_as_ikset(ik_sets, "ik_sets")]
+    )
+    if not sets:
+        raise ValueError("ik_sets: the mobile variant needs at least one base pose")
+    dof = None
+    sols_l, ptr_l, node_l, base_l, grp_l = [], [], [], [], []
+    any_twins = any(s.twin_group is not None for s in sets)
+    offset = 0
+    gid_offset = 0
+    for b, s in enumerate(sets):
+        sols = np.asarray(s.solutions, dtype=np.float64)
+        offs = np.asarray(s.offsets)
+        if sols.ndim != 2 or sols.shape[1] == 0:
+            raise ValueError(f"ik set {b}: solutions must be (S, dof), got {sols.shape}")
+        if dof is None:
+            dof = sols.shape[1]
+        elif sols.shape[1] != dof:
+            raise ValueError(f"ik set {b}: dof {sols.shape[1]} differs from {dof}")
+        if not np.all(np.isfinite(sols)):
+            raise ValueError(f"ik set {b}: solutions must be finite")
+        if offs.shape != (n + 1,) or not np.issubdtype(offs.dtype, np.integer):
+            raise ValueError(f"ik set {b}: offsets must be ({n + 1},) integer, got {offs.shape}")
+        offs = offs.astype(np.int64)
+        if offs[0] != 0 or offs[-1] != len(sols) or np.any(np.diff(offs) < 0):
+            raise ValueError(f"ik set {b}: offsets must rise from 0 to S={len(sols)}")
+        node = np.repeat(np.arange(n, dtype=np.int64), np.diff(offs))
+        sols_l.append(sols)
+        ptr_l.append(offs + offset)
+        node_l.append(node)
+        base_l.append(np.full(len(sols), b, dtype=np.int64))
+        if any_twins:
+            tg = np.arange(len(sols)) if s.twin_group is None else np.asarray(s.twin_group)
+            if tg.shape != (len(sols),) or not np.issubdtype(tg.dtype, np.integer):
+                raise ValueError(f"ik set {b}: twin_group must be (S,) integer")
+            tg = tg.astype(np.int64)
+            order = np.lexsort((tg, node))
+            change = np.ones(len(order), dtype=bool)
+            change[1:] = (np.diff(node[order]) != 0) | (np.diff(tg[order]) != 0)
+            local = np.empty(len(order), dtype=np.int64)
+            local[order] = np.cumsum(change) - 1
+            grp_l.append(local + gid_offset)
+            gid_offset += int(local.max()) + 1 if len(local) else 0
+        offset += len(sols)
+    ext_sols = np.concatenate(sols_l)
+    sol_node = np.concatenate(node_l)
+    sol_base = np.concatenate(base_l)
+    block = sol_base * n + sol_node
+    spread = np.zeros(dof)
+    if len(ext_sols):
+        for j in range(dof):
+            m = np.bincount(block, ext_sols[:, j], minlength=n * len(sets))
+            c = np.maximum(np.bincount(block, minlength=n * len(sets)), 1)
+            spread[j] = np.abs(ext_sols[:, j] - (m / c)[block]).mean()
+    sort_joint = int(np.argmax(spread))
+    ext = np.lexsort((np.arange(len(ext_sols)), ext_sols[:, sort_joint], block)).astype(np.int64)
+    all_sols = np.ascontiguousarray(ext_sols[ext])
+    twins = None
+    if any_twins:
+        group = np.concatenate(grp_l).astype(np.int64)[ext]
+        order = np.argsort(group, kind="stable")
+        gptr = np.zeros(gid_offset + 1, dtype=np.int64)
+        np.cumsum(np.bincount(group, minlength=gid_offset), out=gptr[1:])
+        rep = order[gptr[:-1]]
+        k = (all_sols - all_sols[rep[group]]) / _TWO_PI
+        shift = np.rint(k)
+        if np.any(np.abs(k - shift) > 1e-6):
+            raise ValueError("twin_group: solutions sharing a group must differ by multiples of 2π")
+        twins = (group, gptr, order.astype(np.int64), shift.astype(np.int64))
+    ik = _IK(
+        sols=all_sols,
+        sol_ptr=np.stack(ptr_l),
+        sol_node=sol_node,
+        sol_base=sol_base,
+        ext=ext,
+        key0=np.ascontiguousarray(all_sols[:, sort_joint]),
+        sort_joint=sort_joint,
+        twins=twins,
+    )
+    return ik, mobile
+
+
+# ---------------------------------------------------------------------------------------------
+# Lazy collision checking
+# ---------------------------------------------------------------------------------------------
+
+
+def _unique(x: np.ndarray) -> np.ndarray:
+    """Sorted unique int64 values (np.unique is far slower on large arrays in numpy 2.4)."""
+    s = np.sort(x)
+    if s.size == 0:
+        return s
+    keep = np.empty(s.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(s[1:], s[:-1], out=keep[1:])
+    return s[keep]
+
+
+class _SegmentCache:
+    """Segment verdicts shared by all runs, roots and subspaces of one decomposition.
+
+    ``free`` / ``blocked`` hold pair keys (global solution indices) verified free / colliding; the
+    numba Dijkstra reads ``blocked``. With twin groups, verdicts are also stored per canonical key
+    (one per 2π-shift class of physically identical segments) so each class is checked once.
+    """
+
+    def __init__(self, ik: _IK, callbacks: Sequence[SegmentsFree]):
+        self.ik = ik
+        self.callbacks = callbacks
+        self.key_mult = max(len(ik.sols), 1)
+        self.free = _KeySet()
+        self.blocked = _KeySet()
+        self.canon_free = _KeySet() if ik.twins is not None else self.free
+        self.canon_blocked = _KeySet() if ik.twins is not None else self.blocked
+        self.pairs_checked = 0
+        self.calls = 0
+
+    def _check(self, canon: np.ndarray) -> np.ndarray:
+        a = canon // self.key_mult
+        b = canon % self.key_mult
+        free = np.empty(len(canon), dtype=bool)
+        bases = self.ik.sol_base[a]
+        for base in np.unique(bases):
+            sel = np.flatnonzero(bases == base)
+            res = np.asarray(self.callbacks[base](self.ik.sols[a[sel]], self.ik.sols[b[sel]]))
+            if res.shape != (len(sel),):
+                raise ValueError(
+                    f"segments_free returned shape {res.shape}, expected ({len(sel)},)"
+                )
+            free[sel] = res.astype(bool)
+            self.calls += 1
+        self.pairs_checked += len(canon)
+        return free
+
+    def verify(self, raw: np.ndarray) -> np.ndarray:
+        """Verdicts for unique, not yet verified pair keys (one batched call per base pose);
+        records them and returns the keys that collide."""
+        if raw.size == 0:
+            return raw
+        if self.ik.twins is None:
+            canon = raw
+            unknown = np.ones(len(raw), dtype=bool)
+        else:
+            group, gptr, gmem, shift = self.ik.twins
+            canon = _canonical_keys(raw, self.key_mult, group, gptr, gmem, shift)
+            unknown = ~(self.canon_free.contains(canon) | self.canon_blocked.contains(canon))
+        if unknown.any():
+            new = _unique(canon[unknown])
+            ok = self._check(new)
+            if self.ik.twins is not None:
+                self.canon_free.add(new[ok])
+                self.canon_blocked.add(new[~ok])
+            else:
+                free_raw, colliding = new[ok], new[~ok]
+                self.free.add(free_raw)
+                self.blocked.add(colliding)
+                return colliding
+        colliding = raw[~self.canon_free.contains(canon)]
+        self.free.add(raw[self.canon_free.contains(canon)])
+        self.blocked.add(colliding)
+        return colliding
+
+
+@dataclass
+class _Runs:
+    root: np.ndarray
+    sol: np.ndarray
+    base: np.ndarray
+
+
+@dataclass
+class _Best:
+    index: int = -1
+    objective: float = math.inf
+    assign: np.ndarray | None = None
+    g: np.ndarray | None = None
+    flags: np.ndarray | None = None
+    dijkstra_runs: int = 0
+    rounds: int = 0
+
+
+def _solve_runs(
+    graph: _Graph,
+    ik: _IK,
+    cache: _SegmentCache,
+    runs: _Runs,
+    node_pen: np.ndarray,
+    sol_bias: np.ndarray,
+    params: HAPParams,
+) -> _Best:
+    """All Alg. 2 runs of one iteration with lazy collision checking; keeps the first lowest J.
+
+    Runs are processed in chunks bounded in memory; per chunk and round, all pairs not verified
+    yet go to the checker in one batched call, and only runs that used a colliding pair rerun.
+    """
+    n, slots = graph.n, len(graph.nbr_idx)
+    r_total = len(runs.root)
+    chunk = max(1, min(r_total, _CHUNK_BYTES // max(slots + 16 * n, 1)))
+    best = _Best()
+    metric = _METRICS[params.metric_c]
+    for start in range(0, r_total, chunk):
+        stop = min(start + chunk, r_total)
+        m = stop - start
+        assign = np.empty((m, n), dtype=np.int64)
+        g = np.empty((m, n), dtype=np.float64)
+        flags = np.empty((m, slots), dtype=np.uint8)
+        obj = np.empty(m, dtype=np.float64)
+        pending = np.arange(m, dtype=np.int64)
+        while pending.size:
+            _generate_maps(
+                pending,
+                runs.root[start:stop],
+                runs.sol[start:stop],
+                runs.base[start:stop],
+                ik.sol_ptr,
+                ik.sols,
+                graph.nbr_ptr,
+                graph.nbr_idx,
+                graph.nbr_dt,
+                node_pen,
+                sol_bias,
+                ik.ext,
+                ik.key0,
+                ik.sort_joint,
+                float(params.epsilon),
+                float(params.c_max),
+                metric,
+                cache.blocked.table,
+                cache.blocked.bits,
+                cache.key_mult,
+                assign,
+                g,
+                flags,
+                obj,
+            )
+            best.dijkstra_runs += len(pending)
+            best.rounds += 1
+            new = _unverified_keys(
+                pending,
+                flags,
+                assign,
+                graph.slot_src,
+                graph.nbr_idx,
+                cache.key_mult,
+                cache.free.table,
+                cache.free.bits,
+            )
+            colliding = cache.verify(_unique(new))
+            if colliding.size == 0:
+                break
+            hit_set = _KeySet()
+            hit_set.add(colliding)
+            hit = _runs_hit(
+                pending,
+                flags,
+                assign,
+                graph.slot_src,
+                graph.nbr_idx,
+                cache.key_mult,
+                hit_set.table,
+                hit_set.bits,
+            )
+            pending = pending[hit]
+        i = int(np.argmin(obj))
+        if obj[i] < best.objective:
+            best.index = start + i
+            best.objective = float(obj[i])
+            best.assign = assign[i].copy()
+            best.g = g[i].copy()
+            best.flags = flags[i].copy()
+    return best
+
+
+def _map_edges(graph: _Graph, flags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Recorded edges (M, 2) parent→child in slot order, and their d_T (M,)."""
+    s = np.flatnonzero(flags)
+    return np.stack([graph.slot_src[s], graph.nbr_idx[s]], axis=1).astype(np.int64), graph.nbr_dt[s]
+
+
+def _callbacks(
+    segments_free: SegmentsFree | Sequence[SegmentsFree], n_bases: int
+) -> list[SegmentsFree]:
+    if callable(segments_free):
+        return [segments_free] * n_bases
+    cbs = list(segments_free)
+    if len(cbs) != n_bases or not all(callable(c) for c in cbs):
+        raise ValueError(
+            f"segments_free: expected a callable or {n_bases} callables (one per base pose)"
+        )
+    return cbs
+
+
+def _check_positions(positions: np.ndarray) -> np.ndarray:
+    pos = np.ascontiguousarray(positions, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3 or not np.all(np.isfinite(pos)):
+        raise ValueError(f"positions must be a finite (N, 3) array, got {pos.shape}")
+    return pos
+
+
+# ---------------------------------------------------------------------------------------------
+# Public algorithms
+# ---------------------------------------------------------------------------------------------
+
+
+def generate_map(
+    positions: np.ndarray,
+    ik: IKSet | tuple,
+    edges: np.ndarray,
+    segments_free: SegmentsFree,
+    params: HAPParams,
+    root: int,
+    root_solution: int,
+    *,
+    node_penalty: np.ndarray | None = None,
+    solution_bias: np.ndarray | None = None,
+    edge_lengths: np.ndarray | None = None,
+) -> MapResult:
+    """Alg. 2 (with Alg. 3/4) from ``root`` with its solution ``root_solution`` (index into
+    ``ik.solutions``), lazily collision-checked. ``node_penalty`` (N,) is added to every edge
+    entering a node (ρ·ω), ``solution_bias`` (S,) to every edge entering a node mapped to that
+    solution (ρ_s·‖p − q_avg⁰‖). :func:`decompose` runs exactly this, many runs in parallel.
+
+    Lazy checking equals eager checking. The numba Dijkstra consults a set B of pairs known to
+    collide instead of calling the checker. A blocked lookup only ever *removes* a candidate
+    that would otherwise have been chosen (the would-be best solution of an unmapped neighbour, or
+    an improving edge to a mapped one). After each run every pair used by an improving relaxation
+    is verified in one batched ``segments_free`` call; colliding ones are added to B and the run is
+    repeated, until a run uses only verified-free pairs. Let C be the true colliding set (B ⊆ C
+    always) and consider that final run step by step against the eager run (B = C): at every
+    decision both see the same state (induction); the chosen solution/edge is not in C (it was
+    used, hence verified free), and every candidate ranked before it was rejected by the bound or
+    is in B ⊆ C, so eager rejects it too; a non-improving relaxation is a no-op in both, whatever
+    its pair. Hence both make identical choices, costs, edges and J. Verdicts are cached across
+    runs, roots and subspaces, so reruns cost only Dijkstras.
+    """
+    pos = _check_positions(positions)
+    graph = _build_graph(pos, edges, edge_lengths, params.metric_t)
+    iks, _ = _build_ik(_as_ikset(ik, "ik"), len(pos))
+    n_s = len(iks.sols)
+    if not (0 <= root < graph.n) or not (
+        iks.sol_ptr[0, root] <= root_solution < iks.sol_ptr[0, root + 1]
+    ):
+        raise ValueError("root_solution must be one of the root's solutions")
+    inv = iks.inv
+    pen = (
+        np.zeros(graph.n)
+        if node_penalty is None
+        else np.ascontiguousarray(node_penalty, dtype=np.float64)
+    )
+    bias = np.zeros(n_s) if solution_bias is None else np.asarray(solution_bias, dtype=np.float64)
+    if pen.shape != (graph.n,) or bias.shape != (n_s,):
+        raise ValueError("node_penalty must be (N,) and solution_bias (S,)")
+    bias = np.ascontiguousarray(bias[iks.ext])
+    cache = _SegmentCache(iks, _callbacks(segments_free, 1))
+    runs = _Runs(
+        np.array([root], dtype=np.int64),
+        np.array([inv[root_solution]], dtype=np.int64),
+        np.zeros(1, dtype=np.int64),
+    )
+    best = _solve_runs(graph, iks, cache, runs, pen, bias, params)
+    assign = np.where(best.assign >= 0, iks.ext[best.assign], -1)
+    return MapResult(assign, best.g, best.objective, _map_edges(graph, best.flags)[0])
+
+
+def decompose(
+    positions: np.ndarray,
+    ik_sets: IKSet | tuple | list,
+    edges: np.ndarray,
+    segments_free: SegmentsFree | Sequence[SegmentsFree],
+    params: HAPParams,
+    progress: Callable[[ProgressInfo], None] | None = None,
+    *,
+    edge_lengths: np.ndarray | None = None,
+    poses: np.ndarray | None = None,
+    home_ik_solutions: np.ndarray | None = None,
+    key: str | None = None,
+) -> Decomposition:
+    """Alg. 1: decompose the task graph into ε-GHA subspaces.
+
+    positions: (N, 3) node positions (d_T unless ``edge_lengths`` (E,) gives d_T per edge).
+    ik_sets: an :class:`IKSet` (fixed base) or a list of them, one per base pose (mobile base:
+        every iteration runs Alg. 2 for every remaining base pose, the subspace goes to the base
+        pose with the lowest J, which then leaves the candidates).
+    edges: (E, 2) feasible undirected task-graph edges (e.g. :func:`radius_edges`).
+    segments_free: batched segment checker, or one per base pose.
+    poses: (N, 4, 4) stored in the result (default: identity rotation at ``positions``).
+    home_ik_solutions: IK solutions of the home pose; the result's ``home`` is the one closest to
+        q_avg⁰ (NaN when not given).
+    key: cache key stored in the result (default: :func:`cache_key` over params and the inputs).
+
+    Each iteration samples ``num_roots`` roots without replacement (``rng.choice`` on the sorted
+    array of open nodes having a root-admissible solution, one draw per candidate base pose in
+    ascending order), runs Alg. 2 for every admissible solution of every root (in parallel), and
+    keeps the first run with the lowest J. Stops at ``max_subspaces``, ``coverage_target``, an
+    empty T_open, no admissible root, no base pose left, or a subspace smaller than
+    ``min_subspace_size`` (discarded).
+    """
+    t_start = time.perf_counter()
+    pos = _check_positions(positions)
+    n = len(pos)
+    graph = _build_graph(pos, edges, edge_lengths, params.metric_t)
+    ik, mobile = _build_ik(ik_sets, n)
+    dof = ik.sols.shape[1]
+    cache = _SegmentCache(ik, _callbacks(segments_free, ik.n_bases))
+    counts = np.diff(ik.sol_ptr, axis=1)  # (B, N)
+    valid = counts.sum(axis=0) > 0
+    if poses is None:
+        poses_arr = np.tile(np.eye(4), (n, 1, 1))
+        poses_arr[:, :3, 3] = pos
+    else:
+        poses_arr = np.asarray(poses, dtype=np.float64)
+        if poses_arr.shape != (n, 4, 4):
+            raise ValueError(f"poses must be ({n}, 4, 4), got {poses_arr.shape}")
+    if key is None:
+        inv = ik.inv
+        parts: list[Any] = [pos, graph.edges, graph.dt, ik.sols[inv], ik.sol_ptr]
+        if ik.twins is not None:
+            parts.append(ik.twins[0][inv])
+        key = cache_key(params, *parts)
+
+    rng = np.random.default_rng(params.seed)
+    open_ = valid.copy()
+    omega = np.zeros(n, dtype=np.float64)
+    covered = np.zeros(n, dtype=bool)
+    bases_left = list(range(ik.n_bases))
+    q_avg0: np.ndarray | None = None
+    sub_assign: list[np.ndarray] = []
+    sub_edges: list[tuple[np.ndarray, np.ndarray]] = []
+    sub_base: list[int] = []
+    sub_root: list[int] = []
+    sub_obj: list[float] = []
+    stop_reason = "max_subspaces"
+    dijkstra_runs = 0
+    total_runs = 0
+    rounds = 0
+    n_valid = max(int(valid.sum()), 1)
+
+    while True:
+        i = len(sub_assign)
+        if i >= params.max_subspaces:
+            stop_reason = "max_subspaces"
+            break
+        if not open_.any():
+            stop_reason = "no_open_nodes"
+            break
+        if covered.sum() / n_valid >= params.coverage_target:
+            stop_reason = "coverage_target"
+            break
+        if not bases_left:
+            stop_reason = "no_base_left"
+            break
+        if i >= 1:
+            dist_avg = np.linalg.norm(ik.sols - q_avg0, axis=1)
+            sol_bias = np.ascontiguousarray(params.rho_s * dist_avg)
+            root_ok = (
+                dist_avg < params.zeta if params.zeta is not None else np.ones(len(ik.sols), bool)
+            )
+        else:
+            sol_bias = np.zeros(len(ik.sols))
+            root_ok = np.ones(len(ik.sols), dtype=bool)
+        node_pen = np.ascontiguousarray(params.rho * omega)
+        r_root, r_sol, r_base = [], [], []
+        for b in bases_left:
+            lo, hi = ik.sol_ptr[b, 0], ik.sol_ptr[b, -1]
+            ok_count = np.bincount(ik.sol_node[lo:hi][root_ok[lo:hi]], minlength=n)
+            cand = np.flatnonzero(open_ & (ok_count > 0))
+            if cand.size == 0:
+                continue
+            roots = rng.choice(cand, size=min(params.num_roots, cand.size), replace=False)
+            for t0 in roots:
+                s = np.arange(ik.sol_ptr[b, t0], ik.sol_ptr[b, t0 + 1])
+                s = s[root_ok[s]]
+                s = s[np.argsort(ik.ext[s])]
+                r_root.append(np.full(len(s), t0))
+                r_sol.append(s)
+                r_base.append(np.full(len(s), b))
+        if not r_root:
+            stop_reason = "no_admissible_root"
+            break
+        runs = _Runs(
+            np.concatenate(r_root).astype(np.int64),
+            np.concatenate(r_sol).astype(np.int64),
+            np.concatenate(r_base).astype(np.int64),
+        )
+        best = _solve_runs(graph, ik, cache, runs, node_pen, sol_bias, params)
+        total_runs += len(runs.root)
+        dijkstra_runs += best.dijkstra_runs
+        rounds += best.rounds
+        assign = best.assign
+        mapped = assign >= 0
+        size = int(mapped.sum())
+        base_b = int(runs.base[best.index])
+        kept = size >= params.min_subspace_size
+        if kept:
+            sub_assign.append(assign)
+            sub_edges.append(_map_edges(graph, best.flags))
+            sub_base.append(base_b)
+            sub_root.append(int(runs.root[best.index]))
+            sub_obj.append(best.objective)
+            omega[mapped] += 1.0
+            open_[mapped] = False
+            covered |= mapped
+            if i == 0:
+                q_avg0 = ik.sols[assign[mapped]].mean(axis=0)
+            if mobile:
+                bases_left.remove(base_b)
+        if progress is not None:
+            progress(
+                ProgressInfo(
+                    subspace=i,
+                    size=size,
+                    kept=kept,
+                    objective=best.objective,
+                    base_index=base_b,
+                    root=int(runs.root[best.index]),
+                    coverage=float(covered.sum() / n_valid),
+                    runs=len(runs.root),
+                    segment_checks=cache.pairs_checked,
+                    elapsed=time.perf_counter() - t_start,
+                )
+            )
+        if not kept:
+            stop_reason = "min_subspace_size"
+            break
+
+    k = len(sub_assign)
+    configs = np.full((k, n, dof), np.nan)
+    sol_index = np.full((k, n), -1, dtype=np.int64)
+    edge_rows, costs, tdist = [], [], []
+    for j in range(k):
+        a = sub_assign[j]
+        m = a >= 0
+        configs[j, m] = ik.sols[a[m]]
+        sol_index[j, m] = ik.ext[a[m]] - ik.sol_ptr[sub_base[j], 0]
+        e, dt = sub_edges[j]
+        edge_rows.append(np.column_stack([np.full(len(e), j), e]))
+        qa, qb = ik.sols[a[e[:, 0]]], ik.sols[a[e[:, 1]]]
+        diff = np.abs(qa - qb)
+        costs.append(
+            diff.max(axis=1) if params.metric_c == "linf" else np.sqrt((diff * diff).sum(axis=1))
+        )
+        tdist.append(dt)
+    if q_avg0 is None:
+        q_avg0 = np.full(dof, np.nan)
+    home = (
+        home_config(home_ik_solutions, q_avg0)
+        if home_ik_solutions is not None and k > 0
+        else np.full(dof, np.nan)
+    )
+    stats = {
+        "stop_reason": stop_reason,
+        "runs": total_runs,
+        "dijkstra_runs": dijkstra_runs,
+        "lazy_rounds": rounds,
+        "segment_pairs_checked": cache.pairs_checked,
+        "segment_calls": cache.calls,
+        "blocked_pairs": cache.blocked.count,
+        "seconds": time.perf_counter() - t_start,
+        "mobile": mobile,
+    }
+    return Decomposition(
+        configs=configs,
+        solution_index=sol_index,
+        edges=np.concatenate(edge_rows).astype(np.int64)
+        if edge_rows
+        else np.empty((0, 3), np.int64),
+        edge_costs=np.concatenate(costs) if costs else np.empty(0),
+        edge_task_dist=np.concatenate(tdist) if tdist else np.empty(0),
+        base_index=np.asarray(sub_base, dtype=np.int64),
+        root=np.asarray(sub_root, dtype=np.int64),
+        objective=np.asarray(sub_obj, dtype=np.float64),
+        home=home,
+        q_avg0=np.asarray(q_avg0, dtype=np.float64),
+        poses=poses_arr,
+        valid=valid,
+        params_json=params.to_json(),
+        key=key,
+        stats_json=json.dumps(stats, sort_keys=True),
+    )
