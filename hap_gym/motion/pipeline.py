@@ -1,0 +1,388 @@
+"""One motion segment end to end: optimise from a seed, fall back to BIT*, validate, retime.
+
+`plan_segment` never returns an unchecked trajectory: every returned path has been checked with
+`model.are_valid` at configurations no more than `validation_resolution` apart (max joint gap)
+along the executed samples, and a failure leaves `times`/`Q` empty.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hap_gym.motion.fallback import plan_bitstar
+from hap_gym.motion.timing import max_jerk, retime_simple, retime_toppra
+from hap_gym.motion.trajopt import (
+    CollisionModel,
+    TrajOptSettings,
+    densify,
+    optimize,
+    path_length,
+)
+
+MODES = ("full", "fast")
+
+
+@dataclass(frozen=True)
+class MotionSettings:
+    """Settings of the motion pipeline (the env spec's `motion` section). Units: rad, s, and the
+    world's distance unit (m) for the margins.
+
+    mode: "full" (optimiser → BIT* fallback → TOPP-RA) or "fast" (dense check of the seed, simple
+    trapezoidal retiming, short BIT* only if the seed collides; meant for fast gym stepping).
+    velocity_limit / acceleration_limit: if set, one value for every joint that overrides the
+    model's `vmax` / `amax`.
+    """
+
+    mode: str = "full"
+    n_waypoints: int = 20
+    safety_margin: float = 0.02
+    distance_margin: float = 0.05
+    w_velocity: float = 1.0
+    w_acceleration: float = 0.0
+    penalty_initial: float = 10.0
+    penalty_increase: float = 10.0
+    penalty_max: float = 1e4
+    trust_region_initial: float = 0.1
+    trust_expand: float = 1.5
+    trust_shrink: float = 0.1
+    trust_min: float = 1e-4
+    improve_ratio: float = 0.25
+    constraint_tol: float = 1e-4
+    max_iterations: int = 40
+    max_contacts_per_point: int = 4
+    collision_substep: float = 0.1
+    max_refinements: int = 2
+    fallback_time_limit: float = 2.0
+    fallback_stop_at_first: bool = True
+    fallback_simplify: str = "shortcut"
+    fast_fallback_time_limit: float = 0.2
+    validation_resolution: float = 0.02
+    sample_rate: float = 250.0
+    toppra_gridpoints: int = 100
+    velocity_limit: float | None = None
+    acceleration_limit: float | None = None
+
+    def __post_init__(self) -> None:
+        errors = []
+        if self.mode not in MODES:
+            errors.append(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.fallback_simplify not in ("shortcut", "max", "none"):
+            errors.append(
+                f"fallback_simplify must be shortcut|max|none, got {self.fallback_simplify!r}"
+            )
+        if self.n_waypoints < 3:
+            errors.append("n_waypoints must be ≥ 3")
+        positive = (
+            "validation_resolution", "sample_rate", "fallback_time_limit",
+            "fast_fallback_time_limit", "trust_region_initial", "trust_min", "collision_substep",
+            "penalty_initial", "w_velocity",
+        )  # fmt: skip
+        for name in positive:
+            if not getattr(self, name) > 0:
+                errors.append(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.distance_margin < self.safety_margin:
+            errors.append("distance_margin must be ≥ safety_margin")
+        if self.penalty_increase <= 1 or self.trust_expand < 1 or not 0 < self.trust_shrink < 1:
+            errors.append("need penalty_increase > 1, trust_expand ≥ 1, 0 < trust_shrink < 1")
+        for name in ("velocity_limit", "acceleration_limit"):
+            v = getattr(self, name)
+            if v is not None and not v > 0:
+                errors.append(f"{name} must be > 0 or None, got {v}")
+        if errors:
+            raise ValueError("invalid motion settings: " + "; ".join(errors))
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None) -> MotionSettings:
+        """Build from a mapping (e.g. the env spec); unknown keys or wrong types: ValueError."""
+        d = dict(d or {})
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - set(fields))
+        if unknown:
+            raise ValueError(
+                f"unknown motion setting(s): {', '.join(unknown)} (known: {', '.join(fields)})"
+            )
+        kwargs: dict[str, Any] = {}
+        for k, v in d.items():
+            default = fields[k].default
+            if default is None:
+                ok = v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
+                kwargs[k] = None if v is None else float(v)
+            elif isinstance(default, bool):
+                ok = isinstance(v, bool)
+                kwargs[k] = v
+            elif isinstance(default, int):
+                ok = isinstance(v, int) and not isinstance(v, bool)
+                kwargs[k] = v
+            elif isinstance(default, float):
+                ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+                kwargs[k] = float(v) if ok else v
+            else:
+                ok = isinstance(v, str)
+                kwargs[k] = v
+            if not ok:
+                raise ValueError(
+                    f"motion setting {k}: expected {type(default).__name__}, got {v!r}"
+                )
+        return cls(**kwargs)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def trajopt(self) -> TrajOptSettings:
+        """The optimiser's settings (dense check at the validation resolution)."""
+        return TrajOptSettings(
+            n_waypoints=self.n_waypoints,
+            safety_margin=self.safety_margin,
+            distance_margin=self.distance_margin,
+            w_velocity=self.w_velocity,
+            w_acceleration=self.w_acceleration,
+            penalty_initial=self.penalty_initial,
+            penalty_increase=self.penalty_increase,
+            penalty_max=self.penalty_max,
+            trust_region_initial=self.trust_region_initial,
+            trust_expand=self.trust_expand,
+            trust_shrink=self.trust_shrink,
+            trust_min=self.trust_min,
+            improve_ratio=self.improve_ratio,
+            constraint_tol=self.constraint_tol,
+            max_iterations=self.max_iterations,
+            max_contacts_per_point=self.max_contacts_per_point,
+            collision_substep=self.collision_substep,
+            validation_resolution=self.validation_resolution,
+            max_refinements=self.max_refinements,
+        )
+
+
+@dataclass
+class SegmentResult:
+    """Outcome of one segment. Times in seconds; on failure `times`/`Q` are empty and the motion
+    metrics are NaN.
+
+    source: what produced the accepted path: "optimizer" (from the seed), "fallback+optimizer"
+    (optimiser seeded with the simplified BIT* path), "fallback" (the BIT* path itself), "seed"
+    (fast mode, the seed as is). planning_time_s is the whole call (validation and retiming
+    included); optimizer/fallback/validation/retime times are its parts.
+    """
+
+    success: bool
+    times: np.ndarray
+    Q: np.ndarray
+    waypoints: np.ndarray
+    planning_time_s: float
+    optimizer_time_s: float = 0.0
+    fallback_time_s: float = 0.0
+    validation_time_s: float = 0.0
+    retime_time_s: float = 0.0
+    fallback_used: bool = False
+    optimizer_success: bool = False
+    source: str = ""
+    retimer: str = ""
+    exec_time_s: float = float("nan")
+    max_jerk: float = float("nan")
+    path_length: float = float("nan")
+    optimizer_iterations: int = 0
+    validated: bool = False
+    failure_reason: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self, arrays: bool = False) -> dict[str, Any]:
+        """JSON-friendly dict; trajectories only if `arrays`."""
+        out = {k: v for k, v in dataclasses.asdict(self).items() if not isinstance(v, np.ndarray)}
+        if arrays:
+            out.update(
+                times=self.times.tolist(), Q=self.Q.tolist(), waypoints=self.waypoints.tolist()
+            )
+        return out
+
+
+def warm_up() -> None:
+    """Import toppra and OMPL now (toppra's import pulls in matplotlib: about 2 s), so that the
+    first planned segment is not charged for it."""
+    import ompl.geometric  # noqa: F401
+    import toppra.algorithm  # noqa: F401
+
+
+def dense_checkpoints(Q: np.ndarray, resolution: float) -> np.ndarray:
+    """Configurations along the polyline Q such that consecutive ones differ by at most
+    `resolution` in every joint: long steps are subdivided, runs of short steps are thinned
+    (by cumulative L∞ length, which bounds the gap). Both ends are included."""
+    D = densify(np.atleast_2d(np.asarray(Q, float)), resolution)
+    if len(D) < 3:
+        return D
+    s = np.r_[0.0, np.cumsum(np.abs(np.diff(D, axis=0)).max(axis=1))]
+    picks = [0]
+    i, last = 0, len(D) - 1
+    while i < last:
+        j = int(np.searchsorted(s, s[i] + resolution, side="right")) - 1
+        i = min(max(j, i + 1), last)
+        picks.append(i)
+    return D[picks]
+
+
+def check_path(model: CollisionModel, Q: np.ndarray, resolution: float) -> bool:
+    """True if every dense checkpoint of the polyline Q is valid (one batched call)."""
+    return bool(np.all(model.are_valid(dense_checkpoints(Q, resolution))))
+
+
+def _joint_limits(
+    model: CollisionModel, s: MotionSettings, vmax: Any, amax: Any
+) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity/acceleration limits: explicit argument, settings override, then the model's
+    `vmax`/`amax` (or `model.robot.vmax`/`amax`)."""
+    dof = int(model.dof)
+    out = []
+    for arg, over, name in ((vmax, s.velocity_limit, "vmax"), (amax, s.acceleration_limit, "amax")):
+        val = arg
+        if val is None and over is not None:
+            val = over
+        if val is None:
+            val = getattr(model, name, None)
+        if val is None:
+            val = getattr(getattr(model, "robot", None), name, None)
+        if val is None:
+            raise ValueError(
+                f"no {name}: pass it, set the settings' limit, or give the model {name}"
+            )
+        out.append(np.broadcast_to(np.asarray(val, float), (dof,)).copy())
+    return out[0], out[1]
+
+
+def _seed_polyline(
+    seed_path: np.ndarray | None, q_start: np.ndarray, q_goal: np.ndarray
+) -> np.ndarray:
+    """The seed as a polyline that starts at q_start and ends at q_goal."""
+    if seed_path is None:
+        return np.vstack([q_start, q_goal])
+    P = np.atleast_2d(np.asarray(seed_path, float))
+    if P.shape[1] != len(q_start):
+        raise ValueError(f"seed_path has {P.shape[1]} joints, expected {len(q_start)}")
+    if len(P) == 0 or np.abs(P[0] - q_start).max() > 1e-9:
+        P = np.vstack([q_start, P])
+    if np.abs(P[-1] - q_goal).max() > 1e-9:
+        P = np.vstack([P, q_goal])
+    P[0], P[-1] = q_start, q_goal
+    return P
+
+
+def plan_segment(
+    model: CollisionModel,
+    q_start: np.ndarray,
+    q_goal: np.ndarray,
+    seed_path: np.ndarray | None = None,
+    settings: MotionSettings | None = None,
+    rng_seed: int = 0,
+    vmax: np.ndarray | float | None = None,
+    amax: np.ndarray | float | None = None,
+) -> SegmentResult:
+    """Plan, validate and retime the move q_start → q_goal.
+
+    full: optimiser from the seed (the given polyline, else the straight line); if it fails, BIT*
+    (seeded with `rng_seed`) and the optimiser from its simplified path, or that path itself if
+    the optimiser fails on it. Then TOPP-RA; if its spline leaves the validated corridor, the
+    simple retimer on the validated polyline. fast: the seed if it is valid, else a short BIT*,
+    retimed with the simple retimer. An invalid start or goal fails at once.
+    """
+    t0 = time.perf_counter()
+    s = settings or MotionSettings()
+    q_start = np.asarray(q_start, float).ravel()
+    q_goal = np.asarray(q_goal, float).ravel()
+    dof = int(model.dof)
+    if q_start.shape != (dof,) or q_goal.shape != (dof,):
+        raise ValueError(f"q_start/q_goal must have {dof} joints")
+    vlim, alim = _joint_limits(model, s, vmax, amax)
+    res = SegmentResult(False, np.zeros(0), np.zeros((0, dof)), np.zeros((0, dof)), 0.0)
+    res_m = s.validation_resolution
+
+    def finish(reason: str | None = None) -> SegmentResult:
+        res.failure_reason = reason
+        res.planning_time_s = time.perf_counter() - t0
+        return res
+
+    def timed_check(Q: np.ndarray) -> bool:
+        tc = time.perf_counter()
+        ok = check_path(model, Q, res_m)
+        res.validation_time_s += time.perf_counter() - tc
+        return ok
+
+    tc = time.perf_counter()
+    ends = np.asarray(model.are_valid(np.vstack([q_start, q_goal])), bool)
+    res.validation_time_s += time.perf_counter() - tc
+    if not ends[0]:
+        return finish("start_invalid")
+    if not ends[1]:
+        return finish("goal_invalid")
+    seed = _seed_polyline(seed_path, q_start, q_goal)
+
+    def fallback(time_limit: float, simplify: str) -> np.ndarray | None:
+        res.fallback_used = True
+        fb = plan_bitstar(
+            model, q_start, q_goal, time_limit=time_limit, resolution=res_m,
+            stop_at_first=s.fallback_stop_at_first, seed=rng_seed, simplify=simplify,
+        )  # fmt: skip
+        res.fallback_time_s += fb.time_s
+        if not fb.success:
+            res.notes.append(f"fallback: {fb.status}")
+            return None
+        return fb.path
+
+    path: np.ndarray | None = None
+    if s.mode == "fast":
+        if timed_check(seed):
+            path, res.source = seed, "seed"
+        else:
+            fb_path = fallback(s.fast_fallback_time_limit, "shortcut")
+            if fb_path is not None and timed_check(fb_path):
+                path, res.source = fb_path, "fallback"
+        if path is None:
+            return finish("seed_invalid_and_fallback_failed")
+        tr = time.perf_counter()
+        times, Q = retime_simple(path, vlim, alim, s.sample_rate)
+        res.retime_time_s += time.perf_counter() - tr
+        res.retimer = "simple"
+    else:
+        tos = s.trajopt()
+        interior = seed[1:-1] if len(seed) > 2 else None
+        opt = optimize(model, q_start, q_goal, seed=interior, settings=tos)
+        res.optimizer_time_s += opt.time_s
+        res.optimizer_iterations += opt.iterations
+        if opt.success and opt.densely_validated:
+            path, res.source, res.optimizer_success = opt.waypoints, "optimizer", True
+        else:
+            res.notes.append(f"optimizer: {opt.status}")
+            fb_path = fallback(s.fallback_time_limit, s.fallback_simplify)
+            if fb_path is not None:
+                opt2 = optimize(model, q_start, q_goal, seed=fb_path[1:-1], settings=tos)
+                res.optimizer_time_s += opt2.time_s
+                res.optimizer_iterations += opt2.iterations
+                if opt2.success and opt2.densely_validated:
+                    path, res.source = opt2.waypoints, "fallback+optimizer"
+                else:
+                    res.notes.append(f"optimizer on fallback path: {opt2.status}")
+                    if timed_check(fb_path):
+                        path, res.source = fb_path, "fallback"
+        if path is None:
+            return finish("optimizer_and_fallback_failed")
+        tr = time.perf_counter()
+        timed = retime_toppra(path, vlim, alim, s.sample_rate, s.toppra_gridpoints)
+        res.retime_time_s += time.perf_counter() - tr
+        if timed is not None and timed_check(timed[1]):
+            times, Q = timed
+            res.retimer = "toppra"
+        else:
+            res.notes.append("toppra failed" if timed is None else "toppra spline left the path")
+            tr = time.perf_counter()
+            times, Q = retime_simple(path, vlim, alim, s.sample_rate)
+            res.retime_time_s += time.perf_counter() - tr
+            res.retimer = "simple"
+    # The simple retimer's samples lie on `path`, which was checked densely above.
+    res.success = res.validated = True
+    res.times, res.Q, res.waypoints = times, Q, path
+    res.exec_time_s = float(times[-1])
+    res.max_jerk = max_jerk(times, Q)
+    res.path_length = path_length(Q)
+    return finish(None)

@@ -1,0 +1,480 @@
+"""TrajOpt-style sequential convex trajectory optimisation (Schulman et al., 2014) on OSQP.
+
+The trajectory is T waypoints (start and goal fixed). Each convex subproblem is the QP
+
+    min  w_v Σ‖q_{i+1} − q_i‖² + w_a Σ‖q_{i+1} − 2q_i + q_{i−1}‖² + μ Σ_r t_r
+    s.t. lower ≤ q_i ≤ upper,  |q_i − q̄_i| ≤ Δ          (joint limits ∩ box trust region)
+         t_r ≥ d_safe − d_r(q̄) − ∇d_r · (q_p − q̄_p)    (linearised hinge, L1 penalty via slacks)
+         t_r ≥ 0,
+
+where every collision row r belongs to a collision point p: a waypoint or an intermediate point
+(1 − α) q_i + α q_{i+1} between two waypoints, so that thin obstacles between waypoints are seen
+and both neighbours are pushed. Steps are accepted by the ratio of true to model merit improvement;
+the trust region grows on acceptance and shrinks on rejection; the penalty μ is multiplied (×10 by
+default, up to a maximum) until every hinge is satisfied.
+
+The sparsity pattern of the QP is fixed for a segment (at most K rows per collision point), so the
+OSQP problem is set up once and updated with new values each iteration.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+
+@runtime_checkable
+class CollisionModel(Protocol):
+    """What the motion pipeline needs from a world: joint limits, validity and signed distances."""
+
+    dof: int
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def are_valid(self, Q: np.ndarray) -> np.ndarray:
+        """(B, dof) → bool (B,): within limits and collision-free."""
+        ...
+
+    def distance_terms(
+        self, Q: np.ndarray, margin: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows for pairs closer than `margin` at waypoints Q (T, dof): waypoint index (M,),
+        signed distance (M,) (negative = penetration), d distance / d q (M, dof)."""
+        ...
+
+
+# --- path utilities -------------------------------------------------------------------------------
+
+
+def path_length(path: np.ndarray) -> float:
+    """C-space length: sum of the L2 norms of the joint steps."""
+    path = np.atleast_2d(np.asarray(path, float))
+    if len(path) < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+
+
+def resample_path(path: np.ndarray, n: int) -> np.ndarray:
+    """`n` points equally spaced by C-space arc length along the polyline `path` (ends kept)."""
+    path = np.atleast_2d(np.asarray(path, float))
+    if n < 2:
+        raise ValueError("need at least 2 waypoints")
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(seg)]
+    if len(path) < 2 or s[-1] <= 0.0:
+        return np.repeat(path[:1], n, axis=0)
+    target = np.linspace(0.0, s[-1], n)
+    k = np.clip(np.searchsorted(s, target, side="right") - 1, 0, len(seg) - 1)
+    frac = np.divide(target - s[k], seg[k], out=np.zeros(n), where=seg[k] > 0)
+    out = path[k] + np.clip(frac, 0.0, 1.0)[:, None] * (path[k + 1] - path[k])
+    out[0], out[-1] = path[0], path[-1]
+    return out
+
+
+def _densify_params(
+    path: np.ndarray, resolution: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Dense points of the polyline with, for each, its segment index and fraction along it."""
+    if resolution <= 0:
+        raise ValueError("resolution must be positive")
+    d = np.diff(path, axis=0)
+    n = np.maximum(1, np.ceil(np.abs(d).max(axis=1) / resolution - 1e-9).astype(int))
+    seg = np.repeat(np.arange(len(d)), n)
+    first = np.r_[0, np.cumsum(n)[:-1]]
+    frac = (np.arange(n.sum()) - np.repeat(first, n)) / np.repeat(n, n)
+    pts = np.vstack([path[seg] + frac[:, None] * d[seg], path[-1:]])
+    return pts, np.r_[seg, len(d) - 1], np.r_[frac, 1.0]
+
+
+def densify(path: np.ndarray, resolution: float) -> np.ndarray:
+    """The polyline `path` with points inserted so that no joint moves more than `resolution`
+    between consecutive points. All original vertices are kept."""
+    path = np.atleast_2d(np.asarray(path, float))
+    if len(path) < 2:
+        return path.copy()
+    return _densify_params(path, resolution)[0]
+
+
+# --- optimiser ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrajOptSettings:
+    """Parameters of the optimiser (defaults follow TrajOpt's where it has one).
+
+    `validation_resolution`: if set, a converged trajectory is checked densely (no joint gap above
+    it) with `are_valid`; invalid points between waypoints become extra collision points and the
+    optimisation continues (at most `max_refinements` times) instead of returning a tunnelling path.
+    """
+
+    n_waypoints: int = 20
+    safety_margin: float = 0.02
+    distance_margin: float = 0.05
+    w_velocity: float = 1.0
+    w_acceleration: float = 0.0
+    penalty_initial: float = 10.0
+    penalty_increase: float = 10.0
+    penalty_max: float = 1e4
+    trust_region_initial: float = 0.1
+    trust_region_max: float = 1.0
+    trust_expand: float = 1.5
+    trust_shrink: float = 0.1
+    trust_min: float = 1e-4
+    improve_ratio: float = 0.25
+    min_approx_improve: float = 1e-4
+    min_approx_improve_frac: float = 1e-3
+    constraint_tol: float = 1e-4
+    max_iterations: int = 40
+    max_contacts_per_point: int = 4
+    collision_substep: float = 0.1
+    max_substeps: int = 8
+    endpoint_ramp: float = 1.0
+    validation_resolution: float | None = None
+    max_refinements: int = 2
+    time_limit: float | None = None
+
+
+@dataclass
+class TrajOptResult:
+    """Outcome of one optimisation.
+
+    `success`: every hinge satisfied within `constraint_tol` (and, if `validation_resolution` was
+    set, the dense check passed). `iterations` counts QP solves; `status` is one of converged,
+    penalty_limit, iteration_limit, time_limit, tunnelling.
+    """
+
+    success: bool
+    waypoints: np.ndarray
+    iterations: int
+    time_s: float
+    status: str
+    penalty: float
+    max_violation: float
+    min_distance: float
+    n_distance_queries: int
+    substeps: int
+    densely_validated: bool = False
+
+
+class _Points:
+    """Collision points: p is (1 − α_p) q_{ia_p} + α_p q_{ia_p + 1}.
+
+    Interior waypoints (α = 0), S evenly spaced points inside every interval, and any extra
+    (interval, α) points added by refinement. Near the fixed ends the safety margin ramps down
+    (over `endpoint_ramp` intervals) because goals often sit close to obstacles.
+    """
+
+    def __init__(
+        self, T: int, S: int, s: TrajOptSettings, extra: tuple[np.ndarray, np.ndarray] | None
+    ) -> None:
+        wp = np.arange(1, T - 1)
+        iv = np.repeat(np.arange(T - 1), S)
+        alpha = np.tile(np.arange(1, S + 1) / (S + 1), T - 1)
+        ex_i, ex_a = extra if extra is not None else (np.zeros(0, np.int64), np.zeros(0))
+        self.ia = np.r_[wp, iv, ex_i].astype(np.int64)
+        self.ib = self.ia + 1
+        self.wb = np.r_[np.zeros(len(wp)), alpha, ex_a]
+        self.wa = 1.0 - self.wb
+        tau = self.ia + self.wb
+        to_end = np.minimum(tau, (T - 1) - tau)
+        ramp = np.clip(to_end / s.endpoint_ramp, 0.0, 1.0) if s.endpoint_ramp > 0 else 1.0
+        self.n = len(self.ia)
+        self.dsafe = s.safety_margin * ramp * np.ones(self.n)
+
+    def at(self, X: np.ndarray) -> np.ndarray:
+        return self.wa[:, None] * X[self.ia] + self.wb[:, None] * X[self.ib]
+
+
+class _Linearisation:
+    """Distances and gradients at one trajectory: the K closest contacts of every point."""
+
+    __slots__ = ("Qp", "pt", "rank", "d", "g", "counts")
+
+    def __init__(
+        self, model: CollisionModel, pts: _Points, X: np.ndarray, margin: float, K: int
+    ) -> None:
+        self.Qp = pts.at(X)
+        idx, d, g = model.distance_terms(self.Qp, margin)
+        idx = np.asarray(idx, dtype=np.int64)
+        d = np.asarray(d, float)
+        g = np.asarray(g, float).reshape(len(idx), X.shape[1])
+        order = np.lexsort((d, idx))
+        idx, d, g = idx[order], d[order], g[order]
+        rank = np.arange(len(idx)) - np.searchsorted(idx, idx, side="left")
+        keep = rank < K
+        self.pt, self.rank, self.d, self.g = idx[keep], rank[keep], d[keep], g[keep]
+        self.counts = np.bincount(self.pt, minlength=pts.n)
+
+    def hinge(self, pts: _Points) -> np.ndarray:
+        return np.maximum(0.0, pts.dsafe[self.pt] - self.d)
+
+    def predicted_hinge(self, pts: _Points, Qp_new: np.ndarray) -> np.ndarray:
+        """Hinge of the linearised distances at new collision-point positions."""
+        step = Qp_new[self.pt] - self.Qp[self.pt]
+        return np.maximum(0.0, pts.dsafe[self.pt] - self.d - np.einsum("rj,rj->r", self.g, step))
+
+
+@lru_cache(maxsize=32)
+def _smoothness_hessian(
+    T: int, dof: int, w_v: float, w_a: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Upper triangle (rows, cols, values) of 2·(w_v D1ᵀD1 + w_a D2ᵀD2) ⊗ I_dof."""
+    L = np.zeros((T, T))
+    i = np.arange(T - 1)
+    np.add.at(L, (i, i), w_v)
+    np.add.at(L, (i + 1, i + 1), w_v)
+    np.add.at(L, (i, i + 1), -w_v)
+    np.add.at(L, (i + 1, i), -w_v)
+    if w_a > 0 and T >= 3:
+        c = np.array([1.0, -2.0, 1.0])
+        k = np.arange(T - 2)
+        for a in range(3):
+            for b in range(3):
+                np.add.at(L, (k + a, k + b), w_a * c[a] * c[b])
+    ra, rb = np.nonzero(np.triu(L))
+    j = np.arange(dof)
+    rows = (ra[:, None] * dof + j).ravel()
+    cols = (rb[:, None] * dof + j).ravel()
+    return rows, cols, np.repeat(2.0 * L[ra, rb], dof)
+
+
+OSQP_SETTINGS: dict = dict(
+    verbose=False,
+    eps_abs=1e-4,
+    eps_rel=1e-4,
+    polishing=True,
+    max_iter=10000,
+    check_termination=10,
+    adaptive_rho_interval=25,  # a fixed interval: OSQP's default (0) adapts on wall-clock time
+)
+_OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+
+
+class _QP:
+    """The OSQP problem for one allocation of hinge rows; set up once, then updated in place.
+
+    Variables: all T·dof joint values (start/goal pinned by equal bounds), one slack per hinge row.
+    Rows: identity on q (limits ∩ trust region), hinge rows, slack ≥ 0. `alloc[p]` hinge rows
+    belong to collision point p; unused rows get l = −∞.
+    """
+
+    def __init__(self, T: int, dof: int, pts: _Points, alloc: np.ndarray, s: TrajOptSettings):
+        self.T, self.dof, self.alloc = T, dof, alloc
+        self.row_pt = np.repeat(np.arange(pts.n), alloc)
+        self.offset = np.r_[0, np.cumsum(alloc)[:-1]]
+        R = len(self.row_pt)
+        nq = T * dof
+        self.R, self.nq, self.n, self.m = R, nq, nq + R, nq + 2 * R
+        j = np.arange(dof)
+        ca = (pts.ia[self.row_pt][:, None] * dof + j).ravel()
+        cb = (pts.ib[self.row_pt][:, None] * dof + j).ravel()
+        rr = np.repeat(nq + np.arange(R), dof)
+        rows = np.r_[np.arange(nq), rr, rr, nq + np.arange(R), nq + R + np.arange(R)]
+        cols = np.r_[np.arange(nq), ca, cb, nq + np.arange(R), nq + np.arange(R)]
+        self.perm = np.lexsort((rows, cols))  # CSC order (column, row) of the entries
+        self.indices = rows[self.perm].astype(np.int64)
+        self.indptr = np.r_[0, np.cumsum(np.bincount(cols, minlength=self.n))].astype(np.int64)
+        self.wa_r = pts.wa[self.row_pt][:, None]
+        self.wb_r = pts.wb[self.row_pt][:, None]
+        self.dsafe = pts.dsafe[self.row_pt]
+        pr, pc, pv = _smoothness_hessian(T, dof, s.w_velocity, s.w_acceleration)
+        self.P = sp.csc_matrix((pv, (pr, pc)), shape=(self.n, self.n))
+        self.solver: osqp.OSQP | None = None
+
+    def fits(self, lin: _Linearisation) -> bool:
+        return bool(np.all(lin.counts <= self.alloc))
+
+    def _rows(self, lin: _Linearisation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distances D (R,), gradients G (R, dof) and points Qp (R, dof) of the hinge rows."""
+        D = np.full(self.R, np.inf)
+        G = np.zeros((self.R, self.dof))
+        slot = self.offset[lin.pt] + lin.rank
+        D[slot] = lin.d
+        G[slot] = lin.g
+        return D, G, lin.Qp[self.row_pt]
+
+    def solve(
+        self,
+        X: np.ndarray,
+        lin: _Linearisation,
+        delta: float,
+        mu: float,
+        lower: np.ndarray,
+        upper: np.ndarray,
+    ) -> np.ndarray | None:
+        """Minimise the convexified problem around X; the new waypoints, or None on failure."""
+        D, G, Qr = self._rows(lin)
+        lo = np.maximum(lower, X - delta)
+        hi = np.minimum(upper, X + delta)
+        lo[0] = hi[0] = X[0]
+        lo[-1] = hi[-1] = X[-1]
+        rhs = self.dsafe - D + np.einsum("rj,rj->r", G, Qr)
+        l_hinge = np.where(np.isfinite(D), rhs, -np.inf)
+        zeros_R, inf_R = np.zeros(self.R), np.full(self.R, np.inf)
+        lvec = np.r_[lo.ravel(), l_hinge, zeros_R]
+        uvec = np.r_[hi.ravel(), inf_R, inf_R]
+        qvec = np.r_[np.zeros(self.nq), np.full(self.R, mu)]
+        ones_R = np.ones(self.R)
+        Ax = np.concatenate(
+            [np.ones(self.nq), (self.wa_r * G).ravel(), (self.wb_r * G).ravel(), ones_R, ones_R]
+        )[self.perm]
+        if self.solver is None:
+            A = sp.csc_matrix((Ax, self.indices, self.indptr), shape=(self.m, self.n))
+            self.solver = osqp.OSQP()
+            self.solver.setup(self.P, qvec, A, lvec, uvec, **OSQP_SETTINGS)
+        else:
+            self.solver.update(q=qvec, l=lvec, u=uvec, Ax=Ax)
+        res = self.solver.solve(raise_error=False)
+        if res.info.status_val not in _OK or res.x is None:
+            return None
+        Xn = np.clip(np.array(res.x[: self.nq]).reshape(self.T, self.dof), lo, hi)
+        Xn[0], Xn[-1] = X[0], X[-1]
+        return Xn
+
+
+def _smooth(X: np.ndarray, s: TrajOptSettings) -> float:
+    v = s.w_velocity * float(np.sum(np.diff(X, axis=0) ** 2))
+    if s.w_acceleration > 0 and len(X) >= 3:
+        v += s.w_acceleration * float(np.sum(np.diff(X, n=2, axis=0) ** 2))
+    return v
+
+
+def _substeps(X: np.ndarray, s: TrajOptSettings) -> int:
+    """Intermediate collision points per interval, from the seed's largest joint step."""
+    gap = float(np.abs(np.diff(X, axis=0)).max()) if len(X) > 1 else 0.0
+    need = int(np.ceil(gap / s.collision_substep - 1e-9)) - 1 if s.collision_substep > 0 else 1
+    return int(np.clip(need, 1, max(1, s.max_substeps)))
+
+
+def optimize(
+    model: CollisionModel,
+    q_start: np.ndarray,
+    q_goal: np.ndarray,
+    seed: np.ndarray | None = None,
+    settings: TrajOptSettings | None = None,
+) -> TrajOptResult:
+    """Optimise a trajectory from q_start to q_goal, seeded with `seed` (a polyline between them,
+    resampled by arc length to the waypoint count) or with the straight line."""
+    s = settings or TrajOptSettings()
+    t0 = time.perf_counter()
+    q_start = np.asarray(q_start, float).ravel()
+    q_goal = np.asarray(q_goal, float).ravel()
+    lower = np.asarray(model.lower, float)
+    upper = np.asarray(model.upper, float)
+    T, dof = max(3, int(s.n_waypoints)), len(q_start)
+    if seed is None:
+        X = np.linspace(q_start, q_goal, T)
+    else:
+        X = resample_path(np.vstack([q_start, np.atleast_2d(seed), q_goal]), T)
+    X = np.clip(X, lower, upper)
+    X[0], X[-1] = q_start, q_goal
+
+    S = _substeps(X, s)
+    K = max(1, int(s.max_contacts_per_point))
+    pts = _Points(T, S, s, None)
+    margin = max(s.distance_margin, s.safety_margin)
+    n_queries = 0
+
+    def linearise(Xc: np.ndarray) -> _Linearisation:
+        nonlocal n_queries
+        n_queries += 1
+        return _Linearisation(model, pts, Xc, margin, K)
+
+    def merit_of(Xc: np.ndarray, lc: _Linearisation) -> float:
+        return _smooth(Xc, s) + mu * float(lc.hinge(pts).sum())
+
+    mu = s.penalty_initial
+    delta = s.trust_region_initial
+    lin = linearise(X)
+    merit = merit_of(X, lin)
+    qp: _QP | None = None
+    it = refinements = 0
+    validated = False
+    status = "converged"
+    extra_i, extra_a = np.zeros(0, np.int64), np.zeros(0)
+
+    while True:
+        # -- trust-region SQP at a fixed penalty
+        stop = False
+        while True:
+            if it >= s.max_iterations:
+                status, stop = "iteration_limit", True
+                break
+            if s.time_limit is not None and time.perf_counter() - t0 > s.time_limit:
+                status, stop = "time_limit", True
+                break
+            if qp is None or not qp.fits(lin):
+                alloc = lin.counts if qp is None else np.maximum(qp.alloc, lin.counts)
+                qp = _QP(T, dof, pts, alloc, s)
+            Xn = qp.solve(X, lin, delta, mu, lower, upper)
+            it += 1
+            if Xn is None:
+                delta *= s.trust_shrink
+                if delta < s.trust_min:
+                    break
+                continue
+            model_merit = _smooth(Xn, s) + mu * float(lin.predicted_hinge(pts, pts.at(Xn)).sum())
+            approx = merit - model_merit
+            if approx < s.min_approx_improve or approx < s.min_approx_improve_frac * abs(merit):
+                break
+            lin_n = linearise(Xn)
+            merit_n = merit_of(Xn, lin_n)
+            if (merit - merit_n) / approx > s.improve_ratio:
+                X, lin, merit = Xn, lin_n, merit_n
+                delta = min(delta * s.trust_expand, s.trust_region_max)
+            else:
+                delta *= s.trust_shrink
+                if delta < s.trust_min:
+                    break
+        if stop:
+            break
+        # -- satisfied: dense check (and refine); else raise the penalty
+        if float(lin.hinge(pts).max(initial=0.0)) <= s.constraint_tol:
+            if s.validation_resolution is None:
+                status = "converged"
+                break
+            dense, seg, frac = _densify_params(X, s.validation_resolution)
+            bad = ~np.asarray(model.are_valid(dense), bool)
+            if not bad.any():
+                status, validated = "converged", True
+                break
+            if refinements >= s.max_refinements:
+                status = "tunnelling"
+                break
+            refinements += 1
+            bseg, bfrac = seg[bad], frac[bad]
+            first = np.flatnonzero(np.r_[True, bseg[1:] != bseg[:-1]])
+            mid = first + np.diff(np.r_[first, len(bseg)]) // 2
+            extra_i = np.r_[extra_i, bseg[mid]]
+            extra_a = np.r_[extra_a, bfrac[mid]]
+            pts = _Points(T, S, s, (extra_i, extra_a))
+            qp = None
+            lin = linearise(X)
+        elif mu * s.penalty_increase > s.penalty_max * (1 + 1e-9):
+            status = "penalty_limit"
+            break
+        else:
+            mu *= s.penalty_increase
+        delta = max(delta, s.trust_region_initial)
+        merit = merit_of(X, lin)
+
+    viol = float(lin.hinge(pts).max(initial=0.0))
+    return TrajOptResult(
+        success=status == "converged" and viol <= s.constraint_tol,
+        waypoints=X,
+        iterations=it,
+        time_s=time.perf_counter() - t0,
+        status=status,
+        penalty=mu,
+        max_violation=viol,
+        min_distance=float(lin.d.min()) if len(lin.d) else float("inf"),
+        n_distance_queries=n_queries,
+        substeps=S,
+        densely_validated=validated,
+    )

@@ -1,0 +1,193 @@
+"""Motion pipeline on a toy collision model (analytic distances): optimiser, fallback, retiming."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from toy_collision import PointRobot, disc_world, wall_world
+
+from hap_gym.motion import (
+    MotionSettings,
+    check_path,
+    dense_checkpoints,
+    densify,
+    max_jerk,
+    optimize,
+    plan_bitstar,
+    plan_segment,
+    resample_path,
+    retime_simple,
+    retime_toppra,
+)
+from hap_gym.motion.timing import finite_difference_limits
+from hap_gym.motion.trajopt import TrajOptSettings
+
+A = np.array([-0.8, 0.0])
+B = np.array([0.8, 0.0])
+FINE = 0.004  # independent check, 5x finer than the pipeline's resolution
+
+
+def assert_valid_trajectory(model: PointRobot, res, q_start, q_goal) -> None:
+    assert res.success and res.validated
+    assert res.failure_reason is None
+    assert len(res.times) == len(res.Q) >= 2
+    np.testing.assert_allclose(res.Q[0], q_start, atol=1e-9)
+    np.testing.assert_allclose(res.Q[-1], q_goal, atol=1e-9)
+    assert model.are_valid(densify(res.Q, FINE)).all()
+    assert res.exec_time_s == pytest.approx(res.times[-1])
+    assert np.isfinite(res.max_jerk) and res.max_jerk >= 0
+
+
+@pytest.mark.parametrize("mode", ["full", "fast"])
+def test_free_straight_segment_is_valid_and_short(mode: str) -> None:
+    model = PointRobot(dof=3)
+    q0, q1 = np.array([-0.5, 0.2, 0.1]), np.array([0.6, -0.3, 0.4])
+    res = plan_segment(model, q0, q1, settings=MotionSettings(mode=mode))
+    assert_valid_trajectory(model, res, q0, q1)
+    assert not res.fallback_used
+    assert res.source == ("optimizer" if mode == "full" else "seed")
+    assert res.path_length == pytest.approx(np.linalg.norm(q1 - q0), rel=1e-3)
+    if mode == "full":
+        assert res.optimizer_success and res.optimizer_iterations <= 3
+
+
+def test_offset_disc_is_repaired_by_the_optimiser() -> None:
+    model = disc_world()
+    assert not check_path(model, np.array([A, B]), 0.02)
+    res = plan_segment(model, A, B)
+    assert_valid_trajectory(model, res, A, B)
+    assert res.source == "optimizer" and not res.fallback_used
+    assert res.path_length < 1.2 * np.linalg.norm(B - A)
+
+
+@pytest.mark.parametrize("mode", ["full", "fast"])
+def test_thin_board_is_not_tunnelled_and_is_repaired(mode: str) -> None:
+    model = wall_world()
+    assert not check_path(model, np.array([A, B]), 0.02)
+    res = plan_segment(model, A, B, settings=MotionSettings(mode=mode), rng_seed=3)
+    assert_valid_trajectory(model, res, A, B)
+    assert res.fallback_used and res.fallback_time_s > 0
+    assert res.source in ("fallback+optimizer", "fallback")
+    assert res.path_length > np.linalg.norm(B - A)
+
+
+def test_optimiser_never_reports_a_tunnelling_success() -> None:
+    model = wall_world()
+    r = optimize(model, A, B, settings=TrajOptSettings(validation_resolution=0.02))
+    assert not r.success or model.are_valid(densify(r.waypoints, FINE)).all()
+    r = optimize(model, A, B, settings=TrajOptSettings(validation_resolution=None))
+    assert r.waypoints.shape == (20, 2)  # without the dense check it may tunnel: that is the point
+
+
+@pytest.mark.parametrize("which", ["goal", "start"])
+def test_endpoint_in_collision_fails_cleanly_and_fast(which: str) -> None:
+    model = wall_world()
+    inside = np.array([0.0, 0.2])
+    q0, q1 = (A, inside) if which == "goal" else (inside, B)
+    s = MotionSettings(fallback_time_limit=0.5)
+    res = plan_segment(model, q0, q1, settings=s)
+    assert not res.success and not res.validated
+    assert res.failure_reason == f"{which}_invalid"
+    assert res.times.shape == (0,) and res.Q.shape == (0, 2)
+    assert not res.fallback_used
+    assert res.planning_time_s < s.fallback_time_limit
+
+
+def test_unreachable_goal_fails_within_the_time_limit() -> None:
+    # the goal sits inside a closed ring of overlapping discs: valid but unreachable
+    angles = np.arange(0.0, 2 * np.pi, 0.3)
+    ring = [(np.array([0.5 + 0.25 * np.cos(a), 0.25 * np.sin(a)]), 0.08) for a in angles]
+    model = PointRobot(dof=2, spheres=ring)
+    goal = np.array([0.5, 0.0])
+    s = MotionSettings(fallback_time_limit=0.3)
+    res = plan_segment(model, A, goal, settings=s)
+    assert not res.success and res.fallback_used
+    assert res.failure_reason == "optimizer_and_fallback_failed"
+    assert res.fallback_time_s < s.fallback_time_limit + 0.2
+    assert res.Q.shape == (0, 2)
+
+
+def _curved_path() -> np.ndarray:
+    t = np.linspace(0, 1, 25)
+    return np.c_[np.cos(3 * t), np.sin(2 * t), 0.3 * t**2]
+
+
+@pytest.mark.parametrize("retimer", ["toppra", "simple"])
+def test_retimed_trajectory_respects_velocity_and_acceleration_limits(retimer: str) -> None:
+    path = _curved_path()
+    vmax, amax = np.array([1.0, 0.8, 0.5]), np.array([3.0, 2.0, 1.0])
+    fn = retime_toppra if retimer == "toppra" else retime_simple
+    out = fn(path, vmax, amax, 250.0)
+    assert out is not None
+    times, Q = out
+    np.testing.assert_allclose(np.diff(times), 1 / 250.0, rtol=1e-9)
+    np.testing.assert_allclose(Q[0], path[0], atol=1e-9)
+    np.testing.assert_allclose(Q[-1], path[-1], atol=1e-9)
+    v, a = finite_difference_limits(times, Q)
+    assert np.all(v <= vmax * 1.02), v / vmax
+    assert np.all(a <= amax * 1.05), a / amax
+    assert max(np.max(v / vmax), np.max(a / amax)) > 0.9  # and it does use the limits
+
+
+def test_max_jerk_is_exact_on_polynomials() -> None:
+    dt = 1 / 250.0
+    t = np.arange(0, 251) * dt
+    c3 = np.array([0.5, -1.0, 2.0])
+    Q3 = np.outer(t**3, c3) + np.outer(t, [1.0, 0.0, -1.0])
+    assert max_jerk(t, Q3) == pytest.approx(6 * np.linalg.norm(c3), rel=1e-6)
+    c4 = np.array([1.0, 2.0])
+    Q4 = np.outer(t**4, c4)
+    # the third difference is the jerk 24 c t at the centre of its stencil: max at t_end − 1.5 dt
+    expect = 24 * np.linalg.norm(c4) * (t[-1] - 1.5 * dt)
+    assert max_jerk(t, Q4) == pytest.approx(expect, rel=1e-6)
+    assert max_jerk(t, Q4) == pytest.approx(24 * np.linalg.norm(c4) * t[-1], rel=0.01)
+    with pytest.raises(ValueError):
+        max_jerk(np.r_[t[:10], t[10:] + 0.001], Q4)
+
+
+def test_same_inputs_and_seed_give_the_same_result() -> None:
+    model = wall_world()
+    runs = [plan_segment(model, A, B, rng_seed=7) for _ in range(2)]
+    assert runs[0].success and runs[1].success
+    np.testing.assert_array_equal(runs[0].Q, runs[1].Q)
+    np.testing.assert_array_equal(runs[0].times, runs[1].times)
+    assert runs[0].source == runs[1].source
+    f1 = plan_bitstar(model, A, B, seed=11)
+    f2 = plan_bitstar(model, A, B, seed=11)
+    assert f1.success and f2.success
+    np.testing.assert_array_equal(f1.path, f2.path)
+
+
+def test_seed_path_is_used_and_resampled() -> None:
+    model = wall_world()
+    detour = np.array([A, [-0.3, -0.7], [0.3, -0.7], B])
+    res = plan_segment(model, A, B, seed_path=detour)
+    assert_valid_trajectory(model, res, A, B)
+    assert res.source == "optimizer" and not res.fallback_used
+    fast = plan_segment(model, A, B, seed_path=detour[1:-1], settings=MotionSettings(mode="fast"))
+    assert_valid_trajectory(model, fast, A, B)
+    assert fast.source == "seed"
+    line = np.array([A, A + 0.1 * (B - A), A + 0.7 * (B - A), B])
+    R = resample_path(line, 9)
+    np.testing.assert_allclose(R, np.linspace(A, B, 9), atol=1e-12)
+
+
+def test_dense_checkpoints_bound_the_joint_gap() -> None:
+    rng = np.random.default_rng(0)
+    for Q in (rng.normal(size=(6, 4)), np.cumsum(rng.normal(size=(400, 4)) * 1e-3, axis=0)):
+        C = dense_checkpoints(Q, 0.05)
+        assert np.abs(np.diff(C, axis=0)).max() <= 0.05 + 1e-12
+        np.testing.assert_array_equal(C[0], Q[0])
+        np.testing.assert_array_equal(C[-1], Q[-1])
+
+
+def test_settings_from_dict() -> None:
+    s = MotionSettings.from_dict({"n_waypoints": 30, "safety_margin": 0.01, "mode": "fast"})
+    assert s.n_waypoints == 30 and s.mode == "fast"
+    assert MotionSettings.from_dict(s.to_dict()) == s
+    with pytest.raises(ValueError, match="waypionts"):
+        MotionSettings.from_dict({"waypionts": 10})
+    with pytest.raises(ValueError, match="n_waypoints"):
+        MotionSettings.from_dict({"n_waypoints": "many"})
+    with pytest.raises(ValueError, match="mode"):
+        MotionSettings.from_dict({"mode": "turbo"})
