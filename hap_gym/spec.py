@@ -109,6 +109,7 @@ class TaskSampling(_Strict):
     """Online tasks: positions uniform in the cells' volume, pointing into the shelf."""
 
     max_tasks: int = Field(30, gt=0)
+    max_candidates: int = Field(256, gt=0, description="candidate slots per task in the gym env")
     default_tasks: int = Field(10, gt=0)
     depth_range: tuple[float, float] = (0.05, 0.20)
     tilt_max: float = Field(0.0, ge=0, description="random tilt of the approach axis (rad)")

@@ -112,3 +112,31 @@ def sample_objects(spec: EnvSpec, rng: np.random.Generator) -> list[UnknownObjec
 def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def task_candidates(
+    world, poses: np.ndarray, cap: int | None = None
+) -> tuple[list[list[np.ndarray]], float, int]:
+    """Valid IK solutions of every task at every base pose of the world (the online IK).
+
+    Returns `candidates[b][t]` (n, dof) — at most `cap` per task, in the solver's order —, the
+    seconds it took, and how many solutions the cap cut off (reported, not hidden).
+    """
+    import time
+
+    from hap_gym.world import valid_ik
+
+    t0 = time.perf_counter()
+    out: list[list[np.ndarray]] = []
+    cut = 0
+    home = world.base_index
+    for b in range(len(world.spec.base.poses)):
+        world.set_base(b)
+        sols = valid_ik(world, poses)
+        per = [sols.of(t) for t in range(len(poses))]
+        if cap is not None:
+            cut += sum(max(0, len(c) - cap) for c in per)
+            per = [c[:cap] for c in per]
+        out.append(per)
+    world.set_base(home)
+    return out, time.perf_counter() - t0, cut

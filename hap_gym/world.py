@@ -153,7 +153,13 @@ class World:
             halfExtents=[list(b.half) for b in boxes],
             collisionFramePositions=[list(b.center) for b in boxes],
         )
-        return c.createMultiBody(0, shape)
+        visual = c.createVisualShapeArray(
+            [p.GEOM_BOX] * len(boxes),
+            halfExtents=[list(b.half) for b in boxes],
+            visualFramePositions=[list(b.center) for b in boxes],
+            rgbaColors=[[0.76, 0.6, 0.42, 1.0]] * len(boxes),
+        )
+        return c.createMultiBody(0, shape, visual)
 
     def set_base(self, index: int) -> None:
         """Move the arm (and its pedestal) to base pose `index` of the spec."""
@@ -179,16 +185,23 @@ class World:
             c.removeBody(b)
         self.object_bodies = []
         for o in objects:
+            rgba = [0.2, 0.55, 0.3, 1.0]
             if o.kind == "box":
-                shape = c.createCollisionShape(p.GEOM_BOX, halfExtents=[s / 2 for s in o.size])
+                half = [s / 2 for s in o.size]
+                shape = c.createCollisionShape(p.GEOM_BOX, halfExtents=half)
+                visual = c.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=rgba)
             elif o.kind == "cylinder":
                 shape = c.createCollisionShape(p.GEOM_CYLINDER, radius=o.size[0], height=o.size[2])
+                visual = c.createVisualShape(
+                    p.GEOM_CYLINDER, radius=o.size[0], length=o.size[2], rgbaColor=rgba
+                )
             else:
                 raise ValueError(f"unknown object kind {o.kind!r}: use 'box' or 'cylinder'")
             self.object_bodies.append(
                 c.createMultiBody(
                     0,
                     shape,
+                    visual,
                     basePosition=list(o.position),
                     baseOrientation=c.getQuaternionFromEuler([0, 0, o.yaw]),
                 )
@@ -260,6 +273,17 @@ class World:
             T[:3, 3] = pos
             out[name] = T
         return out
+
+    def camera_image(self, width: int = 640, height: int = 480) -> np.ndarray:
+        """An RGB image (height, width, 3) uint8 of the scene from a camera beside the robot."""
+        c = self.client
+        sh = self.spec.shelf
+        target = [sh.front_x, sh.center_y, sh.bottom_z + sh.height / 2]
+        eye = [target[0] - 1.6, target[1] - 1.3, target[2] + 0.9]
+        view = c.computeViewMatrix(eye, target, [0, 0, 1])
+        proj = c.computeProjectionMatrixFOV(50, width / height, 0.05, 10.0)
+        img = c.getCameraImage(width, height, view, proj, renderer=p.ER_TINY_RENDERER)[2]
+        return np.asarray(img, dtype=np.uint8).reshape(height, width, 4)[..., :3].copy()
 
     def tool_pose_bullet(self, q: np.ndarray) -> np.ndarray:
         """Tool-tip pose from PyBullet's own FK (to cross-check pinocchio)."""
