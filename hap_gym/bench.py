@@ -50,3 +50,83 @@ def bench_kinematics(env: str, checks: int = 20000, seed: int = 0) -> dict:
             "collision_checks_per_s": checks / cc_s,
             "grid_reachable_fraction": float(reach.mean()),
         }
+
+
+SEQUENCE_METHODS = ("hap", "robotsp", "cluster-rtsp", "greedy")
+
+
+def bench_sequence(
+    env: str,
+    tasks: list[int],
+    trials: int,
+    seed: int = 0,
+    methods: tuple[str, ...] = SEQUENCE_METHODS,
+) -> dict:
+    """Sequencing time (online IK included) and seed-path tour cost of each method on random task
+    sets with unknown objects. With several task counts, `by_tasks` shows how time grows."""
+    from hap_gym.agents import make_sequencer
+    from hap_gym.offline import run_decomposition
+    from hap_gym.sequencing import Problem
+    from hap_gym.taskspace import sample_objects, sample_tasks, task_candidates
+
+    spec = load_env_spec(env)
+    dec, _ = run_decomposition(spec)
+    seqs = {m: make_sequencer(m, dec) for m in methods}
+    rows: dict[str, dict[int, list[dict]]] = {m: {M: [] for M in tasks} for m in methods}
+    with World(spec) as world:
+        q_home = dec.home
+        world.set_base(spec.base.home_index)
+        home_pos = world.robot.fk(q_home)[:3, 3]
+        for M in tasks:
+            for trial in range(trials):
+                rng = np.random.default_rng([seed, M, trial])
+                world.set_objects(sample_objects(spec, rng))
+                poses = sample_tasks(spec, M, rng)
+                cands, ik_time, _ = task_candidates(world, poses)
+                prob = Problem(
+                    poses,
+                    cands,
+                    q_home,
+                    q_home,
+                    spec.base.home_index,
+                    spec.base.home_index,
+                    ik_time,
+                    world.robot.vmax,
+                    home_pos,
+                )
+                for m, seq in seqs.items():
+                    plan = seq.plan(prob)
+                    rows[m][M].append(
+                        {
+                            "sequencing_time_s": plan.sequencing_time_s,
+                            "planning_time_s": plan.planning_time_s,
+                            "ik_time_s": plan.ik_time_s,
+                            "tour_cost": plan.tour_cost(q_home),
+                            "unreachable": len(plan.unreachable),
+                            "subspaces_used": plan.subspaces_used,
+                        }
+                    )
+
+    def summary(rs: list[dict]) -> dict:
+        def med(k):
+            return float(np.median([r[k] for r in rs]))
+
+        return {
+            "sequencing_time_median_s": med("sequencing_time_s"),
+            "sequencing_time_p95_s": float(np.percentile([r["sequencing_time_s"] for r in rs], 95)),
+            "planning_time_median_s": med("planning_time_s"),
+            "ik_time_median_s": med("ik_time_s"),
+            "tour_cost_median": med("tour_cost"),
+            "unreachable_tasks": int(sum(r["unreachable"] for r in rs)),
+            "subspaces_used_mean": float(np.mean([r["subspaces_used"] for r in rs])),
+            "trials": len(rs),
+        }
+
+    out: dict = {"env": spec.name, "tasks": tasks, "trials": trials, "seed": seed, "methods": {}}
+    for m in methods:
+        allrows = [r for M in tasks for r in rows[m][M]]
+        entry = summary(allrows)
+        if len(tasks) > 1:
+            entry["by_tasks"] = {str(M): summary(rows[m][M]) for M in tasks}
+        out["methods"][m] = entry
+    return out

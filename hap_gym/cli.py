@@ -15,6 +15,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     if args.what == "kinematics":
         result = bench.bench_kinematics(args.env, checks=args.checks, seed=args.seed)
+    elif args.what == "sequence":
+        tasks = [int(x) for x in str(args.tasks).split(",")]
+        result = bench.bench_sequence(args.env, tasks, args.trials, seed=args.seed)
     else:
         raise SystemExit(f"unknown benchmark {args.what!r}")
     _emit(result, args.json)
@@ -123,11 +126,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hap-gym", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
     b = sub.add_parser("bench", help="benchmarks, printed as JSON with --json")
-    b.add_argument("what", choices=["kinematics"])
+    b.add_argument("what", choices=["kinematics", "sequence"])
     b.add_argument("env")
     b.add_argument("--json", action="store_true")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--checks", type=int, default=20000, help="collision checks to time")
+    b.add_argument("--tasks", default="30", help="sequence: task count, or a list like 5,10,30")
+    b.add_argument("--trials", type=int, default=10, help="sequence: task sets per count")
     b.set_defaults(func=_cmd_bench)
     dc = sub.add_parser("decompose", help="HAP offline stage: ε-GHA task-space decomposition")
     dc.add_argument("env")
