@@ -130,3 +130,91 @@ def bench_sequence(
             entry["by_tasks"] = {str(M): summary(rows[m][M]) for M in tasks}
         out["methods"][m] = entry
     return out
+
+
+def bench_motion(
+    env: str, pairs: int, seed: int = 0, seed_kind: str = "straight", mode: str = "full"
+) -> dict:
+    """Plan `pairs` segments between consecutive random tasks (with unknown objects).
+
+    Goals are the HAP-matched configurations of the tasks (the candidate closest to the previous
+    goal when a task matches no subspace), so both seed kinds plan the same moves: `straight`
+    seeds with the straight line, `roadmap` with the subspace roadmap path where both ends share
+    a subspace (straight otherwise).
+    """
+    from hap_gym.motion.pipeline import MotionSettings, plan_segment, warm_up
+    from hap_gym.offline import run_decomposition
+    from hap_gym.sequencing import HAPOnlineSettings, HAPSequencer, Problem
+    from hap_gym.taskspace import sample_objects, sample_tasks, task_candidates
+
+    if seed_kind not in ("straight", "roadmap"):
+        raise ValueError(f"--seed-kind must be straight or roadmap, got {seed_kind!r}")
+    spec = load_env_spec(env)
+    dec, _ = run_decomposition(spec)
+    hap = HAPSequencer(dec, HAPOnlineSettings())
+    settings = MotionSettings.from_dict({**spec.motion, "mode": mode})
+    warm_up()
+    rng = np.random.default_rng(seed)
+    results, seeded = [], 0
+    with World(spec) as world:
+        robot = world.robot
+        base = spec.base.home_index
+        while len(results) < pairs:
+            world.set_objects(sample_objects(spec, rng))
+            poses = sample_tasks(spec, 12, rng)
+            cands, _, _ = task_candidates(world, poses)
+            prob = Problem(poses, cands, dec.home, dec.home, base, base)
+            sub, node, q_star = hap.match(prob)
+            prev = None
+            for t in range(len(poses)):
+                c = cands[base][t]
+                if len(c) == 0 or (sub[t] >= 0 and int(dec.base_index[sub[t]]) != base):
+                    continue
+                if prev is None:
+                    q = q_star[t] if sub[t] >= 0 else c[0]
+                    prev = (t, q)
+                    continue
+                pt, pq = prev
+                if sub[t] >= 0:
+                    q = q_star[t]
+                else:
+                    q = c[int(np.argmin(np.linalg.norm(c - pq, axis=1)))]
+                path = None
+                if seed_kind == "roadmap" and sub[t] >= 0 and sub[t] == sub[pt]:
+                    nodes = dec.path(int(sub[t]), int(node[pt]), int(node[t]))
+                    path = np.vstack([pq, dec.configs[sub[t], nodes], q])
+                    seeded += 1
+                r = plan_segment(
+                    world, pq, q, path, settings, int(rng.integers(2**31)), robot.vmax, robot.amax
+                )
+                results.append(r)
+                prev = (t, q) if r.success else prev
+                if len(results) >= pairs:
+                    break
+    ok = [r for r in results if r.success]
+    pt = np.array([r.planning_time_s for r in results])
+    return {
+        "env": spec.name,
+        "mode": mode,
+        "seed_kind": seed_kind,
+        "segments": len(results),
+        "roadmap_seeded_segments": seeded,
+        "success_rate": len(ok) / len(results),
+        "optimizer_success_rate": float(np.mean([r.optimizer_success for r in results])),
+        "fallback_rate": float(np.mean([r.fallback_used for r in results])),
+        "planning_time_median_s": float(np.median(pt)),
+        "planning_time_p95_s": float(np.percentile(pt, 95)),
+        "exec_time_median_s": float(np.median([r.exec_time_s for r in ok])) if ok else None,
+        "max_jerk_median": float(np.median([r.max_jerk for r in ok])) if ok else None,
+        "path_length_median": float(np.median([r.path_length for r in ok])) if ok else None,
+        "all_trajectories_validated": all(r.validated for r in ok),
+        "sample_rate_hz": settings.sample_rate,
+        "failure_reasons": _count([r.failure_reason for r in results if not r.success]),
+    }
+
+
+def _count(items: list) -> dict:
+    out: dict = {}
+    for i in items:
+        out[str(i)] = out.get(str(i), 0) + 1
+    return out

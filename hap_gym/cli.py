@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from hap_gym.spec import SpecError, available_envs
+from hap_gym.spec import SpecError, load_env_spec
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -15,6 +15,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     if args.what == "kinematics":
         result = bench.bench_kinematics(args.env, checks=args.checks, seed=args.seed)
+    elif args.what == "motion":
+        result = bench.bench_motion(
+            args.env, args.pairs, seed=args.seed, seed_kind=args.seed_kind, mode=args.mode
+        )
     elif args.what == "sequence":
         tasks = [int(x) for x in str(args.tasks).split(",")]
         result = bench.bench_sequence(args.env, tasks, args.trials, seed=args.seed)
@@ -34,7 +38,6 @@ def _cmd_decompose(args: argparse.Namespace) -> int:
         run_decomposition,
         tqdm_progress,
     )
-    from hap_gym.spec import load_env_spec
 
     spec = load_env_spec(args.env)
     try:
@@ -81,25 +84,86 @@ def _cmd_decompose(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_demo(args: argparse.Namespace) -> int:
-    from hap_gym import bench
+def _compare(
+    env: str, agents: list[str], episodes: int, tasks: int, seed: int, motion: str, rrd: Path | None
+) -> dict:
+    from hap_gym.runner import rollout, summarize
 
-    print("hap-gym demo: the environments", file=sys.stderr)
-    rows = []
-    for env in available_envs():
-        r = bench.bench_kinematics(env, checks=5000)
-        rows.append(r)
-    cols = [
-        "env",
-        "robot",
-        "dof",
-        "grid_poses",
-        "grid_reachable_fraction",
-        "ik_solutions_mean",
-        "ik_poses_per_s",
-        "collision_checks_per_s",
-    ]
-    _table(rows, cols)
+    spec = load_env_spec(env)
+    per_agent: dict[str, list[dict]] = {}
+    if rrd is not None:
+        from hap_gym.tracing import record_comparison
+
+        per_agent = record_comparison(
+            spec.gym_id, agents, episodes, tasks, seed, rrd, motion=motion
+        )
+    else:
+        for name in agents:
+            per_agent[name] = rollout(env, name, episodes, tasks, seed, motion=motion)
+    return {
+        "env": spec.name,
+        "episodes": episodes,
+        "tasks": tasks,
+        "seed": seed,
+        "motion": motion,
+        "agents": {name: summarize(eps) for name, eps in per_agent.items()},
+        "rrd": str(rrd) if rrd else None,
+    }
+
+
+COMPARE_COLUMNS = [
+    "agent",
+    "success_rate",
+    "motion_planning_time_s",
+    "exec_time_per_task_s",
+    "max_jerk_mean",
+    "max_jerk_std",
+    "sequencing_time_s",
+    "subspaces_used",
+    "fallback_segments",
+    "failed_segments",
+]
+
+
+def _print_comparison(result: dict) -> None:
+    rows = [{"agent": a, **m} for a, m in result["agents"].items()]
+    print(
+        f"{result['env']}: {result['episodes']} episode(s) x {result['tasks']} tasks, "
+        f"seed {result['seed']}, motion {result['motion']}"
+    )
+    _table(rows, COMPARE_COLUMNS)
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+    result = _compare(args.env, agents, args.episodes, args.tasks, args.seed, args.motion, args.rrd)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        _print_comparison(result)
+        if args.rrd:
+            print(f"trace: {args.rrd}  (open it with: rerun {args.rrd})")
+    return 0
+
+
+def _cmd_rollout(args: argparse.Namespace) -> int:
+    args.agents = args.agent
+    return _cmd_compare(args)
+
+
+DEMO_AGENTS = ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy"]
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    rrd = Path("runs/demo.rrd")
+    rrd.parent.mkdir(parents=True, exist_ok=True)
+    print(
+        "hap-gym demo: HAP vs the baselines on bookshelf-ur5, 3 episodes of 10 tasks",
+        file=sys.stderr,
+    )
+    result = _compare("bookshelf-ur5", DEMO_AGENTS, 3, 10, 0, "full", rrd)
+    _print_comparison(result)
+    print(f"\ntrace of every episode: {rrd}\nopen it with: .venv/bin/rerun {rrd}")
     return 0
 
 
@@ -126,13 +190,16 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hap-gym", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
     b = sub.add_parser("bench", help="benchmarks, printed as JSON with --json")
-    b.add_argument("what", choices=["kinematics", "sequence"])
+    b.add_argument("what", choices=["kinematics", "motion", "sequence"])
     b.add_argument("env")
     b.add_argument("--json", action="store_true")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--checks", type=int, default=20000, help="collision checks to time")
     b.add_argument("--tasks", default="30", help="sequence: task count, or a list like 5,10,30")
     b.add_argument("--trials", type=int, default=10, help="sequence: task sets per count")
+    b.add_argument("--pairs", type=int, default=50, help="motion: segments to plan")
+    b.add_argument("--seed-kind", default="straight", choices=["straight", "roadmap"])
+    b.add_argument("--mode", default="full", choices=["full", "fast"], help="motion: pipeline")
     b.set_defaults(func=_cmd_bench)
     dc = sub.add_parser("decompose", help="HAP offline stage: ε-GHA task-space decomposition")
     dc.add_argument("env")
@@ -152,6 +219,20 @@ def build_parser() -> argparse.ArgumentParser:
     dc.add_argument("--no-cache", action="store_true")
     dc.add_argument("--json", action="store_true")
     dc.set_defaults(func=_cmd_decompose)
+    for name, helptext in (("rollout", "roll one agent out"), ("compare", "compare agents")):
+        r = sub.add_parser(name, help=helptext)
+        r.add_argument("env")
+        if name == "rollout":
+            r.add_argument("--agent", required=True)
+        else:
+            r.add_argument("--agents", required=True, help="comma-separated agent names")
+        r.add_argument("--episodes", type=int, default=3)
+        r.add_argument("--tasks", type=int, default=10)
+        r.add_argument("--seed", type=int, default=0)
+        r.add_argument("--motion", default="full", choices=["full", "fast"])
+        r.add_argument("--rrd", type=Path, help="write a Rerun trace of every episode here")
+        r.add_argument("--json", action="store_true")
+        r.set_defaults(func=_cmd_rollout if name == "rollout" else _cmd_compare)
     d = sub.add_parser("demo", help="the main job (what `make demo` runs)")
     d.set_defaults(func=_cmd_demo)
     return ap
@@ -161,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except SpecError as e:
+    except (SpecError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
 

@@ -80,6 +80,10 @@ def shelf_cells(shelf: ShelfSpec) -> list[tuple[np.ndarray, np.ndarray]]:
     return cells
 
 
+#: per-process memo of the self-collision pair analysis, keyed by URDF file and sample count
+_SELF_COLLISION_CACHE: dict[tuple, tuple] = {}
+
+
 class World:
     """A PyBullet DIRECT world for one robot in one bookshelf scene."""
 
@@ -117,7 +121,7 @@ class World:
             c.setCollisionFilterPair(self.body, b, -1, -1, 0)
         self._cid = c._client
         self.set_base(spec.base.home_index)
-        self._disable_always_colliding_pairs()
+        self._configure_self_collision()
         self.home_solutions = self._solve_home()
 
     # --- lifecycle ------------------------------------------------------------------------------
@@ -290,13 +294,30 @@ class World:
         return self.link_poses(q)[self.robot.tool_frame]
 
     # --- collision ------------------------------------------------------------------------------
-    def _disable_always_colliding_pairs(self, samples: int = 300) -> None:
-        """Exclude link pairs that touch in (nearly) every configuration, as MoveIt's setup does."""
+    def _configure_self_collision(self, samples: int = 2000) -> None:
+        """Choose the link pairs to check, as MoveIt's setup assistant does: exclude adjacent
+        pairs, pairs joined rigidly (fixed joints only), pairs touching in >= 95 % of random
+        configurations ("always") and pairs never touching in `samples` random configurations
+        ("never"; seeded, so the same pairs every run). The rest are checked and give the
+        trajectory optimiser its self-distance terms."""
         c = self.client
-        links = list(self.link_names)
-        rng = np.random.default_rng(0)
-        Q = rng.uniform(self.lower, self.upper, size=(samples, self.dof))
-        counts: dict[tuple[int, int], int] = {}
+        key = (str(self.robot.urdf), self.robot.urdf.stat().st_mtime_ns, samples)
+        if key not in _SELF_COLLISION_CACHE:
+            _SELF_COLLISION_CACHE[key] = self._self_collision_pairs(samples)
+        self.disabled_pairs, self._self_pairs_excluded, self._self_pairs = _SELF_COLLISION_CACHE[
+            key
+        ]
+        for a, b in self.disabled_pairs:
+            c.setCollisionFilterPair(self.body, self.body, a, b, 0)
+
+    def _self_collision_pairs(self, samples: int):
+        c = self.client
+        shaped = [j for j in self.link_names if c.getCollisionShapeData(self.body, j)]
+        pairs = [(a, b) for i, a in enumerate(shaped) for b in shaped[i + 1 :]]
+        rigid = {pr for pr in pairs if self._rigidly_joined(*pr)}
+        adjacent = {(min(j, pj), max(j, pj)) for j, pj in self._parent.items()}
+        Q = np.random.default_rng(0).uniform(self.lower, self.upper, size=(samples, self.dof))
+        counts = dict.fromkeys(pairs, 0)
         for q in Q:
             self.set_q(q)
             c.performCollisionDetection()
@@ -304,15 +325,26 @@ class World:
             for cp in c.getContactPoints(self.body, self.body):
                 if cp[8] < 0:
                     seen.add((min(cp[3], cp[4]), max(cp[3], cp[4])))
-            for pair in seen:
-                counts[pair] = counts.get(pair, 0) + 1
-        self.disabled_pairs = {pair for pair, n in counts.items() if n >= 0.95 * samples}
-        for a, b in self.disabled_pairs:
-            c.setCollisionFilterPair(self.body, self.body, a, b, 0)
-        self._self_pairs_excluded = self.disabled_pairs | {
-            (min(j, pj), max(j, pj)) for j, pj in self._parent.items()
-        }
-        del links
+            for pair in seen & counts.keys():
+                counts[pair] += 1
+        always = {pr for pr, n in counts.items() if n >= 0.95 * samples}
+        never = {pr for pr, n in counts.items() if n == 0}
+        disabled = (always | never | rigid) - adjacent
+        excluded = disabled | adjacent
+        return disabled, excluded, [pr for pr in pairs if pr not in excluded]
+
+    def _rigidly_joined(self, a: int, b: int) -> bool:
+        """Are links a and b connected through fixed joints only?"""
+        c = self.client
+
+        def chain(j: int) -> list[int]:
+            out = [j]
+            while j != -1 and c.getJointInfo(self.body, j)[2] == p.JOINT_FIXED:
+                j = self._parent[j]
+                out.append(j)
+            return out
+
+        return bool(set(chain(a)) & set(chain(b)))
 
     def _in_collision(self) -> bool:
         cid = self._cid
@@ -383,13 +415,12 @@ class World:
                 rows.append(
                     (cp[3], b, cp[4], np.array(cp[5]), np.array(cp[6]), np.array(cp[7]), cp[8])
                 )
-        for cp in c.getClosestPoints(self.body, self.body, margin):
-            a, bl = cp[3], cp[4]
-            if a >= bl or (a, bl) in self._self_pairs_excluded:
-                continue
-            rows.append(
-                (a, self.body, bl, np.array(cp[5]), np.array(cp[6]), np.array(cp[7]), cp[8])
-            )
+        cid, body = self._cid, self.body
+        for a, b in self._self_pairs:
+            for cp in p.getClosestPoints(
+                body, body, margin, linkIndexA=a, linkIndexB=b, physicsClientId=cid
+            ):
+                rows.append((a, body, b, np.array(cp[5]), np.array(cp[6]), np.array(cp[7]), cp[8]))
         return rows
 
     def distance_terms(
