@@ -55,6 +55,7 @@ class MotionSettings:
     constraint_tol: float = 1e-4
     max_iterations: int = 40
     max_contacts_per_point: int = 4
+    min_gradient_norm: float = 1e-2
     collision_substep: float = 0.1
     max_refinements: int = 2
     fallback_time_limit: float = 2.0
@@ -152,6 +153,7 @@ class MotionSettings:
             constraint_tol=self.constraint_tol,
             max_iterations=self.max_iterations,
             max_contacts_per_point=self.max_contacts_per_point,
+            min_gradient_norm=self.min_gradient_norm,
             collision_substep=self.collision_substep,
             validation_resolution=self.validation_resolution,
             max_refinements=self.max_refinements,
