@@ -38,15 +38,17 @@ Lazy collision checking (why it is exact) is explained in :func:`generate_map`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 from numba import njit, prange
 from scipy.spatial import cKDTree
@@ -73,7 +75,8 @@ SegmentsFree = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 _METRICS = {"linf": 0, "l2": 1}
 _TWO_PI = 2.0 * math.pi
-_CHUNK_BYTES = 96 * 1024 * 1024
+_CHUNK_BYTES = 96 * 1024 * 1024  # per chunk of runs: flags (2E bytes) + assign/g rows
+_PARALLEL_MIN_WORK = 2_000_000  # runs × directed slots below which kernels run single-threaded
 
 
 # ---------------------------------------------------------------------------------------------
@@ -370,10 +373,10 @@ def _hs_insert_many(table, bits, keys):
     return added
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _hs_contains_many(table, bits, keys):
     out = np.empty(keys.shape[0], dtype=np.bool_)
-    for i in prange(keys.shape[0]):
+    for i in range(keys.shape[0]):
         out[i] = _hs_contains(table, bits, keys[i])
     return out
 
@@ -475,8 +478,14 @@ def _generate_map_kernel(
     assign,
     g,
     flags,
+    done,
+    hc,
+    hn,
 ):
     """Alg. 2 for one (root, root solution); writes assign/g/flags rows, returns J.
+
+    ``done`` (N,) and the heap buffers ``hc``/``hn`` (2E + 1,) are caller-provided scratch (one
+    set per thread: allocating them per run costs page faults and TLB shootdowns in threads).
 
     ``flags[s] = 1`` marks directed slot s (t → nbr_idx[s]) as an improving relaxation, i.e. an
     edge of E; its configuration pair is (assign[t], assign[u]) since assignments never change.
@@ -486,10 +495,7 @@ def _generate_map_kernel(
         g[i] = c_max
         assign[i] = -1
     flags[:] = 0
-    done = np.zeros(n, dtype=np.bool_)
-    cap = nbr_idx.shape[0] + 1
-    hc = np.empty(cap, dtype=np.float64)
-    hn = np.empty(cap, dtype=np.int64)
+    done[:] = False
     g[root] = 0.0
     assign[root] = root_sol
     size = _heap_push(hc, hn, 0, 0.0, root)
@@ -587,10 +593,15 @@ def _generate_maps(
     g,
     flags,
     objective,
+    done,
+    hc,
+    hn,
 ):
-    """Run the kernel for runs ``idx`` in parallel (rows of assign/g/flags indexed by run)."""
+    """Run the kernel for runs ``idx`` in parallel (rows of assign/g/flags indexed by run);
+    ``done``/``hc``/``hn`` hold one scratch row per thread (``numba.get_num_threads()`` rows)."""
     for i in prange(idx.shape[0]):
         r = idx[i]
+        tid = numba.get_thread_id()
         objective[r] = _generate_map_kernel(
             run_root[r],
             run_sol[r],
@@ -613,27 +624,23 @@ def _generate_maps(
             assign[r],
             g[r],
             flags[r],
+            done[tid],
+            hc[tid],
+            hn[tid],
         )
 
 
 @njit(cache=True, parallel=True)
 def _unverified_keys(idx, flags, assign, slot_src, nbr_idx, key_mult, known, known_bits):
-    """Pair keys (with repeats) of the improving relaxations of runs ``idx`` not in ``known``."""
+    """Pair keys (with repeats across runs) of the improving relaxations of runs ``idx`` that
+    are not in the hash set ``known``."""
     m = idx.shape[0]
-    counts = np.zeros(m + 1, dtype=np.int64)
+    start = np.zeros(m + 1, dtype=np.int64)
     for i in prange(m):
-        r = idx[i]
-        row = flags[r]
-        a = assign[r]
-        c = 0
-        for s in range(row.shape[0]):
-            if row[s] and not _hs_contains(
-                known, known_bits, _pair_key(a[slot_src[s]], a[nbr_idx[s]], key_mult)
-            ):
-                c += 1
-        counts[i + 1] = c
-    start = np.cumsum(counts)
-    out = np.empty(start[m], dtype=np.int64)
+        start[i + 1] = np.sum(flags[idx[i]])
+    start = np.cumsum(start)
+    buf = np.empty(start[m], dtype=np.int64)
+    written = np.zeros(m, dtype=np.int64)
     for i in prange(m):
         r = idx[i]
         row = flags[r]
@@ -643,8 +650,14 @@ def _unverified_keys(idx, flags, assign, slot_src, nbr_idx, key_mult, known, kno
             if row[s]:
                 key = _pair_key(a[slot_src[s]], a[nbr_idx[s]], key_mult)
                 if not _hs_contains(known, known_bits, key):
-                    out[k] = key
+                    buf[k] = key
                     k += 1
+        written[i] = k - start[i]
+    out = np.empty(np.sum(written), dtype=np.int64)
+    k = 0
+    for i in range(m):
+        out[k : k + written[i]] = buf[start[i] : start[i] + written[i]]
+        k += written[i]
     return out
 
 
@@ -692,6 +705,41 @@ def _canonical_keys(keys, key_mult, group, gptr, gmem, shift_k):
                 out[i] = _pair_key(gmem[gptr[ga]], c, key_mult)
                 break
     return out
+
+
+@njit(cache=True)
+def _twin_expand(keys, key_mult, group, gptr, gmem, shift_k):
+    """All pair keys physically identical to each key (same segment shifted by a common 2π
+    vector), the key itself included; flattened."""
+    dof = shift_k.shape[1]
+    max_group = 1
+    for g in range(gptr.shape[0] - 1):
+        max_group = max(max_group, gptr[g + 1] - gptr[g])
+    out = np.empty(keys.shape[0] * max_group, dtype=np.int64)
+    k = 0
+    for i in range(keys.shape[0]):
+        a = keys[i] // key_mult
+        b = keys[i] % key_mult
+        ga = group[a]
+        gb = group[b]
+        if ga == gb:
+            out[k] = keys[i]
+            k += 1
+            continue
+        for ma in range(gptr[ga], gptr[ga + 1]):
+            a2 = gmem[ma]
+            for mb in range(gptr[gb], gptr[gb + 1]):
+                b2 = gmem[mb]
+                ok = True
+                for j in range(dof):
+                    if shift_k[b2, j] - shift_k[a2, j] != shift_k[b, j] - shift_k[a, j]:
+                        ok = False
+                        break
+                if ok:
+                    out[k] = _pair_key(a2, b2, key_mult)
+                    k += 1
+                    break
+    return out[:k]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -883,9 +931,8 @@ def _unique(x: np.ndarray) -> np.ndarray:
 class _SegmentCache:
     """Segment verdicts shared by all runs, roots and subspaces of one decomposition.
 
-    ``free`` / ``blocked`` hold pair keys (global solution indices) verified free / colliding; the
-    numba Dijkstra reads ``blocked``. With twin groups, verdicts are also stored per canonical key
-    (one per 2π-shift class of physically identical segments) so each class is checked once.
+    ``free`` / ``blocked`` hold pair keys (internal solution indices) verified free / colliding;
+    the numba Dijkstra reads ``blocked``.
     """
 
     def __init__(self, ik: _IK, callbacks: Sequence[SegmentsFree]):
@@ -894,8 +941,6 @@ class _SegmentCache:
         self.key_mult = max(len(ik.sols), 1)
         self.free = _KeySet()
         self.blocked = _KeySet()
-        self.canon_free = _KeySet() if ik.twins is not None else self.free
-        self.canon_blocked = _KeySet() if ik.twins is not None else self.blocked
         self.pairs_checked = 0
         self.calls = 0
 
@@ -917,31 +962,28 @@ class _SegmentCache:
         return free
 
     def verify(self, raw: np.ndarray) -> np.ndarray:
-        """Verdicts for unique, not yet verified pair keys (one batched call per base pose);
-        records them and returns the keys that collide."""
+        """Check unique, not yet verified pair keys (one batched call per base pose), record the
+        verdicts and return the colliding keys. With twin groups, each class of physically
+        identical pairs is checked once and its verdict is stored for every member."""
         if raw.size == 0:
             return raw
         if self.ik.twins is None:
-            canon = raw
-            unknown = np.ones(len(raw), dtype=bool)
-        else:
-            group, gptr, gmem, shift = self.ik.twins
-            canon = _canonical_keys(raw, self.key_mult, group, gptr, gmem, shift)
-            unknown = ~(self.canon_free.contains(canon) | self.canon_blocked.contains(canon))
-        if unknown.any():
-            new = _unique(canon[unknown])
-            ok = self._check(new)
-            if self.ik.twins is not None:
-                self.canon_free.add(new[ok])
-                self.canon_blocked.add(new[~ok])
-            else:
-                free_raw, colliding = new[ok], new[~ok]
-                self.free.add(free_raw)
-                self.blocked.add(colliding)
-                return colliding
-        colliding = raw[~self.canon_free.contains(canon)]
-        self.free.add(raw[self.canon_free.contains(canon)])
-        self.blocked.add(colliding)
+            ok = self._check(raw)
+            self.free.add(raw[ok])
+            self.blocked.add(raw[~ok])
+            return raw[~ok]
+        group, gptr, gmem, shift = self.ik.twins
+        canon = _canonical_keys(raw, self.key_mult, group, gptr, gmem, shift)
+        classes = _unique(canon)
+        ok = self._check(classes)[np.searchsorted(classes, canon)]
+        self.free.add(_twin_expand(raw[ok], self.key_mult, group, gptr, gmem, shift))
+        self.blocked.add(_twin_expand(raw[~ok], self.key_mult, group, gptr, gmem, shift))
+        return raw[~ok]
+        free = self.canon_free.contains(canon)
+        colliding = raw[~free]
+        # Propagate both verdicts to every 2π-twin of each pair so twin runs need no rerun.
+        self.free.add(_twin_expand(raw[free], self.key_mult, group, gptr, gmem, shift))
+        self.blocked.add(_twin_expand(colliding, self.key_mult, group, gptr, gmem, shift))
         return colliding
 
 
@@ -961,6 +1003,21 @@ class _Best:
     flags: np.ndarray | None = None
     dijkstra_runs: int = 0
     rounds: int = 0
+
+
+@contextlib.contextmanager
+def _threads_for(work: int) -> Iterator[None]:
+    """Run numba parallel regions single-threaded when the work is small: on a busy machine a
+    parallel region's barrier can wait a whole scheduler slice for a descheduled worker."""
+    if work >= _PARALLEL_MIN_WORK:
+        yield
+        return
+    prev = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(prev)
 
 
 def _solve_runs(
@@ -989,62 +1046,77 @@ def _solve_runs(
         g = np.empty((m, n), dtype=np.float64)
         flags = np.empty((m, slots), dtype=np.uint8)
         obj = np.empty(m, dtype=np.float64)
-        pending = np.arange(m, dtype=np.int64)
-        while pending.size:
-            _generate_maps(
-                pending,
-                runs.root[start:stop],
-                runs.sol[start:stop],
-                runs.base[start:stop],
-                ik.sol_ptr,
-                ik.sols,
-                graph.nbr_ptr,
-                graph.nbr_idx,
-                graph.nbr_dt,
-                node_pen,
-                sol_bias,
-                ik.ext,
-                ik.key0,
-                ik.sort_joint,
-                float(params.epsilon),
-                float(params.c_max),
-                metric,
-                cache.blocked.table,
-                cache.blocked.bits,
-                cache.key_mult,
-                assign,
-                g,
-                flags,
-                obj,
-            )
-            best.dijkstra_runs += len(pending)
-            best.rounds += 1
-            new = _unverified_keys(
-                pending,
-                flags,
-                assign,
-                graph.slot_src,
-                graph.nbr_idx,
-                cache.key_mult,
-                cache.free.table,
-                cache.free.bits,
-            )
-            colliding = cache.verify(_unique(new))
-            if colliding.size == 0:
-                break
-            hit_set = _KeySet()
-            hit_set.add(colliding)
-            hit = _runs_hit(
-                pending,
-                flags,
-                assign,
-                graph.slot_src,
-                graph.nbr_idx,
-                cache.key_mult,
-                hit_set.table,
-                hit_set.bits,
-            )
-            pending = pending[hit]
+        n_threads = numba.get_num_threads()
+        scratch = (
+            np.empty((n_threads, n), dtype=np.bool_),
+            np.empty((n_threads, slots + 1), dtype=np.float64),
+            np.empty((n_threads, slots + 1), dtype=np.int64),
+        )
+        # Pilot stage: the runs of the chunk's first root go first; their verified pairs (shared
+        # with most other runs that map the same branch) spare the remaining runs most reruns.
+        roots = runs.root[start:stop]
+        pilot = np.flatnonzero(roots == roots[0])
+        rest = np.flatnonzero(roots != roots[0])
+        for pending in (pilot, rest):
+            while pending.size:
+                with _threads_for(len(pending) * slots), numba.parallel_chunksize(1):
+                    _generate_maps(
+                        pending,
+                        runs.root[start:stop],
+                        runs.sol[start:stop],
+                        runs.base[start:stop],
+                        ik.sol_ptr,
+                        ik.sols,
+                        graph.nbr_ptr,
+                        graph.nbr_idx,
+                        graph.nbr_dt,
+                        node_pen,
+                        sol_bias,
+                        ik.ext,
+                        ik.key0,
+                        ik.sort_joint,
+                        float(params.epsilon),
+                        float(params.c_max),
+                        metric,
+                        cache.blocked.table,
+                        cache.blocked.bits,
+                        cache.key_mult,
+                        assign,
+                        g,
+                        flags,
+                        obj,
+                        *scratch,
+                    )
+                best.dijkstra_runs += len(pending)
+                best.rounds += 1
+                with _threads_for(len(pending) * slots):
+                    new = _unverified_keys(
+                        pending,
+                        flags,
+                        assign,
+                        graph.slot_src,
+                        graph.nbr_idx,
+                        cache.key_mult,
+                        cache.free.table,
+                        cache.free.bits,
+                    )
+                colliding = cache.verify(_unique(new))
+                if colliding.size == 0:
+                    break
+                hit_set = _KeySet()
+                hit_set.add(colliding)
+                with _threads_for(len(pending) * slots):
+                    hit = _runs_hit(
+                        pending,
+                        flags,
+                        assign,
+                        graph.slot_src,
+                        graph.nbr_idx,
+                        cache.key_mult,
+                        hit_set.table,
+                        hit_set.bits,
+                    )
+                pending = pending[hit]
         i = int(np.argmin(obj))
         if obj[i] < best.objective:
             best.index = start + i

@@ -293,7 +293,10 @@ class Decomposition:
     def load_npz(cls, path: str | os.PathLike, expected_key: str | None = None) -> Decomposition:
         """Read and strictly validate a cache file (see the module docstring)."""
         try:
-            with np.load(path, allow_pickle=False) as z:
+            loaded = np.load(path, allow_pickle=False)
+            if not isinstance(loaded, np.lib.npyio.NpzFile):
+                raise CacheCorrupt(f"{path}: not an npz archive")
+            with loaded as z:
                 names = set(z.files)
                 expected = set(_SCHEMA) | {"checksum"}
                 if names != expected:

@@ -521,6 +521,15 @@ def test_stopping_rules(toy):
     assert zeta.n_subspaces == 1 and zeta.stats["stop_reason"] == "no_admissible_root"
 
 
+def test_empty_decomposition_round_trip(toy, tmp_path):
+    p, ik, e = toy
+    params = HAPParams(**{**TOY.to_dict(), "min_subspace_size": 10**6})
+    d = decompose(p, ik, e, always_free, params)
+    assert d.n_subspaces == 0 and d.gha_violations() == 0
+    d.save_npz(tmp_path / "empty.npz")
+    assert Decomposition.load_npz(tmp_path / "empty.npz", expected_key=d.key).equals(d)
+
+
 def test_home_config(toy):
     p, ik, e = toy
     home = np.array([[0.2, 1.0], [0.2, -1.0]])
@@ -598,6 +607,10 @@ def test_npz_round_trip_and_rejection(toy, tmp_path):
         Decomposition.load_npz(write("extra.npz", extra=np.zeros(1)))
     with pytest.raises(CacheCorrupt):
         Decomposition.load_npz(write("pickle.npz", key=np.array([{"a": 1}], dtype=object)))
+    npy = tmp_path / "plain.npy"
+    np.save(npy, np.zeros(3))
+    with pytest.raises(CacheCorrupt, match="npz"):
+        Decomposition.load_npz(npy)
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip file")
     with pytest.raises(CacheCorrupt):
@@ -617,53 +630,58 @@ def test_npz_round_trip_and_rejection(toy, tmp_path):
 
 
 def synthetic_6dof(n: int = 3000, seed: int = 0):
-    """Smooth 8-branch 'IK' with 2π twins on joints 0 and 5 (≈ 30 solutions per node)."""
+    """Smooth 8-branch 'IK' with 2π twins on joints 0 and 5 (≈ 30 solutions per node, 6 % of
+    them dropped as if invalid), positions uniform in a 1 × 1 × 0.5 m box."""
     rng = np.random.default_rng(seed)
     pos = rng.uniform([0, 0, 0], [1.0, 1.0, 0.5], size=(n, 3))
     w = rng.normal(0, 1.5, size=(8, 6, 3))
     c = rng.uniform(-2.5, 2.5, size=(8, 6))
     base = c[None] + np.einsum("bjk,nk->nbj", w, pos) + 0.3 * np.sin(3 * pos[:, None, :1] + c[None])
-    base = (base + np.pi) % TWO_PI - np.pi
-    sols, offs, groups = [], [0], []
-    for i in range(n):
-        g = 0
-        for b in range(8):
-            q = base[i, b]
-            for s0 in (0.0, -np.sign(q[0]) * TWO_PI):
-                for s5 in (0.0, -np.sign(q[5]) * TWO_PI):
-                    if rng.random() < 0.06:
-                        continue
-                    sols.append(q + np.array([s0, 0, 0, 0, 0, s5]))
-                    groups.append(g)
-            g += 1
-        offs.append(len(sols))
-    return pos, IKSet(np.array(sols), np.array(offs), np.array(groups))
+    base = (base + np.pi) % TWO_PI - np.pi  # (n, 8, 6)
+    q = np.repeat(base[:, :, None, :], 4, axis=2)  # (n, 8, 4 twin variants, 6)
+    q[:, :, 1::2, 0] -= np.sign(base[:, :, None, 0]) * TWO_PI
+    q[:, :, 2:, 5] -= np.sign(base[:, :, None, 5]) * TWO_PI
+    keep = rng.random((n, 8, 4)) >= 0.06
+    groups = np.broadcast_to(np.arange(8)[None, :, None], keep.shape)
+    offs = np.concatenate([[0], np.cumsum(keep.reshape(n, -1).sum(axis=1))])
+    return pos, IKSet(q[keep], offs, groups[keep].astype(np.int64))
+
+
+BENCH = HAPParams(
+    epsilon=0.35,
+    edge_radius=0.108,
+    num_roots=10,
+    max_subspaces=5,
+    c_max=5.0,
+    rho=2.0,
+    rho_s=0.02,
+    zeta=6.0,
+)
+
+
+def bench_segments_free(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """Cheap 2π-periodic stand-in for a collision checker (rejects ≈ 3 % of short segments)."""
+    return np.abs(np.sin(0.5 * (qa + qb)).sum(axis=1)) < 3.4
 
 
 @pytest.mark.slow
-def test_benchmark_6dof():
-    pos, ik = synthetic_6dof()
-    params = HAPParams(
-        epsilon=0.35,
-        edge_radius=0.085,
-        num_roots=10,
-        max_subspaces=5,
-        c_max=5.0,
-        rho=2.0,
-        rho_s=0.02,
-        zeta=6.0,
-    )
-    e = radius_edges(pos, params.edge_radius)
-
-    def seg_free(qa, qb):
-        mid = 0.5 * (qa + qb)
-        return np.abs(np.sin(mid).sum(axis=1)) < 2.5
-
+def test_benchmark_6dof(toy):
+    """~3000 nodes, ~30 solutions each, ~40k edges, 10 roots, 5 subspaces (run with -m slow -s)."""
+    p, ik, e = toy
     t = time.perf_counter()
-    d = decompose(pos, ik, e, seg_free, params)
-    dt = time.perf_counter() - t
+    decompose(p, ik, e, wall_free, TOY)  # numba compile or cache load
+    t_warm = time.perf_counter() - t
+    pos, ik6 = synthetic_6dof()
+    e6 = radius_edges(pos, BENCH.edge_radius)
+    times = []
+    for _ in range(2):
+        t = time.perf_counter()
+        d = decompose(pos, ik6, e6, bench_segments_free, BENCH)
+        times.append(time.perf_counter() - t)
     print(
-        f"\nN={len(pos)} S={len(ik.solutions)} E={len(e)} K={d.n_subspaces} "
-        f"sizes={[len(d.mapped(k)) for k in range(d.n_subspaces)]} time={dt:.2f}s stats={d.stats}"
+        f"\nwarm-up {t_warm:.2f}s; N={len(pos)} S={len(ik6.solutions)} E={len(e6)} "
+        f"K={d.n_subspaces} sizes={[len(d.mapped(k)) for k in range(d.n_subspaces)]} "
+        f"decompose {times[0]:.2f}s / {times[1]:.2f}s stats={d.stats}"
     )
-    assert d.gha_violations() == 0
+    assert d.n_subspaces == 5 and d.gha_violations() == 0
+    assert min(times) < 60.0
