@@ -34,23 +34,34 @@ Readings chosen where the paper / hap.md are loose (all documented again where t
   one kept subspace.
 
 Lazy collision checking (why it is exact) is explained in :func:`generate_map`.
+
+Speed: all Alg. 2 runs of an iteration (every admissible solution of every sampled root, of every
+candidate base pose) run in parallel in one numba kernel over CSR adjacency and CSR IK solutions
+with a binary heap; within each node the solutions are kept sorted by the joint that varies most
+between a node's solutions, so an unmapped neighbour's candidates are narrowed by bisection
+before d_C is computed (with an early exit). Segment verdicts live in numba hash sets shared by
+all runs, roots and subspaces; a pilot stage (all runs of the first root) verifies the pairs most
+runs share before the others start. Use ``numba.set_num_threads`` to limit the threads.
+For a mobile base with one callable ``segments_free`` the same checker is used for every base
+pose; pass one callable per base pose when collisions depend on the base.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import hashlib
 import json
 import math
+import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 from scipy.spatial import cKDTree
 
 from hap_gym.roadmap import Decomposition
@@ -74,9 +85,10 @@ SegmentsFree = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Batched segment checker: ``(qa (B, dof), qb (B, dof)) -> bool (B,)``, True = collision-free."""
 
 _METRICS = {"linf": 0, "l2": 1}
+_INT_FIELDS = ("num_roots", "max_subspaces", "min_subspace_size", "seed")
 _TWO_PI = 2.0 * math.pi
 _CHUNK_BYTES = 96 * 1024 * 1024  # per chunk of runs: flags (2E bytes) + assign/g rows
-_PARALLEL_MIN_WORK = 2_000_000  # runs × directed slots below which kernels run single-threaded
+_PARALLEL_MIN_WORK = 2_000_000  # runs × directed slots below which runs stay in the caller
 
 
 # ---------------------------------------------------------------------------------------------
@@ -123,7 +135,11 @@ class HAPParams:
     def __post_init__(self) -> None:
         def num(name: str, positive: bool) -> None:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float, np.integer, np.floating))
+                or not math.isfinite(v)
+            ):
                 raise ValueError(f"HAPParams.{name} must be a finite number, got {v!r}")
             if positive and v <= 0:
                 raise ValueError(f"HAPParams.{name} must be > 0, got {v!r}")
@@ -157,6 +173,11 @@ class HAPParams:
             raise ValueError(
                 f"HAPParams.metric_t must be one of {sorted(_METRICS)}, got {self.metric_t!r}"
             )
+        for f in dataclasses.fields(self):  # plain Python types, so to_json() always works
+            v = getattr(self, f.name)
+            if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+                cast = int if f.name in _INT_FIELDS else float
+                object.__setattr__(self, f.name, cast(v))
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> HAPParams:
@@ -181,10 +202,13 @@ class IKSet(NamedTuple):
     """IK solutions of all N nodes as CSR: node n owns ``solutions[offsets[n]:offsets[n + 1]]``.
 
     ``twin_group`` (optional, (S,) int): solutions of the same node with equal id differ only by
-    multiples of 2π per joint (checked). It lets the core reuse one segment check for all pairs of
-    segments that are the same motion shifted by a common 2π vector; pass it only if
-    ``segments_free`` is invariant to such shifts (true for a pure collision checker: the endpoints
-    are valid solutions and a joint-limit box is convex).
+    multiples of 2π per joint (checked to 1e-6 turns). The core then checks one segment per class
+    of segments that are the same motion shifted by a common 2π vector and gives the verdict to
+    every member. Pass it only if ``segments_free`` is invariant to such shifts: true for a
+    collision checker of revolute joints (forward kinematics is 2π-periodic; both segments stay
+    inside the joint-limit box because their endpoints are valid solutions and the box is convex).
+    Maps from twin root solutions are *not* merged: joint limits make the candidate sets of a
+    shifted run differ in general, so such runs may legitimately produce different maps.
     """
 
     solutions: np.ndarray
@@ -567,7 +591,7 @@ def _generate_map_kernel(
     return total
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _generate_maps(
     idx,
     run_root,
@@ -597,11 +621,10 @@ def _generate_maps(
     hc,
     hn,
 ):
-    """Run the kernel for runs ``idx`` in parallel (rows of assign/g/flags indexed by run);
-    ``done``/``hc``/``hn`` hold one scratch row per thread (``numba.get_num_threads()`` rows)."""
-    for i in prange(idx.shape[0]):
+    """Run the kernel for runs ``idx`` (rows of assign/g/flags indexed by run) with one set of
+    scratch buffers; releases the GIL so :func:`_run_maps` can run several of these in threads."""
+    for i in range(idx.shape[0]):
         r = idx[i]
-        tid = numba.get_thread_id()
         objective[r] = _generate_map_kernel(
             run_root[r],
             run_sol[r],
@@ -624,48 +647,41 @@ def _generate_maps(
             assign[r],
             g[r],
             flags[r],
-            done[tid],
-            hc[tid],
-            hn[tid],
+            done,
+            hc,
+            hn,
         )
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _unverified_keys(idx, flags, assign, slot_src, nbr_idx, key_mult, known, known_bits):
     """Pair keys (with repeats across runs) of the improving relaxations of runs ``idx`` that
-    are not in the hash set ``known``."""
-    m = idx.shape[0]
-    start = np.zeros(m + 1, dtype=np.int64)
-    for i in prange(m):
-        start[i + 1] = np.sum(flags[idx[i]])
-    start = np.cumsum(start)
-    buf = np.empty(start[m], dtype=np.int64)
-    written = np.zeros(m, dtype=np.int64)
-    for i in prange(m):
+    are not in the hash set ``known`` (serial: cheap next to the runs, and quick to compile)."""
+    total = 0
+    for i in range(idx.shape[0]):
+        row = flags[idx[i]]
+        for s in range(row.shape[0]):
+            total += row[s] != 0
+    out = np.empty(total, dtype=np.int64)
+    k = 0
+    for i in range(idx.shape[0]):
         r = idx[i]
         row = flags[r]
         a = assign[r]
-        k = start[i]
         for s in range(row.shape[0]):
             if row[s]:
                 key = _pair_key(a[slot_src[s]], a[nbr_idx[s]], key_mult)
                 if not _hs_contains(known, known_bits, key):
-                    buf[k] = key
+                    out[k] = key
                     k += 1
-        written[i] = k - start[i]
-    out = np.empty(np.sum(written), dtype=np.int64)
-    k = 0
-    for i in range(m):
-        out[k : k + written[i]] = buf[start[i] : start[i] + written[i]]
-        k += written[i]
-    return out
+    return out[:k]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _runs_hit(idx, flags, assign, slot_src, nbr_idx, key_mult, keys, bits):
     """Which runs in ``idx`` used a pair in the hash set (keys, bits)."""
     hit = np.zeros(idx.shape[0], dtype=np.bool_)
-    for i in prange(idx.shape[0]):
+    for i in range(idx.shape[0]):
         r = idx[i]
         row = flags[r]
         a = assign[r]
@@ -805,8 +821,10 @@ def _build_graph(
         if lengths.shape != (len(e),) or not np.all(np.isfinite(lengths)) or np.any(lengths < 0):
             raise ValueError("edge_lengths must be (E,) finite and >= 0")
     e = np.sort(e, axis=1)
-    e, first = np.unique(e, axis=0, return_index=True)
-    e = e.reshape(-1, 2)
+    key = e[:, 0] * n + e[:, 1]
+    order = np.argsort(key, kind="stable")
+    first = order[np.concatenate([[True], np.diff(key[order]) != 0])] if len(e) else order
+    e = e[first].reshape(-1, 2)
     dt = lengths[first] if edge_lengths is not None else task_distances(positions, e, metric_t)
     src = np.concatenate([e[:, 0], e[:, 1]])
     dst = np.concatenate([e[:, 1], e[:, 0]])
@@ -821,7 +839,7 @@ def _build_graph(
 def _as_ikset(x: Any, where: str) -> IKSet:
     if isinstance(x, IKSet):
         return x
-    if isinstance(x, (tuple, list)) and len(x) in (2, 3):
+    if isinstance(x, tuple) and len(x) in (2, 3):
         return IKSet(*x)
     raise ValueError(f"{where}: expected IKSet or (solutions, offsets[, twin_group])")
 
@@ -1005,19 +1023,35 @@ class _Best:
     rounds: int = 0
 
 
-@contextlib.contextmanager
-def _threads_for(work: int) -> Iterator[None]:
-    """Run numba parallel regions single-threaded when the work is small: on a busy machine a
-    parallel region's barrier can wait a whole scheduler slice for a descheduled worker."""
-    if work >= _PARALLEL_MIN_WORK:
-        yield
+_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (workers, pool), made on first use
+_LOCAL = threading.local()
+
+
+def _scratch(n: int, slots: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """This thread's kernel scratch (reused: fresh buffers per run cost page faults)."""
+    sc = getattr(_LOCAL, "scratch", None)
+    if sc is None or sc[0].shape[0] != n or sc[1].shape[0] != slots + 1:
+        sc = (
+            np.empty(n, dtype=np.bool_),
+            np.empty(slots + 1, dtype=np.float64),
+            np.empty(slots + 1, dtype=np.int64),
+        )
+        _LOCAL.scratch = sc
+    return sc
+
+
+def _run_maps(pending: np.ndarray, n: int, slots: int, args: tuple) -> None:
+    """Run the kernels of runs ``pending`` on ``numba.get_num_threads()`` threads (the kernels
+    release the GIL; tasks are small so the threads stay balanced), or inline when small."""
+    global _POOL
+    n_threads = numba.get_num_threads()
+    if n_threads <= 1 or len(pending) < 2 or len(pending) * slots < _PARALLEL_MIN_WORK:
+        _generate_maps(pending, *args, *_scratch(n, slots))
         return
-    prev = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(prev)
+    if _POOL is None or _POOL[0] != n_threads:
+        _POOL = (n_threads, ThreadPoolExecutor(max_workers=n_threads, thread_name_prefix="hap"))
+    tasks = np.array_split(pending, min(len(pending), 8 * n_threads))
+    list(_POOL[1].map(lambda t: _generate_maps(t, *args, *_scratch(n, slots)), tasks))
 
 
 def _solve_runs(
@@ -1046,12 +1080,6 @@ def _solve_runs(
         g = np.empty((m, n), dtype=np.float64)
         flags = np.empty((m, slots), dtype=np.uint8)
         obj = np.empty(m, dtype=np.float64)
-        n_threads = numba.get_num_threads()
-        scratch = (
-            np.empty((n_threads, n), dtype=np.bool_),
-            np.empty((n_threads, slots + 1), dtype=np.float64),
-            np.empty((n_threads, slots + 1), dtype=np.int64),
-        )
         # Pilot stage: the runs of the chunk's first root go first; their verified pairs (shared
         # with most other runs that map the same branch) spare the remaining runs most reruns.
         roots = runs.root[start:stop]
@@ -1059,9 +1087,11 @@ def _solve_runs(
         rest = np.flatnonzero(roots != roots[0])
         for pending in (pilot, rest):
             while pending.size:
-                with _threads_for(len(pending) * slots), numba.parallel_chunksize(1):
-                    _generate_maps(
-                        pending,
+                _run_maps(
+                    pending,
+                    n,
+                    slots,
+                    (
                         runs.root[start:stop],
                         runs.sol[start:stop],
                         runs.base[start:stop],
@@ -1085,37 +1115,35 @@ def _solve_runs(
                         g,
                         flags,
                         obj,
-                        *scratch,
-                    )
+                    ),
+                )
                 best.dijkstra_runs += len(pending)
                 best.rounds += 1
-                with _threads_for(len(pending) * slots):
-                    new = _unverified_keys(
-                        pending,
-                        flags,
-                        assign,
-                        graph.slot_src,
-                        graph.nbr_idx,
-                        cache.key_mult,
-                        cache.free.table,
-                        cache.free.bits,
-                    )
+                new = _unverified_keys(
+                    pending,
+                    flags,
+                    assign,
+                    graph.slot_src,
+                    graph.nbr_idx,
+                    cache.key_mult,
+                    cache.free.table,
+                    cache.free.bits,
+                )
                 colliding = cache.verify(_unique(new))
                 if colliding.size == 0:
                     break
                 hit_set = _KeySet()
                 hit_set.add(colliding)
-                with _threads_for(len(pending) * slots):
-                    hit = _runs_hit(
-                        pending,
-                        flags,
-                        assign,
-                        graph.slot_src,
-                        graph.nbr_idx,
-                        cache.key_mult,
-                        hit_set.table,
-                        hit_set.bits,
-                    )
+                hit = _runs_hit(
+                    pending,
+                    flags,
+                    assign,
+                    graph.slot_src,
+                    graph.nbr_idx,
+                    cache.key_mult,
+                    hit_set.table,
+                    hit_set.bits,
+                )
                 pending = pending[hit]
         i = int(np.argmin(obj))
         if obj[i] < best.objective:
