@@ -535,8 +535,9 @@ def _generate_map_kernel(
             if done[u]:
                 continue
             dt = nbr_dt[s]
-            # Conservative early-exit bound: a partial d_C above it fails |d_C − d_T| < ε for sure;
-            # the exact test below decides everything else.
+            # Admissible iff |d_C − d_T| < ε: Alg. 3's d_C < ε + d_T plus the side d_T − d_C < ε,
+            # which it does not imply once d_T can exceed ε (edge_radius > ε). ``cutoff`` is a
+            # conservative early exit: a partial d_C above it fails the exact test for sure.
             cutoff = (eps + dt) * (1.0 + 1e-12) + 1e-12
             su = assign[u]
             if su < 0:
