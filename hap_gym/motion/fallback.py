@@ -63,6 +63,7 @@ def plan_bitstar(
     seed: int = 0,
     simplify: str = "shortcut",
     simplify_time: float = 0.25,
+    box_margin: float | None = None,
 ) -> FallbackResult:
     """Plan from q_start to q_goal with BIT* (path-length objective) within `time_limit` seconds.
 
@@ -71,6 +72,10 @@ def plan_bitstar(
     `PathSimplifier.simplify` (adds B-spline smoothing) until it stops improving or `simplify_time`
     runs out (not deterministic if the time runs out). "none" keeps the raw BIT* path. Every
     simplifier step is collision-checked by the same motion validator.
+
+    `box_margin` (rad): if set, plan in the joint box spanned by start and goal, widened by this
+    margin on each side (and cut to the limits) instead of the full limits. With ±2π limits the
+    full box is mostly volume no useful path visits, where BIT*'s uniform batches are wasted.
     """
     t0 = time.perf_counter()
     ob, og, ou = _ompl()
@@ -79,6 +84,9 @@ def plan_bitstar(
     dof = int(model.dof)
     lower = np.asarray(model.lower, float)
     upper = np.asarray(model.upper, float)
+    if box_margin is not None:
+        lower = np.maximum(lower, np.minimum(q_start, q_goal) - box_margin)
+        upper = np.minimum(upper, np.maximum(q_start, q_goal) + box_margin)
 
     def empty(status: str, plan_t: float = 0.0, n_raw: int = 0) -> FallbackResult:
         return FallbackResult(

@@ -25,6 +25,7 @@ from hap_gym.motion.trajopt import (
 )
 
 MODES = ("full", "fast")
+_NULLABLE = ("velocity_limit", "acceleration_limit", "fallback_box_margin")
 
 
 @dataclass(frozen=True)
@@ -35,7 +36,8 @@ class MotionSettings:
     mode: "full" (optimiser → BIT* fallback → TOPP-RA) or "fast" (dense check of the seed, simple
     trapezoidal retiming, short BIT* only if the seed collides; meant for fast gym stepping).
     velocity_limit / acceleration_limit: if set, one value for every joint that overrides the
-    model's `vmax` / `amax`.
+    model's `vmax` / `amax`. fallback_box_margin: BIT* samples the joint box spanned by start and
+    goal widened by this much (rad) on each side, within the limits; None = the full limits.
     """
 
     mode: str = "full"
@@ -52,6 +54,8 @@ class MotionSettings:
     trust_shrink: float = 0.1
     trust_min: float = 1e-4
     improve_ratio: float = 0.25
+    min_approx_improve_frac: float = 1e-2
+    trust_region_max: float = 1.0
     constraint_tol: float = 1e-4
     max_iterations: int = 40
     max_contacts_per_point: int = 4
@@ -61,6 +65,7 @@ class MotionSettings:
     fallback_time_limit: float = 2.0
     fallback_stop_at_first: bool = True
     fallback_simplify: str = "shortcut"
+    fallback_box_margin: float | None = float(np.pi / 2)
     fast_fallback_time_limit: float = 0.2
     validation_resolution: float = 0.02
     sample_rate: float = 250.0
@@ -90,7 +95,7 @@ class MotionSettings:
             errors.append("distance_margin must be ≥ safety_margin")
         if self.penalty_increase <= 1 or self.trust_expand < 1 or not 0 < self.trust_shrink < 1:
             errors.append("need penalty_increase > 1, trust_expand ≥ 1, 0 < trust_shrink < 1")
-        for name in ("velocity_limit", "acceleration_limit"):
+        for name in _NULLABLE:
             v = getattr(self, name)
             if v is not None and not v > 0:
                 errors.append(f"{name} must be > 0 or None, got {v}")
@@ -110,7 +115,7 @@ class MotionSettings:
         kwargs: dict[str, Any] = {}
         for k, v in d.items():
             default = fields[k].default
-            if default is None:
+            if k in _NULLABLE:
                 ok = v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
                 kwargs[k] = None if v is None else float(v)
             elif isinstance(default, bool):
@@ -150,6 +155,8 @@ class MotionSettings:
             trust_shrink=self.trust_shrink,
             trust_min=self.trust_min,
             improve_ratio=self.improve_ratio,
+            min_approx_improve_frac=self.min_approx_improve_frac,
+            trust_region_max=self.trust_region_max,
             constraint_tol=self.constraint_tol,
             max_iterations=self.max_iterations,
             max_contacts_per_point=self.max_contacts_per_point,
@@ -325,6 +332,7 @@ def plan_segment(
         fb = plan_bitstar(
             model, q_start, q_goal, time_limit=time_limit, resolution=res_m,
             stop_at_first=s.fallback_stop_at_first, seed=rng_seed, simplify=simplify,
+            box_margin=s.fallback_box_margin,
         )  # fmt: skip
         res.fallback_time_s += fb.time_s
         if not fb.success:

@@ -130,7 +130,7 @@ class TrajOptSettings:
     trust_min: float = 1e-4
     improve_ratio: float = 0.25
     min_approx_improve: float = 1e-4
-    min_approx_improve_frac: float = 1e-3
+    min_approx_improve_frac: float = 1e-2
     constraint_tol: float = 1e-4
     max_iterations: int = 40
     max_contacts_per_point: int = 4
