@@ -16,9 +16,10 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/hap-gym demo
 
+# the tests keep their decompositions in the checkout, apart from the user's cache
 test: $(STAMP)
 	$(BIN)/ruff check hap_gym tests
-	$(BIN)/python -m pytest -q
+	HAP_GYM_CACHE=$(CURDIR)/.cache/test $(BIN)/python -m pytest -q
 
 lint: $(STAMP)
 	$(BIN)/ruff check hap_gym tests

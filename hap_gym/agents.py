@@ -134,7 +134,21 @@ class SequencerAgent:
                 self.queue.pop(0)
                 return action
             return self._home_action()
-        return self._home_action()
+        return self._sweep_action()
+
+    def _sweep_action(self) -> dict[str, Any]:
+        """After the plan: a task the plan left out (e.g. a baseline's task that is reachable only
+        from another base pose) is still attempted, from home with its candidate closest to home,
+        so every task ends done or failed. Then home."""
+        env = self.env
+        ep = env.ep
+        left = np.flatnonzero(ep.status[: env.n_tasks] == PENDING)
+        if len(left) == 0 or not env.at_home:
+            return self._home_action()
+        t = int(left[0])
+        n = int(ep.slot_count[t]) if ep.slot_count[t] > 0 else 1
+        c = int(np.argmin(np.linalg.norm(ep.slots[t, :n] - env.q_home, axis=1)))
+        return {"task": t, "candidate": c, "seed_length": 0, "seed": self._empty_seed()}
 
     def _home_action(self) -> dict[str, Any]:
         return {

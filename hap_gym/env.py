@@ -84,6 +84,7 @@ class Episode:
     base: int
     segments: list[dict[str, Any]] = field(default_factory=list)
     steps: int = 0
+    since_home: list[np.ndarray] = field(default_factory=list)  # executed paths since home
 
 
 class BookshelfEnv(gym.Env):
@@ -146,7 +147,7 @@ class BookshelfEnv(gym.Env):
                 "seed_length": spaces.Discrete(W + 1),
             },
         )
-        big = np.inf
+        big = 100.0  # metres: poses and base positions are bounded by the scene
         self.observation_space = spaces.Dict(
             {
                 "q": spaces.Box(lo, hi, dtype=np.float64),
@@ -162,7 +163,7 @@ class BookshelfEnv(gym.Env):
                 ),
                 "candidate_mask": spaces.MultiBinary((T, C)),
                 "candidate_base": spaces.MultiDiscrete(np.full((T, C), self.n_bases)),
-                "candidate_count": spaces.Box(0, np.inf, (T,), dtype=np.float64),
+                "candidate_count": spaces.Box(0, C * self.n_bases, (T,), dtype=np.float64),
             }
         )
         self.ep: Episode | None = None
@@ -337,7 +338,13 @@ class BookshelfEnv(gym.Env):
         if base != ep.base:
             self.world.set_base(base)  # only reachable at home (masked otherwise)
             ep.base = base
-        seed_path = None if seed is None else np.vstack([ep.q, seed, goal])
+        if seed is not None:
+            seed_path = np.vstack([ep.q, seed, goal])
+        elif task < 0 and ep.since_home:
+            # home without a seed: back along the validated way the robot came
+            seed_path = np.vstack(ep.since_home)[::-1]
+        else:
+            seed_path = None
         res = plan_segment(
             self.world,
             ep.q,
@@ -351,6 +358,7 @@ class BookshelfEnv(gym.Env):
         reward = 0.0
         if res.success:
             ep.q = goal.copy()
+            ep.since_home = [] if task < 0 else [*ep.since_home, res.waypoints]
             reward -= float(res.exec_time_s)
             if task >= 0:
                 ep.status[task] = DONE

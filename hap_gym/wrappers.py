@@ -1,0 +1,78 @@
+"""Wrappers that adapt `BookshelfEnv` to learning libraries.
+
+`DiscreteActions` flattens the action to one `Discrete(max_tasks * max_candidates + 1)` index
+(`task * max_candidates + candidate`; the last index goes home), always with a straight-line seed,
+and exposes `action_masks()` as a flat boolean vector, as sb3-contrib's MaskablePPO expects. Its
+observation is the env's Dict with every array flattened to 1-D, for SB3's MultiInputPolicy.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+
+class MaskedDiscrete(spaces.Discrete):
+    """`sample()` without a mask draws among the wrapped env's currently valid actions."""
+
+    def __init__(self, n: int, wrapper: DiscreteActions) -> None:
+        super().__init__(n)
+        self._wrapper = wrapper
+
+    def sample(self, mask: Any = None, probability: Any = None) -> np.int64:
+        if mask is None and probability is None:
+            mask = self._wrapper.action_masks().astype(np.int8)
+        return super().sample(mask=mask, probability=probability)
+
+
+def _flat_space(sp: spaces.Space) -> spaces.Space:
+    """The same space with every array flattened to 1-D (what SB3's MultiInputPolicy expects)."""
+    if isinstance(sp, spaces.Box):
+        return spaces.Box(sp.low.reshape(-1), sp.high.reshape(-1), dtype=sp.dtype)
+    if isinstance(sp, spaces.MultiDiscrete):
+        return spaces.MultiDiscrete(sp.nvec.reshape(-1))
+    if isinstance(sp, spaces.MultiBinary):
+        return spaces.MultiBinary(int(np.prod(sp.shape)))
+    return sp
+
+
+class DiscreteActions(gym.Wrapper):
+    """Flat masked `Discrete` actions and SB3-friendly observations (see the module docstring)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        self.T, self.C = base.max_tasks, base.max_candidates
+        self.action_space = MaskedDiscrete(self.T * self.C + 1, self)
+        self.observation_space = spaces.Dict(
+            {k: _flat_space(sp) for k, sp in env.observation_space.spaces.items()}
+        )
+
+    def _obs(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v).reshape(-1) for k, v in obs.items()}
+
+    def action_masks(self) -> np.ndarray:
+        m = self.env.unwrapped.action_masks()
+        return np.concatenate([m["candidate"].reshape(-1), [True]])
+
+    def to_dict_action(self, index: int) -> dict[str, Any]:
+        a = np.asarray(index)
+        if a.shape != () or not np.issubdtype(a.dtype, np.integer):
+            raise ValueError(f"action must be an integer index, got {index!r}")
+        i = int(a)
+        if not 0 <= i <= self.T * self.C:
+            raise ValueError(f"action {i} out of range 0..{self.T * self.C}")
+        if i == self.T * self.C:
+            return {"task": self.T, "candidate": 0, "seed_length": 0}
+        return {"task": i // self.C, "candidate": i % self.C, "seed_length": 0}
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return self._obs(obs), info
+
+    def step(self, action):
+        obs, reward, term, trunc, info = self.env.step(self.to_dict_action(action))
+        return self._obs(obs), reward, term, trunc, info

@@ -1,0 +1,160 @@
+"""The Gymnasium environments: API conformance, masks, malformed actions, determinism, leaks."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import hap_gym  # noqa: F401  (registers the envs)
+from hap_gym.agents import make as make_agent
+from hap_gym.env import DONE, PENDING
+from hap_gym.wrappers import DiscreteActions
+
+ENV_IDS = [
+    "hap_gym/Bookshelf-UR5-v0",
+    "hap_gym/Bookshelf-Sawyer-v0",
+    "hap_gym/Bookshelf-UR5Mobile-v0",
+]
+
+
+@pytest.fixture(scope="module", params=ENV_IDS)
+def env(request):
+    e = gym.make(request.param, num_tasks=3, motion="fast")
+    yield e
+    e.close()
+
+
+def test_check_env(env):
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_registered_from_specs():
+    for gid in ENV_IDS:
+        assert gid in gym.registry
+
+
+@pytest.mark.parametrize(
+    "agent", ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy", "random"]
+)
+def test_every_agent_finishes_an_episode(env, agent):
+    obs, info = env.reset(seed=11)
+    a = make_agent(agent, env)
+    a.reset(obs, info)
+    for _ in range(50):
+        obs, r, term, trunc, info = env.step(a.act(obs, info))
+        assert r <= 0.0
+        if term or trunc:
+            break
+    assert term, "the episode ends at home with no task pending"
+    m = info["episode"]
+    assert m["tasks"] == 3 and m["tasks_done"] + m["tasks_failed"] == 3
+    assert 0.0 <= m["planning_success_rate"] <= 1.0
+    assert env.unwrapped.at_home
+
+
+def test_masks_forbid_exactly_the_invalid_choices(env):
+    obs, _ = env.reset(seed=3)
+    u = env.unwrapped
+    m = u.action_masks()
+    assert m["task"][: u.n_tasks].all() and m["task"][-1]
+    assert not m["task"][u.n_tasks : u.max_tasks].any()
+    # do the first task, then it is masked
+    c = int(np.flatnonzero(m["candidate"][0])[0])
+    obs, *_ = env.step({"task": 0, "candidate": c, "seed_length": 0})
+    m = u.action_masks()
+    assert not m["task"][0] and obs["task_status"][0] in (DONE, 3)
+    with pytest.raises(ValueError, match="masked"):
+        env.step({"task": 0, "candidate": c})
+    if u.n_bases > 1 and not u.at_home:
+        other = u.ep.slot_base != u.ep.base
+        pend = u.ep.status == PENDING
+        assert not (m["candidate"] & other & pend[:, None]).any(), "other bases only from home"
+
+
+@pytest.mark.parametrize(
+    ("action", "message"),
+    [
+        ({"task": 99}, "out of range"),
+        ({"task": 0, "candidate": 10**6}, "out of range"),
+        ({"task": 0, "candidate": 0, "seed_length": 2, "seed": np.zeros((3, 3))}, "shape"),
+        ({"task": 0, "candidate": 0, "seed_length": 500}, "seed_length"),
+        ({"task": 1.5}, "integer"),
+        ({"tsk": 0}, "missing"),
+        ("home", "dict"),
+    ],
+)
+def test_malformed_actions_raise_and_leave_the_world_unchanged(env, action, message):
+    obs, _ = env.reset(seed=5)
+    u = env.unwrapped
+    before = {k: v.copy() for k, v in obs.items()}
+    with pytest.raises(ValueError, match=message):
+        env.step(action)
+    after = u._obs()
+    for k in before:
+        assert np.array_equal(before[k], after[k]), k
+
+
+def test_same_seed_same_episode(env):
+    o1, _ = env.reset(seed=21)
+    o2, _ = env.reset(seed=21)
+    for k in o1:
+        assert np.array_equal(o1[k], o2[k])
+    o3, _ = env.reset(seed=22)
+    assert not np.array_equal(o1["task_poses"], o3["task_poses"])
+    a = {"task": 0, "candidate": 0, "seed_length": 0}
+    env.reset(seed=21)
+    s1 = env.step(a)
+    env.reset(seed=21)
+    s2 = env.step(a)
+    assert s1[1] == s2[1]
+    for k in s1[0]:
+        assert np.array_equal(s1[0][k], s2[0][k])
+
+
+def test_resets_do_not_leak_bodies(env):
+    u = env.unwrapped
+    cid = u.world.client._client
+    for s in range(100):
+        env.reset(seed=s)
+        expected = 1 + len(u.world.static_bodies) + len(u.world.object_bodies)
+        assert u.world.client.getNumBodies() == expected
+    assert u.world.client._client == cid and p.isConnected(physicsClientId=cid)
+
+
+def test_envs_close_their_clients():
+    ids = []
+    for _ in range(3):
+        e = gym.make(ENV_IDS[0], num_tasks=2, motion="fast")
+        ids.append(e.unwrapped.world.client._client)
+        e.close()
+    assert not any(p.isConnected(physicsClientId=i) for i in ids)
+
+
+def test_render_rgb_array():
+    e = gym.make(ENV_IDS[0], num_tasks=2, motion="fast", render_mode="rgb_array")
+    e.reset(seed=0)
+    img = e.render()
+    e.close()
+    assert img.shape == (480, 640, 3) and img.dtype == np.uint8
+    assert img.std() > 5, "the image shows something"
+
+
+def test_discrete_wrapper_masks_and_steps(env):
+    w = DiscreteActions(env)
+    obs, _ = w.reset(seed=4)
+    assert obs in w.observation_space
+    mask = w.action_masks()
+    assert mask.shape == (w.action_space.n,) and mask[-1]
+    a = int(np.flatnonzero(mask)[0])
+    obs, r, *_ = w.step(a)
+    assert obs in w.observation_space
+    with pytest.raises(ValueError):
+        w.step(w.action_space.n + 3)
+
+
+def test_sb3_check_env_on_wrapper(env):
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    sb3_checker.check_env(DiscreteActions(env), warn=True)
