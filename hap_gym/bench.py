@@ -218,3 +218,48 @@ def _count(items: list) -> dict:
     for i in items:
         out[str(i)] = out.get(str(i), 0) + 1
     return out
+
+
+def bench_step(env: str, episodes: int = 3, tasks: int = 10, seed: int = 0) -> dict:
+    """Reset time, fast-mode steps per second (greedy agent), full-mode median step time."""
+    import gymnasium as gym
+
+    import hap_gym  # noqa: F401
+    from hap_gym.agents import make as make_agent
+    from hap_gym.motion.pipeline import warm_up
+    from hap_gym.runner import gym_id
+
+    warm_up()
+    out: dict = {"env": env, "episodes": episodes, "tasks": tasks, "seed": seed}
+    for mode in ("fast", "full"):
+        e = gym.make(gym_id(env), num_tasks=tasks, motion=mode)
+        agent = make_agent("greedy", e)
+        resets, steps, ok = [], [], 0
+        for ep in range(episodes):
+            t0 = time.perf_counter()
+            obs, info = e.reset(seed=seed + ep)
+            resets.append(time.perf_counter() - t0)
+            agent.reset(obs, info)
+            done = False
+            while not done:
+                a = agent.act(obs, info)
+                t0 = time.perf_counter()
+                obs, _, term, trunc, info = e.step(a)
+                steps.append(time.perf_counter() - t0)
+                ok += info["segment"]["success"]
+                done = term or trunc
+        e.close()
+        if mode == "fast":
+            out.update(
+                reset_s=float(np.median(resets)),
+                steps_per_s_fast=len(steps) / sum(steps),
+                step_s_median_fast=float(np.median(steps)),
+                segment_success_fast=ok / len(steps),
+            )
+        else:
+            out.update(
+                step_s_median_full=float(np.median(steps)),
+                step_s_p95_full=float(np.percentile(steps, 95)),
+                segment_success_full=ok / len(steps),
+            )
+    return out

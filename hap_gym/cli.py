@@ -19,6 +19,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench.bench_motion(
             args.env, args.pairs, seed=args.seed, seed_kind=args.seed_kind, mode=args.mode
         )
+    elif args.what == "step":
+        result = bench.bench_step(args.env, episodes=args.episodes, seed=args.seed)
     elif args.what == "sequence":
         tasks = [int(x) for x in str(args.tasks).split(",")]
         result = bench.bench_sequence(args.env, tasks, args.trials, seed=args.seed)
@@ -190,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hap-gym", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
     b = sub.add_parser("bench", help="benchmarks, printed as JSON with --json")
-    b.add_argument("what", choices=["kinematics", "motion", "sequence"])
+    b.add_argument("what", choices=["kinematics", "motion", "sequence", "step"])
     b.add_argument("env")
     b.add_argument("--json", action="store_true")
     b.add_argument("--seed", type=int, default=0)
@@ -198,6 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--tasks", default="30", help="sequence: task count, or a list like 5,10,30")
     b.add_argument("--trials", type=int, default=10, help="sequence: task sets per count")
     b.add_argument("--pairs", type=int, default=50, help="motion: segments to plan")
+    b.add_argument("--episodes", type=int, default=3, help="step: episodes per mode")
     b.add_argument("--seed-kind", default="straight", choices=["straight", "roadmap"])
     b.add_argument("--mode", default="full", choices=["full", "fast"], help="motion: pipeline")
     b.set_defaults(func=_cmd_bench)
