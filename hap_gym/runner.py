@@ -10,6 +10,7 @@ import numpy as np
 
 from hap_gym.agents import make as make_agent
 from hap_gym.spec import load_env_spec
+from hap_gym.tracing import run_episode
 
 
 def gym_id(env: str) -> str:
@@ -17,29 +18,6 @@ def gym_id(env: str) -> str:
     if "/" in env:
         return env
     return load_env_spec(env).gym_id
-
-
-def run_episode(env: gym.Env, agent, seed: int) -> dict[str, Any]:
-    """One episode; returns its metrics plus the agent's sequencing time and subspaces used."""
-    import hap_gym  # noqa: F401  (registers the envs)
-
-    obs, info = env.reset(seed=seed)
-    agent.reset(obs, info)
-    done = False
-    ret = 0.0
-    while not done:
-        obs, reward, term, trunc, info = env.step(agent.act(obs, info))
-        ret += reward
-        done = term or trunc
-    m = dict(info["episode"])
-    m.update(
-        seed=seed,
-        return_=ret,
-        truncated=bool(trunc),
-        sequencing_time_s=agent.sequencing_time_s,
-        subspaces_used=agent.plan.subspaces_used if agent.plan is not None else 0,
-    )
-    return m
 
 
 def rollout(
@@ -83,10 +61,10 @@ def summarize(episodes: list[dict]) -> dict[str, Any]:
         "max_jerk_mean": float(np.mean(jerk)) if jerk else None,
         "max_jerk_std": float(np.std(jerk)) if jerk else None,
         "sequencing_time_s": float(np.mean([e["sequencing_time_s"] for e in episodes])),
-        "subspaces_used": float(np.mean([e["subspaces_used"] for e in episodes])),
+        "subspaces_used": float(np.mean([e.get("subspaces_used", 0) for e in episodes])),
         "failed_segments": int(sum(e["failed_segments"] for e in episodes)),
         "fallback_segments": int(sum(e["fallback_segments"] for e in episodes)),
         "segments": int(sum(e["segments"] for e in episodes)),
-        "return_mean": float(np.mean([e["return_"] for e in episodes])),
+        "return_mean": float(np.mean([e["return"] for e in episodes])),
         "truncated_episodes": int(sum(e["truncated"] for e in episodes)),
     }

@@ -642,6 +642,7 @@ def run_episode(
         "steps": steps,
         "truncated": bool(truncated),
         "sequencing_time_s": float(agent.sequencing_time_s),
+        "subspaces_used": int(getattr(getattr(agent, "plan", None), "subspaces_used", 0)),
     }
 
 
