@@ -96,8 +96,11 @@ def _compare(
     if rrd is not None:
         from hap_gym.tracing import record_comparison
 
+        def progress(agent: str, ep: int) -> None:
+            print(f"  {agent}: episode {ep + 1}/{episodes} done", file=sys.stderr, flush=True)
+
         per_agent = record_comparison(
-            spec.gym_id, agents, episodes, tasks, seed, rrd, motion=motion
+            spec.gym_id, agents, episodes, tasks, seed, rrd, progress=progress, motion=motion
         )
     else:
         for name in agents:
