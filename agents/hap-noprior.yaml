@@ -5,5 +5,5 @@ decomposition_from: hap    # the offline parameters are agents/hap.yaml's
 online:
   k_nearest: 10
   match_threshold: 0.7
-  tsp_time_limit_s: 0.03
+  tsp_time_limit_s: 0.01
   drop_smallest_subspaces: 2

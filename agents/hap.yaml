@@ -37,5 +37,5 @@ decomposition:
 online:
   k_nearest: 10
   match_threshold: 0.7    # L2 in C-space
-  tsp_time_limit_s: 0.03  # OR-Tools guided local search budget for groups of more than 12
+  tsp_time_limit_s: 0.01  # OR-Tools guided local search budget for groups of more than 12
   drop_smallest_subspaces: 2  # the paper dropped the UR5's two smallest of 5 online

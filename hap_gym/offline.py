@@ -35,7 +35,7 @@ from hap_gym.spec import EnvSpec
 from hap_gym.taskspace import grid_poses
 from hap_gym.world import World, any_valid_ik, valid_ik
 
-EDGE_CHECK_POINTS = 3  # interior poses per edge that must have a valid IK solution
+EDGE_CHECK_STEP = 0.03  # m between the interior poses of an edge that must have a valid IK
 
 
 def cache_dir() -> Path:
@@ -113,15 +113,21 @@ def feasible_edges(world: World, poses: np.ndarray, edges: np.ndarray) -> np.nda
     """Keep edges whose interpolated interior poses all have a valid IK solution."""
     if len(edges) == 0:
         return edges
-    s = np.arange(1, EDGE_CHECK_POINTS + 1) / (EDGE_CHECK_POINTS + 1)
-    mids = _slerp_points(poses[edges[:, 0]], poses[edges[:, 1]], s).reshape(-1, 4, 4)
-    ok = np.zeros(len(mids), dtype=bool)
-    for b in range(len(world.spec.base.poses)):
-        world.set_base(b)
-        todo = ~ok
-        ok[todo] = any_valid_ik(world, mids[todo])
+    length = np.linalg.norm(poses[edges[:, 0], :3, 3] - poses[edges[:, 1], :3, 3], axis=1)
+    n_mid = np.maximum(1, np.ceil(length / EDGE_CHECK_STEP).astype(int) - 1)
+    keep = np.ones(len(edges), dtype=bool)
+    for m in np.unique(n_mid):  # edges of equal interior point count in one batch
+        sel = np.flatnonzero(n_mid == m)
+        s = np.arange(1, m + 1) / (m + 1)
+        mids = _slerp_points(poses[edges[sel, 0]], poses[edges[sel, 1]], s).reshape(-1, 4, 4)
+        ok = np.zeros(len(mids), dtype=bool)
+        for b in range(len(world.spec.base.poses)):
+            world.set_base(b)
+            todo = ~ok
+            ok[todo] = any_valid_ik(world, mids[todo])
+        keep[sel] = ok.reshape(len(sel), m).all(axis=1)
     world.set_base(world.spec.base.home_index)
-    return edges[ok.reshape(len(edges), -1).all(axis=1)]
+    return edges[keep]
 
 
 class OfflineProblem:

@@ -151,10 +151,11 @@ class Robot:
         """Every distinct configuration within limits reaching `pose` (world frame): (n, dof)."""
         return self.ik_batch(np.asarray(pose)[None]).configs
 
-    def ik_batch(self, poses: np.ndarray) -> IKSolutions:
-        """All IK solutions of poses (N,4,4) in the world frame."""
+    def ik_batch(self, poses: np.ndarray, twins: bool = True) -> IKSolutions:
+        """All IK solutions of poses (N,4,4) in the world frame. `twins=False` keeps one
+        configuration per physical arm pose (enough to ask "is the pose reachable?")."""
         poses = np.asarray(poses, dtype=float).reshape(-1, 4, 4)
-        return self._ik.solve(self._T_base_world @ poses)
+        return self._ik.solve(self._T_base_world @ poses, twins)
 
 
 class _Chain:
@@ -211,7 +212,7 @@ class _Chain:
 
 
 class _IKSolver:
-    def solve(self, poses_base: np.ndarray) -> IKSolutions:
+    def solve(self, poses_base: np.ndarray, twins: bool = True) -> IKSolutions:
         raise NotImplementedError
 
 
@@ -240,7 +241,7 @@ class _URAnalyticIK(_IKSolver):
         n_twin = int(self._twinnable.sum())
         self._pattern = np.array(list(itertools.product([0.0, 1.0], repeat=n_twin)))
 
-    def solve(self, poses_base: np.ndarray) -> IKSolutions:
+    def solve(self, poses_base: np.ndarray, twins: bool = True) -> IKSolutions:
         flange_dh = self._T_dh_base @ poses_base @ self._T_flange_tip_inv
         raw, owner = [], []
         ik = self._solver.inverse_kinematics
@@ -260,6 +261,10 @@ class _URAnalyticIK(_IKSolver):
         base, owner = base[finite], owner[finite]
         base = (base + np.pi) % TWO_PI - np.pi  # canonical in [-π, π)
         base, owner = _dedupe_exact(base, owner)
+        if not twins:
+            offsets = np.zeros(N + 1, dtype=np.int64)
+            np.cumsum(np.bincount(owner, minlength=N), out=offsets[1:])
+            return IKSolutions(base, offsets, np.arange(len(base), dtype=np.int64))
         # twins: every subset of twinnable joints shifted by -2π·sign(q)
         shift = np.zeros((len(self._pattern), dof))
         shift[:, self._twinnable] = self._pattern
@@ -319,7 +324,7 @@ class _NumericIK(_IKSolver):
         self.seeds = rng.uniform(self.lower, self.upper, size=(spec.seeds, robot.dof))
         self.chunk = max(1, 20000 // spec.seeds)
 
-    def solve(self, poses_base: np.ndarray) -> IKSolutions:
+    def solve(self, poses_base: np.ndarray, twins: bool = True) -> IKSolutions:
         parts_q, parts_own = [], []
         for start in range(0, len(poses_base), self.chunk):
             Q, own = self._solve_chunk(poses_base[start : start + self.chunk])

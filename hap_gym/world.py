@@ -502,7 +502,7 @@ def valid_ik(world: World, poses: np.ndarray) -> IKSolutions:
 def any_valid_ik(world: World, poses: np.ndarray) -> np.ndarray:
     """Does each pose have at least one collision-free IK solution? Stops at the first one found
     per pose (one check per physical arm pose, in the solver's order)."""
-    sols = world.robot.ik_batch(poses)
+    sols = world.robot.ik_batch(poses, twins=False)
     out = np.zeros(len(poses), dtype=bool)
     owner = sols.pose_index()
     _, first = np.unique(sols.group, return_index=True)
