@@ -191,3 +191,38 @@ def test_settings_from_dict() -> None:
         MotionSettings.from_dict({"n_waypoints": "many"})
     with pytest.raises(ValueError, match="mode"):
         MotionSettings.from_dict({"mode": "turbo"})
+
+
+def _ur5_pairs(world, n_tasks: int = 8, seed: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Consecutive moves between random shelf tasks (closest valid IK to the previous goal)."""
+    from hap_gym.robot import pose_from_xyz_rpy
+    from hap_gym.taskspace import sample_tasks
+    from hap_gym.world import valid_ik
+
+    spec = world.spec
+    home = pose_from_xyz_rpy(spec.home.position, spec.home.rpy)[None]
+    q = valid_ik(world, home).configs[0]
+    sols = valid_ik(world, sample_tasks(spec, n_tasks, np.random.default_rng(seed)))
+    out = []
+    for i in range(n_tasks):
+        c = sols.of(i)
+        if len(c):
+            nxt = c[np.argmin(np.abs(c - q).max(axis=1))]
+            out.append((q, nxt))
+            q = nxt
+    return out
+
+
+def test_ur5_bookshelf_segment_crossing_a_board_is_planned_and_validated(ur5_world) -> None:
+    world = ur5_world
+    world.set_objects([])
+    pairs = _ur5_pairs(world)
+    crossing = [(a, b) for a, b in pairs if not check_path(world, np.array([a, b]), 0.02)]
+    assert crossing, "expected at least one straight move through the shelf"
+    q0, q1 = crossing[0]
+    res = plan_segment(world, q0, q1, rng_seed=0, vmax=world.robot.vmax, amax=world.robot.amax)
+    assert res.success and res.validated, (res.failure_reason, res.notes)
+    assert world.are_valid(densify(res.Q, 0.005)).all()
+    v, a = finite_difference_limits(res.times, res.Q)
+    assert np.all(v <= world.robot.vmax * 1.02) and np.all(a <= world.robot.amax * 1.05)
+    assert res.planning_time_s < 10.0

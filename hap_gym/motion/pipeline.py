@@ -61,6 +61,7 @@ class MotionSettings:
     max_contacts_per_point: int = 4
     min_gradient_norm: float = 1e-2
     collision_substep: float = 0.1
+    min_substeps: int = 1
     max_refinements: int = 2
     fallback_time_limit: float = 2.0
     fallback_stop_at_first: bool = True
@@ -162,6 +163,7 @@ class MotionSettings:
             max_contacts_per_point=self.max_contacts_per_point,
             min_gradient_norm=self.min_gradient_norm,
             collision_substep=self.collision_substep,
+            min_substeps=self.min_substeps,
             validation_resolution=self.validation_resolution,
             max_refinements=self.max_refinements,
         )

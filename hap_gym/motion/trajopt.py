@@ -138,6 +138,7 @@ class TrajOptSettings:
     slack_scale: float = 10.0
     slack_quadratic: float = 10.0
     collision_substep: float = 0.1
+    min_substeps: int = 1
     max_substeps: int = 8
     endpoint_ramp: float = 1.0
     validation_resolution: float | None = None
@@ -393,8 +394,8 @@ def _smooth(X: np.ndarray, s: TrajOptSettings) -> float:
 def _substeps(X: np.ndarray, s: TrajOptSettings) -> int:
     """Intermediate collision points per interval, from the seed's largest joint step."""
     gap = float(np.abs(np.diff(X, axis=0)).max()) if len(X) > 1 else 0.0
-    need = int(np.ceil(gap / s.collision_substep - 1e-9)) - 1 if s.collision_substep > 0 else 1
-    return int(np.clip(need, 1, max(1, s.max_substeps)))
+    need = int(np.ceil(gap / s.collision_substep - 1e-9)) - 1
+    return int(np.clip(need, s.min_substeps, max(s.min_substeps, s.max_substeps)))
 
 
 def optimize(
