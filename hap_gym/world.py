@@ -252,6 +252,8 @@ class World:
         self._frame_of_link = {
             j: self.robot.model.getFrameId(n) for j, n in self.link_names.items()
         }
+        self._link_order = sorted(self.link_names)
+        self._link_slot = {j: i for i, j in enumerate(self._link_order)}
 
     def set_q(self, q: np.ndarray) -> None:
         p.resetJointStatesMultiDof(
@@ -403,24 +405,38 @@ class World:
         )
 
     def closest_points(self, q: np.ndarray, margin: float) -> list[tuple]:
-        """Robot link vs obstacle / other link pairs closer than `margin` at q.
+        """Robot link vs obstacle / other link pairs closer than `margin` at q (the moving base
+        link's rows are left out: it never moves relative to the scene).
 
-        Rows: (link_a, body_b, link_b, point_a, point_b, normal from b to a, distance).
+        Rows: (link_a, link_b or None for the scene, point_a, point_b, normal from b to a,
+        distance), points and normal in the world frame.
         """
+        return [
+            (
+                int(r[0]),
+                None if r[1] == -2 else int(r[1]),
+                np.array(r[2:5]),
+                np.array(r[5:8]),
+                np.array(r[8:11]),
+                r[11],
+            )
+            for r in self._closest_raw(q, margin)
+        ]
+
+    def _closest_raw(self, q: np.ndarray, margin: float) -> list[tuple]:
+        """Flat rows (link_a, link_b or -2 for the scene, *point_a, *point_b, *normal, d)."""
         self.set_q(q)
-        c = self.client
+        cid, body = self._cid, self.body
         rows = []
         for b in self.obstacle_bodies:
-            for cp in c.getClosestPoints(self.body, b, margin):
-                rows.append(
-                    (cp[3], b, cp[4], np.array(cp[5]), np.array(cp[6]), np.array(cp[7]), cp[8])
-                )
-        cid, body = self._cid, self.body
+            for cp in p.getClosestPoints(body, b, margin, physicsClientId=cid):
+                if cp[3] != -1:  # the base link never moves relative to the scene
+                    rows.append((cp[3], -2, *cp[5], *cp[6], *cp[7], cp[8]))
         for a, b in self._self_pairs:
             for cp in p.getClosestPoints(
                 body, body, margin, linkIndexA=a, linkIndexB=b, physicsClientId=cid
             ):
-                rows.append((a, body, b, np.array(cp[5]), np.array(cp[6]), np.array(cp[7]), cp[8]))
+                rows.append((a, b, *cp[5], *cp[6], *cp[7], cp[8]))
         return rows
 
     def distance_terms(
@@ -429,42 +445,54 @@ class World:
         """Signed distances of all pairs within `margin` at each waypoint, with joint gradients.
 
         Returns waypoint index (M,), distance (M,), d distance / d q (M, dof). PyBullet's normal
-        points from B to A, so moving A's witness point along it increases the distance.
+        points from B to A, so moving A's witness point along it increases the distance; for a
+        pair of robot links both witness points move. One Jacobian per link and waypoint, the
+        point Jacobians vectorised over rows.
         """
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         model, data = self.robot.model, self.robot.data
-        R_wb = self.robot.T_world_base[:3, :3]
-        T_bw = np.linalg.inv(self.robot.T_world_base)
+        R_bw = self.robot.T_world_base[:3, :3].T
+        t_bw = -R_bw @ self.robot.T_world_base[:3, 3]
+        n_links = len(self._link_order)
         idx, dist, grads = [], [], []
         for k, q in enumerate(Q):
-            rows = self.closest_points(q, margin)
+            rows = self._closest_raw(q, margin)
             if not rows:
                 continue
+            R = np.array(rows)
             pin.computeJointJacobians(model, data, q)
             pin.updateFramePlacements(model, data)
-            for la, body_b, lb, pa, pb, n, d in rows:
-                g = n @ R_wb @ self._point_jacobian(la, T_bw, pa)
-                if body_b == self.body:
-                    g = g - n @ R_wb @ self._point_jacobian(lb, T_bw, pb)
-                idx.append(k)
-                dist.append(d)
-                grads.append(g)
+            J = np.zeros((n_links + 1, 6, self.dof))  # last slot: the scene (zero)
+            O = np.zeros((n_links + 1, 3))
+            la = np.array([self._link_slot[int(v)] for v in R[:, 0]])
+            lb = np.array([self._link_slot[int(v)] if v >= -1 else n_links for v in R[:, 1]])
+            for slot in set(la.tolist()) | set(lb.tolist()):
+                if slot == n_links:
+                    continue
+                fid = self._frame_of_link[self._link_order[slot]]
+                J[slot] = pin.getFrameJacobian(
+                    model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+                )
+                O[slot] = data.oMf[fid].translation
+            pa = R[:, 2:5] @ R_bw.T + t_bw
+            pb = R[:, 5:8] @ R_bw.T + t_bw
+            n = R[:, 8:11] @ R_bw.T
+            g = _witness_gradient(n, pa - O[la], J[la]) - _witness_gradient(n, pb - O[lb], J[lb])
+            idx.append(np.full(len(R), k))
+            dist.append(R[:, 11])
+            grads.append(g)
         if not idx:
             return np.zeros(0, dtype=int), np.zeros(0), np.zeros((0, self.dof))
-        return np.array(idx), np.array(dist), np.array(grads)
-
-    def _point_jacobian(self, link: int, T_bw: np.ndarray, p_world: np.ndarray) -> np.ndarray:
-        """3 x dof linear Jacobian (base-frame axes) of a world point fixed to `link`."""
-        model, data = self.robot.model, self.robot.data
-        fid = self._frame_of_link[link]
-        J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        p_base = T_bw[:3, :3] @ p_world + T_bw[:3, 3]
-        r = p_base - data.oMf[fid].translation
-        return J[:3] - _skew(r) @ J[3:]
+        return np.concatenate(idx), np.concatenate(dist), np.concatenate(grads)
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+def _witness_gradient(n: np.ndarray, r: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """n · (Jv − [r]x Jw) per row: how the witness point's motion along n changes with q."""
+    c = np.empty_like(n)  # n x r, written out: np.cross is slow on small arrays
+    c[:, 0] = n[:, 1] * r[:, 2] - n[:, 2] * r[:, 1]
+    c[:, 1] = n[:, 2] * r[:, 0] - n[:, 0] * r[:, 2]
+    c[:, 2] = n[:, 0] * r[:, 1] - n[:, 1] * r[:, 0]
+    return np.einsum("mi,mij->mj", n, J[:, :3]) - np.einsum("mi,mij->mj", c, J[:, 3:])
 
 
 def _bisection_order(n: int) -> list[int]:

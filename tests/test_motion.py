@@ -38,14 +38,18 @@ def assert_valid_trajectory(model: PointRobot, res, q_start, q_goal) -> None:
     assert np.isfinite(res.max_jerk) and res.max_jerk >= 0
 
 
-@pytest.mark.parametrize("mode", ["full", "fast"])
-def test_free_straight_segment_is_valid_and_short(mode: str) -> None:
+@pytest.mark.parametrize(
+    ("mode", "shortcut", "source"),
+    [("full", True, "straight"), ("full", False, "optimizer"), ("fast", True, "seed")],
+)
+def test_free_straight_segment_is_valid_and_short(mode: str, shortcut: bool, source: str) -> None:
     model = PointRobot(dof=3)
     q0, q1 = np.array([-0.5, 0.2, 0.1]), np.array([0.6, -0.3, 0.4])
-    res = plan_segment(model, q0, q1, settings=MotionSettings(mode=mode))
+    settings = MotionSettings(mode=mode, straight_shortcut=shortcut)
+    res = plan_segment(model, q0, q1, settings=settings)
     assert_valid_trajectory(model, res, q0, q1)
     assert not res.fallback_used
-    assert res.source == ("optimizer" if mode == "full" else "seed")
+    assert res.source == source
     assert res.path_length == pytest.approx(np.linalg.norm(q1 - q0), rel=1e-3)
     if mode == "full":
         assert res.optimizer_success and res.optimizer_iterations <= 3

@@ -68,6 +68,7 @@ class MotionSettings:
     fallback_simplify: str = "shortcut"
     fallback_box_margin: float | None = float(np.pi / 2)
     fast_fallback_time_limit: float = 0.2
+    straight_shortcut: bool = True
     validation_resolution: float = 0.02
     sample_rate: float = 250.0
     toppra_gridpoints: int = 100
@@ -280,6 +281,16 @@ def _seed_polyline(
     return P
 
 
+def _straight_if_valid(seed_path, seed, s: MotionSettings, timed_check, res) -> np.ndarray | None:
+    """A collision-free straight line is already the optimum of the smoothness cost: keep it, as
+    a straight-line-first planner does, instead of paying for the optimiser's distance queries."""
+    if seed_path is not None or not s.straight_shortcut or not timed_check(seed):
+        return None
+    res.source, res.optimizer_success = "straight", True
+    res.notes.append("straight line valid: optimiser skipped")
+    return seed
+
+
 def plan_segment(
     model: CollisionModel,
     q_start: np.ndarray,
@@ -357,26 +368,28 @@ def plan_segment(
         res.retime_time_s += time.perf_counter() - tr
         res.retimer = "simple"
     else:
-        tos = s.trajopt()
-        interior = seed[1:-1] if len(seed) > 2 else None
-        opt = optimize(model, q_start, q_goal, seed=interior, settings=tos)
-        res.optimizer_time_s += opt.time_s
-        res.optimizer_iterations += opt.iterations
-        if opt.success and opt.densely_validated:
-            path, res.source, res.optimizer_success = opt.waypoints, "optimizer", True
-        else:
-            res.notes.append(f"optimizer: {opt.status}")
-            fb_path = fallback(s.fallback_time_limit, s.fallback_simplify)
-            if fb_path is not None:
-                opt2 = optimize(model, q_start, q_goal, seed=fb_path[1:-1], settings=tos)
-                res.optimizer_time_s += opt2.time_s
-                res.optimizer_iterations += opt2.iterations
-                if opt2.success and opt2.densely_validated:
-                    path, res.source = opt2.waypoints, "fallback+optimizer"
-                else:
-                    res.notes.append(f"optimizer on fallback path: {opt2.status}")
-                    if timed_check(fb_path):
-                        path, res.source = fb_path, "fallback"
+        path = _straight_if_valid(seed_path, seed, s, timed_check, res)
+        if path is None:
+            tos = s.trajopt()
+            interior = seed[1:-1] if len(seed) > 2 else None
+            opt = optimize(model, q_start, q_goal, seed=interior, settings=tos)
+            res.optimizer_time_s += opt.time_s
+            res.optimizer_iterations += opt.iterations
+            if opt.success and opt.densely_validated:
+                path, res.source, res.optimizer_success = opt.waypoints, "optimizer", True
+            else:
+                res.notes.append(f"optimizer: {opt.status}")
+                fb_path = fallback(s.fallback_time_limit, s.fallback_simplify)
+                if fb_path is not None:
+                    opt2 = optimize(model, q_start, q_goal, seed=fb_path[1:-1], settings=tos)
+                    res.optimizer_time_s += opt2.time_s
+                    res.optimizer_iterations += opt2.iterations
+                    if opt2.success and opt2.densely_validated:
+                        path, res.source = opt2.waypoints, "fallback+optimizer"
+                    else:
+                        res.notes.append(f"optimizer on fallback path: {opt2.status}")
+                        if timed_check(fb_path):
+                            path, res.source = fb_path, "fallback"
         if path is None:
             return finish("optimizer_and_fallback_failed")
         tr = time.perf_counter()
