@@ -220,8 +220,11 @@ def _count(items: list) -> dict:
     return out
 
 
-def bench_step(env: str, episodes: int = 3, tasks: int = 10, seed: int = 0) -> dict:
-    """Reset time, fast-mode steps per second (greedy agent), full-mode median step time."""
+def bench_step(
+    env: str, episodes: int = 3, tasks: int = 10, seed: int = 0, agent_name: str = "hap"
+) -> dict:
+    """Reset time, fast-mode steps per second and full-mode median step time, acting with
+    `agent_name` (its seeds decide how often fast mode needs its fallback)."""
     import gymnasium as gym
 
     import hap_gym  # noqa: F401
@@ -230,10 +233,16 @@ def bench_step(env: str, episodes: int = 3, tasks: int = 10, seed: int = 0) -> d
     from hap_gym.runner import gym_id
 
     warm_up()
-    out: dict = {"env": env, "episodes": episodes, "tasks": tasks, "seed": seed}
+    out: dict = {
+        "env": env,
+        "agent": agent_name,
+        "episodes": episodes,
+        "tasks": tasks,
+        "seed": seed,
+    }
     for mode in ("fast", "full"):
         e = gym.make(gym_id(env), num_tasks=tasks, motion=mode)
-        agent = make_agent("greedy", e)
+        agent = make_agent(agent_name, e)
         resets, steps, ok = [], [], 0
         for ep in range(episodes):
             t0 = time.perf_counter()

@@ -20,7 +20,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             args.env, args.pairs, seed=args.seed, seed_kind=args.seed_kind, mode=args.mode
         )
     elif args.what == "step":
-        result = bench.bench_step(args.env, episodes=args.episodes, seed=args.seed)
+        result = bench.bench_step(
+            args.env, episodes=args.episodes, seed=args.seed, agent_name=args.agent
+        )
     elif args.what == "sequence":
         tasks = [int(x) for x in str(args.tasks).split(",")]
         result = bench.bench_sequence(args.env, tasks, args.trials, seed=args.seed)
@@ -204,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--trials", type=int, default=10, help="sequence: task sets per count")
     b.add_argument("--pairs", type=int, default=50, help="motion: segments to plan")
     b.add_argument("--episodes", type=int, default=3, help="step: episodes per mode")
+    b.add_argument("--agent", default="hap", help="step: the agent that acts")
     b.add_argument("--seed-kind", default="straight", choices=["straight", "roadmap"])
     b.add_argument("--mode", default="full", choices=["full", "fast"], help="motion: pipeline")
     b.set_defaults(func=_cmd_bench)
