@@ -225,9 +225,9 @@ class _URAnalyticIK(_IKSolver):
 
         self._solver = getattr(ur_analytic_ik, spec.ur_model)
         model = robot.model
-        fid = model.getFrameId("tool0")
         if not model.existFrame("tool0"):
             raise ValueError(f"{robot.urdf}: UR analytic IK needs a 'tool0' frame")
+        fid = model.getFrameId("tool0")
         data = model.createData()
         q0 = pin.neutral(model)
         pin.framesForwardKinematics(model, data, q0)

@@ -16,7 +16,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from hap_gym.paths import data_root, envs_dir
 
 Vec3 = tuple[float, float, float]
-PositiveFloat = float
 
 
 class SpecError(ValueError):
