@@ -274,21 +274,31 @@ class _URAnalyticIK(_IKSolver):
         Q = Q.reshape(-1, dof)
         own = np.repeat(owner, len(self._pattern))
         ok = np.all((Q >= self.lower - 1e-12) & (Q <= self.upper + 1e-12), axis=1)
-        Q, own, group = Q[ok], own[ok], group[ok]
-        order = np.argsort(own, kind="stable")
+        if not ok.all():
+            Q, own, group = Q[ok], own[ok], group[ok]
+        # rows are already grouped by pose: `base` is in pose order and twins follow their row
         offsets = np.zeros(N + 1, dtype=np.int64)
         np.cumsum(np.bincount(own, minlength=N), out=offsets[1:])
-        return IKSolutions(Q[order], offsets, group[order])
+        return IKSolutions(Q, offsets, group)
 
 
 def _dedupe_exact(
     Q: np.ndarray, owner: np.ndarray, decimals: int = 8
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Drop repeated rows of the same owner (equal after rounding), keeping first occurrences."""
-    key = np.column_stack([owner.astype(float), np.round(Q, decimals)])
-    _, first = np.unique(key, axis=0, return_index=True)
-    first.sort()
-    return Q[first], owner[first]
+    """Drop repeated rows of the same owner (equal after rounding), keeping first occurrences.
+
+    `owner` must be sorted (rows grouped by owner); duplicates are looked for among the few rows
+    of each owner only, vectorised over owners."""
+    R = np.round(Q, decimals)
+    n = len(Q)
+    start = np.searchsorted(owner, owner, side="left")
+    rank = np.arange(n) - start
+    width = int(rank.max()) + 1 if n else 0
+    dup = np.zeros(n, dtype=bool)
+    for lag in range(1, width):  # compare each row with the row `lag` places before it
+        i = np.flatnonzero(rank >= lag)
+        dup[i] |= np.all(R[i] == R[i - lag], axis=1)
+    return Q[~dup], owner[~dup]
 
 
 def _dedupe_tol(Q: np.ndarray, owner: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
