@@ -43,4 +43,6 @@ objects:
   size_range: [0.04, 0.09]
   height_range: [0.05, 0.14]
   back_band: 0.08
-motion: {}
+motion:                           # hap_gym.motion.MotionSettings; the rest are its defaults
+  n_waypoints: 12                 # tuned on 30 bookshelf-ur5 segments: 0.23 s median, 27/30 by the
+  trust_region_initial: 0.3       # optimiser alone (20 waypoints / 0.1 rad: 0.43 s, 20/30)
