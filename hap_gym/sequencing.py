@@ -189,32 +189,40 @@ class HAPSequencer:
             b = int(dec.base_index[k])
             tasks = np.flatnonzero(sub == k)
             q = np.array([q_star[t] for t in tasks])
-            src = np.unique(node[tasks])
+            # home reaches the subspace by a straight line to its mapped configuration nearest
+            # home (the entry), then along the roadmap
+            nodes_k = self._nodes[k]
+            d_home = self._dc(qh, dec.configs[k, nodes_k])
+            entry = int(nodes_k[int(np.argmin(d_home))])
+            src = np.unique(np.r_[node[tasks], entry])
             dist, pred = dec.multi_source_paths(k, src)
             row_of = {int(n): i for i, n in enumerate(src)}
             m = len(tasks)
-            C = np.zeros((m + 1, m + 1))
-            C[0, 1:] = C[1:, 0] = self._dc(qh, q)
             attach = self._dc(q, dec.configs[k, node[tasks]])  # q_t* to its mapped node
+            C = np.zeros((m + 1, m + 1))
+            C[0, 1:] = C[1:, 0] = float(d_home.min()) + dist[row_of[entry], node[tasks]] + attach
             for a in range(m):
                 ra = row_of[int(node[tasks[a]])]
                 C[a + 1, 1:] = attach[a] + dist[ra, node[tasks]] + attach
             np.fill_diagonal(C, 0.0)
             method = "exact" if m + 1 <= EXACT_TSP_MAX else "ortools"
             route, _ = solve_tsp(C, start=0, time_limit_s=self.s.tsp_time_limit_s, method=method)
-            prev = None
+
+            def roadmap_seed(q_from, n_from, n_to, q_to, pred=pred, row_of=row_of, k=k):
+                if not self.s.roadmap_seeds:
+                    return None
+                path = dec.reconstruct_path(pred[row_of[n_from]], n_from, n_to)
+                return _dedupe_path(np.vstack([q_from, dec.configs[k, path], q_to]))
+
+            q_prev, n_prev = qh, entry
             for r in route[1:]:
                 a = r - 1
                 t = int(tasks[a])
-                seed = None
-                if prev is not None and self.s.roadmap_seeds:
-                    pa = dec.reconstruct_path(
-                        pred[row_of[int(node[prev[1]])]], int(node[prev[1]]), int(node[t])
-                    )
-                    seed = _dedupe_path(np.vstack([prev[0], dec.configs[k, pa], q[a]]))
-                steps.append(Step(t, q[a].copy(), b, seed, k))
-                prev = (q[a], t)
-            steps.append(Step(HOME, qh.copy(), b, None, k))
+                n_t = int(node[t])
+                steps.append(Step(t, q[a].copy(), b, roadmap_seed(q_prev, n_prev, n_t, q[a]), k))
+                q_prev, n_prev = q[a], n_t
+            back = roadmap_seed(qh, entry, n_prev, q_prev)
+            steps.append(Step(HOME, qh.copy(), b, None if back is None else back[::-1].copy(), k))
         for t in outside:
             b, q = _closest_candidate(problem, t, qh)
             steps += [Step(t, q, b), Step(HOME, qh.copy(), b)]
