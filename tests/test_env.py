@@ -158,3 +158,22 @@ def test_discrete_wrapper_masks_and_steps(env):
 def test_sb3_check_env_on_wrapper(env):
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     sb3_checker.check_env(DiscreteActions(env), warn=True)
+
+
+def test_expert_action_is_valid_from_any_state(env):
+    obs, info = env.reset(seed=8)
+    u = env.unwrapped
+    expert = make_agent("hap", env)
+    expert.reset(obs, info)
+    first = expert.expert_action(obs, info)
+    assert first["task"] == expert.act(obs, info)["task"], "from the start: the plan's first step"
+    obs, *_ = env.step(first)
+    for _ in range(3):
+        a = expert.expert_action(obs, info)
+        m = u.action_masks()
+        assert m["task"][a["task"]]
+        if a["task"] < u.max_tasks:
+            assert m["candidate"][a["task"], a["candidate"]]
+        obs, r, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
