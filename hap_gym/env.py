@@ -21,7 +21,11 @@ Candidates of a task are its distinct valid IK solutions at every base pose (at 
 `max_candidates` by repeating it cyclically, so every slot of a reachable task holds a valid
 configuration. A candidate at another base than the current one can be chosen only at home: the
 mobile base moves only there. Masks (`action_masks()`) forbid exactly the invalid choices; the
-action space's `sample()` draws from them, so random agents and `check_env` act validly.
+action space's `sample()` draws from them, so random agents and `check_env` act validly. A home
+action without a seed is seeded with the validated way back (the reverse of the moves since home).
+
+`render()` returns the camera image for "rgb_array"; "human" renders nothing (the world is a
+DIRECT client with no window; traces are the way to watch episodes).
 """
 
 from __future__ import annotations
