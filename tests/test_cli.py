@@ -1,0 +1,109 @@
+"""The command line: each command's JSON carries the fields its issue names."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from hap_gym.cli import main
+from hap_gym.spec import load_env_spec
+from hap_gym.taskspace import grid_poses
+
+
+def _json(capsys, argv: list[str]) -> dict:
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_decompose_json_fields(tmp_path, capsys):
+    spec = load_env_spec("bookshelf-ur5")
+    P = grid_poses(spec)
+    pos = P[:, :3, 3]
+    poses = tmp_path / "poses.npy"
+    np.save(poses, P[(pos[:, 1] < 0.0) & (pos[:, 2] < 0.55)])
+    out = tmp_path / "dec.npz"
+    argv = [
+        "decompose",
+        "bookshelf-ur5",
+        "--poses",
+        str(poses),
+        "--set",
+        "max_subspaces=2",
+        "--out",
+        str(out),
+        "--plot",
+        str(tmp_path / "dec.png"),
+        "--json",
+    ]
+    d = _json(capsys, argv)
+    for key in (
+        "n_poses",
+        "n_valid",
+        "n_edges",
+        "subspaces",
+        "coverage",
+        "gha_violations",
+        "seconds",
+        "cache",
+    ):
+        assert key in d
+    assert d["gha_violations"] == 0 and d["cache"] == "miss" and 1 <= len(d["subspaces"]) <= 2
+    assert out.exists() and (tmp_path / "dec.png").stat().st_size > 10_000
+    assert _json(capsys, argv)["cache"] == "hit"
+    np.load(out, allow_pickle=False)
+
+
+def test_bench_sequence_json(capsys):
+    d = _json(
+        capsys, ["bench", "sequence", "bookshelf-ur5", "--tasks", "4,6", "--trials", "1", "--json"]
+    )
+    assert set(d["methods"]) == {"hap", "robotsp", "cluster-rtsp", "greedy"}
+    for m in d["methods"].values():
+        assert {"sequencing_time_median_s", "tour_cost_median", "unreachable_tasks"} <= set(m)
+        assert set(m["by_tasks"]) == {"4", "6"}
+
+
+def test_compare_json_and_trace(tmp_path, capsys):
+    rrd = tmp_path / "cmp.rrd"
+    d = _json(
+        capsys,
+        [
+            "compare",
+            "bookshelf-ur5",
+            "--agents",
+            "hap,greedy",
+            "--episodes",
+            "1",
+            "--tasks",
+            "2",
+            "--seed",
+            "3",
+            "--motion",
+            "fast",
+            "--rrd",
+            str(rrd),
+            "--json",
+        ],
+    )
+    assert {d["env"], d["episodes"], d["tasks"], d["seed"]} == {"bookshelf-ur5", 1, 2, 3}
+    for name in ("hap", "greedy"):
+        m = d["agents"][name]
+        for key in (
+            "success_rate",
+            "motion_planning_time_s",
+            "exec_time_per_task_s",
+            "max_jerk_mean",
+            "max_jerk_std",
+            "sequencing_time_s",
+            "subspaces_used",
+        ):
+            assert key in m
+    assert rrd.stat().st_size > 0
+
+
+def test_bad_arguments_exit_2(capsys):
+    assert main(["decompose", "no-such-env"]) == 2
+    assert "unknown environment" in capsys.readouterr().err
+    assert main(["decompose", "bookshelf-ur5", "--set", "epsilonn=1"]) == 2
+    assert "epsilonn" in capsys.readouterr().err
