@@ -253,7 +253,10 @@ class World:
             j: self.robot.model.getFrameId(n) for j, n in self.link_names.items()
         }
         self._link_order = sorted(self.link_names)
-        self._link_slot = {j: i for i, j in enumerate(self._link_order)}
+        # slot of link j at index j + 2 (base -1 at 1); index 0 (-2: the scene) is the zero slot
+        self._slot_of = np.full(max(self.link_names) + 3, len(self._link_order), dtype=int)
+        for i, j in enumerate(self._link_order):
+            self._slot_of[j + 2] = i
 
     def set_q(self, q: np.ndarray) -> None:
         p.resetJointStatesMultiDof(
@@ -311,6 +314,13 @@ class World:
         ]
         for a, b in self.disabled_pairs:
             c.setCollisionFilterPair(self.body, self.body, a, b, 0)
+        # index arrays for the distance queries: AABB rows per link of a checked pair
+        self._pair_links = sorted({j for pr in self._self_pairs for j in pr})
+        row = {j: i for i, j in enumerate(self._pair_links)}
+        self._pair_slots = (
+            np.array([row[a] for a, _ in self._self_pairs], dtype=int),
+            np.array([row[b] for _, b in self._self_pairs], dtype=int),
+        )
 
     def _self_collision_pairs(self, samples: int):
         c = self.client
@@ -413,30 +423,38 @@ class World:
         """
         return [
             (
-                int(r[0]),
-                None if r[1] == -2 else int(r[1]),
-                np.array(r[2:5]),
-                np.array(r[5:8]),
-                np.array(r[8:11]),
-                r[11],
+                int(r[1]),
+                None if r[2] == -2 else int(r[2]),
+                np.array(r[3:6]),
+                np.array(r[6:9]),
+                np.array(r[9:12]),
+                r[12],
             )
             for r in self._closest_raw(q, margin)
         ]
 
-    def _closest_raw(self, q: np.ndarray, margin: float) -> list[tuple]:
-        """Flat rows (link_a, link_b or -2 for the scene, *point_a, *point_b, *normal, d)."""
+    def _closest_raw(self, q: np.ndarray, margin: float, k: int = 0) -> list[tuple]:
+        """Flat rows (k, link_a, link_b or -2 for the scene, *point_a, *point_b, *normal, d).
+
+        Self pairs are only queried when their links' AABBs, grown by `margin`, overlap."""
         self.set_q(q)
         cid, body = self._cid, self.body
         rows = []
         for b in self.obstacle_bodies:
             for cp in p.getClosestPoints(body, b, margin, physicsClientId=cid):
                 if cp[3] != -1:  # the base link never moves relative to the scene
-                    rows.append((cp[3], -2, *cp[5], *cp[6], *cp[7], cp[8]))
-        for a, b in self._self_pairs:
-            for cp in p.getClosestPoints(
-                body, body, margin, linkIndexA=a, linkIndexB=b, physicsClientId=cid
-            ):
-                rows.append((a, b, *cp[5], *cp[6], *cp[7], cp[8]))
+                    rows.append((k, cp[3], -2, *cp[5], *cp[6], *cp[7], cp[8]))
+        if self._self_pairs:
+            box = np.array([p.getAABB(body, j, physicsClientId=cid) for j in self._pair_links])
+            lo, hi = box[:, 0] - margin, box[:, 1]
+            ia, ib = self._pair_slots
+            near = np.all((lo[ia] <= hi[ib]) & (lo[ib] <= hi[ia]), axis=1)
+            for i in np.flatnonzero(near):
+                a, b = self._self_pairs[i]
+                for cp in p.getClosestPoints(
+                    body, body, margin, linkIndexA=a, linkIndexB=b, physicsClientId=cid
+                ):
+                    rows.append((k, a, b, *cp[5], *cp[6], *cp[7], cp[8]))
         return rows
 
     def distance_terms(
@@ -446,44 +464,45 @@ class World:
 
         Returns waypoint index (M,), distance (M,), d distance / d q (M, dof). PyBullet's normal
         points from B to A, so moving A's witness point along it increases the distance; for a
-        pair of robot links both witness points move. One Jacobian per link and waypoint, the
-        point Jacobians vectorised over rows.
+        pair of robot links both witness points move. One Jacobian per link and waypoint; the
+        point Jacobians are vectorised over all rows of all waypoints.
         """
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        rows: list[tuple] = []
+        for k, q in enumerate(Q):
+            rows.extend(self._closest_raw(q, margin, k))
+        if not rows:
+            return np.zeros(0, dtype=int), np.zeros(0), np.zeros((0, self.dof))
+        R = np.array(rows)
+        wp = R[:, 0].astype(int)
+        n_links = len(self._link_order)
+        slot = self._slot_of  # link index + 2 -> slot; the scene (-2) -> n_links
+        la = slot[R[:, 1].astype(int) + 2]
+        lb = slot[R[:, 2].astype(int) + 2]
         model, data = self.robot.model, self.robot.data
+        J = np.zeros((len(Q), n_links + 1, 6, self.dof))  # last slot: the scene (zero)
+        O = np.zeros((len(Q), n_links + 1, 3))
+        used = np.zeros((len(Q), n_links + 1), dtype=bool)
+        used[wp, la] = True
+        used[wp, lb] = True
+        used[:, n_links] = False
+        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        for k in np.flatnonzero(used.any(axis=1)):
+            pin.computeJointJacobians(model, data, Q[k])
+            pin.updateFramePlacements(model, data)
+            for sl in np.flatnonzero(used[k]):
+                fid = self._frame_of_link[self._link_order[sl]]
+                J[k, sl] = pin.getFrameJacobian(model, data, fid, lwa)
+                O[k, sl] = data.oMf[fid].translation
         R_bw = self.robot.T_world_base[:3, :3].T
         t_bw = -R_bw @ self.robot.T_world_base[:3, 3]
-        n_links = len(self._link_order)
-        idx, dist, grads = [], [], []
-        for k, q in enumerate(Q):
-            rows = self._closest_raw(q, margin)
-            if not rows:
-                continue
-            R = np.array(rows)
-            pin.computeJointJacobians(model, data, q)
-            pin.updateFramePlacements(model, data)
-            J = np.zeros((n_links + 1, 6, self.dof))  # last slot: the scene (zero)
-            O = np.zeros((n_links + 1, 3))
-            la = np.array([self._link_slot[int(v)] for v in R[:, 0]])
-            lb = np.array([self._link_slot[int(v)] if v >= -1 else n_links for v in R[:, 1]])
-            for slot in set(la.tolist()) | set(lb.tolist()):
-                if slot == n_links:
-                    continue
-                fid = self._frame_of_link[self._link_order[slot]]
-                J[slot] = pin.getFrameJacobian(
-                    model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-                )
-                O[slot] = data.oMf[fid].translation
-            pa = R[:, 2:5] @ R_bw.T + t_bw
-            pb = R[:, 5:8] @ R_bw.T + t_bw
-            n = R[:, 8:11] @ R_bw.T
-            g = _witness_gradient(n, pa - O[la], J[la]) - _witness_gradient(n, pb - O[lb], J[lb])
-            idx.append(np.full(len(R), k))
-            dist.append(R[:, 11])
-            grads.append(g)
-        if not idx:
-            return np.zeros(0, dtype=int), np.zeros(0), np.zeros((0, self.dof))
-        return np.concatenate(idx), np.concatenate(dist), np.concatenate(grads)
+        pa = R[:, 3:6] @ R_bw.T + t_bw
+        pb = R[:, 6:9] @ R_bw.T + t_bw
+        n = R[:, 9:12] @ R_bw.T
+        g = _witness_gradient(n, pa - O[wp, la], J[wp, la]) - _witness_gradient(
+            n, pb - O[wp, lb], J[wp, lb]
+        )
+        return wp, R[:, 12].copy(), g
 
 
 def _witness_gradient(n: np.ndarray, r: np.ndarray, J: np.ndarray) -> np.ndarray:
