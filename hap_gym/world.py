@@ -117,6 +117,7 @@ class World:
             self.static_bodies.append(self._pedestal)
         self.objects: list[UnknownObject] = []
         self.object_bodies: list[int] = []
+        self._scene_version = 0  # bumped when objects change (body ids may be reused)
         for b in self.static_bodies:  # the base link never moves relative to the scene
             c.setCollisionFilterPair(self.body, b, -1, -1, 0)
         self._cid = c._client
@@ -211,10 +212,23 @@ class World:
                 )
             )
         self.objects = list(objects)
+        self._scene_version += 1
 
     @property
     def obstacle_bodies(self) -> list[int]:
         return self.static_bodies + self.object_bodies
+
+    @property
+    def _obstacle_aabbs(self) -> tuple[np.ndarray, np.ndarray]:
+        """World AABB corners (B, 3), (B, 3) of the obstacle bodies, kept until the scene
+        changes."""
+        key = (self._scene_version, self.base_index)
+        if getattr(self, "_aabb_key", None) != key:
+            c = self.client
+            boxes = np.array([c.getAABB(o) for o in self.obstacle_bodies])
+            self._aabb_cache = (boxes[:, 0], boxes[:, 1])
+            self._aabb_key = key
+        return self._aabb_cache
 
     def _solve_home(self) -> np.ndarray:
         """Valid IK solutions of the spec's home pose (valid at every base pose)."""
@@ -314,9 +328,9 @@ class World:
         ]
         for a, b in self.disabled_pairs:
             c.setCollisionFilterPair(self.body, self.body, a, b, 0)
-        # index arrays for the distance queries: AABB rows per link of a checked pair
-        self._pair_links = sorted({j for pr in self._self_pairs for j in pr})
-        row = {j: i for i, j in enumerate(self._pair_links)}
+        # index arrays for the distance queries: one AABB row per moving link with geometry
+        self._aabb_links = [j for j in self.link_names if c.getCollisionShapeData(self.body, j)]
+        row = {j: i for i, j in enumerate(self._aabb_links)}
         self._pair_slots = (
             np.array([row[a] for a, _ in self._self_pairs], dtype=int),
             np.array([row[b] for _, b in self._self_pairs], dtype=int),
@@ -440,13 +454,18 @@ class World:
         self.set_q(q)
         cid, body = self._cid, self.body
         rows = []
-        for b in self.obstacle_bodies:
+        box = np.array([p.getAABB(body, j, physicsClientId=cid) for j in self._aabb_links])
+        lo, hi = box[:, 0] - margin, box[:, 1]
+        blo, bhi = self._obstacle_aabbs
+        near_body = ~(
+            np.any(lo.min(axis=0) > bhi, axis=1) | np.any(blo - margin > hi.max(axis=0), axis=1)
+        )
+        for i in np.flatnonzero(near_body):  # bodies within the margin of the whole arm's box
+            b = self.obstacle_bodies[i]
             for cp in p.getClosestPoints(body, b, margin, physicsClientId=cid):
                 if cp[3] != -1:  # the base link never moves relative to the scene
                     rows.append((k, cp[3], -2, *cp[5], *cp[6], *cp[7], cp[8]))
         if self._self_pairs:
-            box = np.array([p.getAABB(body, j, physicsClientId=cid) for j in self._pair_links])
-            lo, hi = box[:, 0] - margin, box[:, 1]
             ia, ib = self._pair_slots
             near = np.all((lo[ia] <= hi[ib]) & (lo[ib] <= hi[ia]), axis=1)
             for i in np.flatnonzero(near):

@@ -197,3 +197,41 @@ def test_unreachable_home_is_a_spec_error(tmp_path):
 def test_unknown_env_name():
     with pytest.raises(SpecError, match="unknown environment"):
         load_env_spec("no-such-env")
+
+
+def test_distance_terms_match_brute_force_queries(ur5_world):
+    """The AABB prefilters drop only pairs farther than the margin: same rows as asking
+    PyBullet about every checked pair and every obstacle."""
+    from hap_gym.taskspace import sample_objects
+
+    world = ur5_world
+    cid = world.client._client
+    rng = np.random.default_rng(9)
+    try:
+        for _ in range(3):
+            world.set_objects(sample_objects(world.spec, rng))
+            Q = rng.uniform(world.lower, world.upper, size=(60, world.dof))
+            idx, d, _ = world.distance_terms(Q, 0.05)
+            for k, q in enumerate(Q):
+                world.set_q(q)
+                ref = [
+                    cp[8]
+                    for a, b in world._self_pairs
+                    for cp in p.getClosestPoints(
+                        world.body,
+                        world.body,
+                        0.05,
+                        linkIndexA=a,
+                        linkIndexB=b,
+                        physicsClientId=cid,
+                    )
+                ]
+                ref += [
+                    cp[8]
+                    for body in world.obstacle_bodies
+                    for cp in p.getClosestPoints(world.body, body, 0.05, physicsClientId=cid)
+                    if cp[3] != -1
+                ]
+                assert np.allclose(sorted(ref), sorted(d[idx == k]), atol=1e-12)
+    finally:
+        world.set_objects([])
