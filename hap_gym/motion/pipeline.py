@@ -142,32 +142,11 @@ class MotionSettings:
         return dataclasses.asdict(self)
 
     def trajopt(self) -> TrajOptSettings:
-        """The optimiser's settings (dense check at the validation resolution)."""
-        return TrajOptSettings(
-            n_waypoints=self.n_waypoints,
-            safety_margin=self.safety_margin,
-            distance_margin=self.distance_margin,
-            w_velocity=self.w_velocity,
-            w_acceleration=self.w_acceleration,
-            penalty_initial=self.penalty_initial,
-            penalty_increase=self.penalty_increase,
-            penalty_max=self.penalty_max,
-            trust_region_initial=self.trust_region_initial,
-            trust_expand=self.trust_expand,
-            trust_shrink=self.trust_shrink,
-            trust_min=self.trust_min,
-            improve_ratio=self.improve_ratio,
-            min_approx_improve_frac=self.min_approx_improve_frac,
-            trust_region_max=self.trust_region_max,
-            constraint_tol=self.constraint_tol,
-            max_iterations=self.max_iterations,
-            max_contacts_per_point=self.max_contacts_per_point,
-            min_gradient_norm=self.min_gradient_norm,
-            collision_substep=self.collision_substep,
-            min_substeps=self.min_substeps,
-            validation_resolution=self.validation_resolution,
-            max_refinements=self.max_refinements,
-        )
+        """The optimiser's settings: the TrajOptSettings fields these settings also have
+        (the dense check at the validation resolution included); the rest keep their defaults."""
+        mine = {f.name for f in dataclasses.fields(self)}
+        shared = [f.name for f in dataclasses.fields(TrajOptSettings) if f.name in mine]
+        return TrajOptSettings(**{n: getattr(self, n) for n in shared})
 
 
 @dataclass
