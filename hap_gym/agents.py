@@ -93,20 +93,16 @@ class SequencerAgent:
         ep = env._require_episode()
         pending = np.flatnonzero(ep.status[: env.n_tasks] == PENDING)
         self._task_ids = pending
-        home_base = env.spec_data.base.home_index
-        env.world.set_base(home_base)
-        home_pos = env.robot.fk(env.q_home)[:3, 3]
-        env.world.set_base(ep.base)
         return Problem(
             poses=ep.poses[pending],
             candidates=[[c[t] for t in pending] for c in ep.candidates],
             q_home=env.q_home.copy(),
             q_start=ep.q.copy(),
             base_start=ep.base,
-            home_base=home_base,
+            home_base=env.spec_data.base.home_index,
             ik_time_s=ep.ik_time_s,
             vmax=env.robot.vmax,
-            home_position=home_pos,
+            home_position=env.home_position,
         )
 
     def reset(self, obs=None, info=None) -> None:

@@ -36,6 +36,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from scipy.spatial.transform import Rotation
 
 from hap_gym.motion.pipeline import MotionSettings, SegmentResult, plan_segment
 from hap_gym.offline import run_decomposition
@@ -80,6 +81,7 @@ class Episode:
     slots: np.ndarray  # (max_tasks, C, dof) cyclically filled
     slot_base: np.ndarray  # (max_tasks, C) int
     slot_count: np.ndarray  # (max_tasks,) distinct candidates over all bases
+    poses7: np.ndarray  # (max_tasks, 7) position + quaternion xyzw, zero padding
     status: np.ndarray
     ik_time_s: float
     candidates_cut: int
@@ -140,6 +142,8 @@ class BookshelfEnv(gym.Env):
         self.q_home = np.asarray(decomposition.home, dtype=float).copy()
         if not np.isfinite(self.q_home).all():
             self.q_home = self.world.home_solutions[0].copy()
+        # the world stands at the home base pose here (World sets it on construction)
+        self.home_position = self.robot.fk(self.q_home)[:3, 3].copy()
         lo, hi = self.robot.lower, self.robot.upper
         T, C, W, d = self.max_tasks, self.max_candidates, self.max_seed_waypoints, self.dof
         self.action_space = MaskedDict(
@@ -246,12 +250,16 @@ class BookshelfEnv(gym.Env):
                 continue
             idx = np.arange(C) % len(Q)
             slots[t], slot_base[t] = Q[idx], B[idx]
+        poses7 = np.zeros((T, 7))
+        poses7[:n, :3] = poses[:, :3, 3]
+        poses7[:n, 3:] = Rotation.from_matrix(poses[:, :3, :3]).as_quat()
         return Episode(
             poses,
             cands,
             slots,
             slot_base,
             count,
+            poses7,
             status,
             ik_time,
             cut,
@@ -413,20 +421,12 @@ class BookshelfEnv(gym.Env):
 
     def _obs(self) -> dict[str, np.ndarray]:
         ep = self._require_episode()
-        T = self.max_tasks
-        poses7 = np.zeros((T, 7))
-        n = self.n_tasks
-        if n:
-            from scipy.spatial.transform import Rotation
-
-            poses7[:n, :3] = ep.poses[:, :3, 3]
-            poses7[:n, 3:] = Rotation.from_matrix(ep.poses[:, :3, :3]).as_quat()
         x, y, z, yaw = self.spec_data.base.poses[ep.base]
         return {
             "q": ep.q.copy(),
             "base": np.array([x, y, z, yaw], dtype=np.float64),
             "at_home": np.array([int(self.at_home)], dtype=np.int8),
-            "task_poses": poses7,
+            "task_poses": ep.poses7.copy(),
             "task_status": ep.status.copy(),
             "pending": (ep.status == PENDING).astype(np.int8),
             "candidates": ep.slots.copy(),

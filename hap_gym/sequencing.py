@@ -270,6 +270,13 @@ def _ordered_steps(problem: Problem, order, configs) -> list[Step]:
     return steps
 
 
+def _home_base_plan(method: str, problem: Problem, res, t0: float, info=None) -> Plan:
+    """The plan of a baseline result (`order`, `configs`, `unreachable`): tasks in order at the
+    home base, straight seeds, then home."""
+    steps = _ordered_steps(problem, res.order, res.configs)
+    return _finish(method, problem, steps, res.unreachable, t0, info=info or {})
+
+
 def _home_base_unreachable(problem: Problem) -> list[int]:
     return [t for t in range(problem.n_tasks) if len(problem.candidates[problem.home_base][t]) == 0]
 
@@ -283,15 +290,8 @@ class RoboTSPSequencer:
         res = robotsp_sequence(
             problem.poses[:, :3, 3], ik, problem.q_home, problem.vmax, problem.home_position
         )
-        steps = _ordered_steps(problem, res.order, res.configs)
-        return _finish(
-            self.name,
-            problem,
-            steps,
-            res.unreachable,
-            t0,
-            info={"task_space_cost": res.task_space_cost, "cspace_cost": res.cspace_cost},
-        )
+        info = {"task_space_cost": res.task_space_cost, "cspace_cost": res.cspace_cost}
+        return _home_base_plan(self.name, problem, res, t0, info)
 
 
 class ClusterRTSPSequencer:
@@ -309,15 +309,8 @@ class ClusterRTSPSequencer:
         res = cluster_rtsp_sequence(
             ik, problem.q_home, default_cluster_weights(dof), kmax_cluster=kmax, seed=self.seed
         )
-        steps = _ordered_steps(problem, res.order, res.configs)
-        return _finish(
-            self.name,
-            problem,
-            steps,
-            res.unreachable,
-            t0,
-            info={"n_clusters": res.n_clusters, "cspace_cost": res.cspace_cost},
-        )
+        info = {"n_clusters": res.n_clusters, "cspace_cost": res.cspace_cost}
+        return _home_base_plan(self.name, problem, res, t0, info)
 
 
 class GreedySequencer:
@@ -327,8 +320,7 @@ class GreedySequencer:
         t0 = time.perf_counter()
         ik = problem.candidates[problem.home_base]
         res = greedy_sequence(ik, problem.q_start, problem.q_home)
-        steps = _ordered_steps(problem, res.order, res.configs)
-        return _finish(self.name, problem, steps, res.unreachable, t0)
+        return _home_base_plan(self.name, problem, res, t0)
 
 
 class RandomSequencer:

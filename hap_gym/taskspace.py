@@ -5,11 +5,13 @@ Every task is a tool-tip pose whose approach axis (z) points into the shelf (+x 
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from hap_gym.robot import pose_from_xyz_rpy
 from hap_gym.spec import EnvSpec
-from hap_gym.world import UnknownObject, shelf_cells
+from hap_gym.world import UnknownObject, World, shelf_cells, valid_ik
 
 #: Tool orientation pointing into the shelf: z along +x, y along +y.
 INTO_SHELF = pose_from_xyz_rpy((0, 0, 0), (0.0, np.pi / 2, 0.0))[:3, :3]
@@ -115,17 +117,13 @@ def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def task_candidates(
-    world, poses: np.ndarray, cap: int | None = None
+    world: World, poses: np.ndarray, cap: int | None = None
 ) -> tuple[list[list[np.ndarray]], float, int]:
     """Valid IK solutions of every task at every base pose of the world (the online IK).
 
     Returns `candidates[b][t]` (n, dof) — at most `cap` per task, in the solver's order —, the
     seconds it took, and how many solutions the cap cut off (reported, not hidden).
     """
-    import time
-
-    from hap_gym.world import valid_ik
-
     t0 = time.perf_counter()
     out: list[list[np.ndarray]] = []
     cut = 0

@@ -420,14 +420,6 @@ class World:
                 return False
         return True
 
-    def segments_valid(
-        self, QA: np.ndarray, QB: np.ndarray, resolution: float = 0.05
-    ) -> np.ndarray:
-        """Batched `segment_valid` over rows of QA, QB."""
-        return np.array(
-            [self.segment_valid(a, b, resolution) for a, b in zip(QA, QB, strict=True)], dtype=bool
-        )
-
     def closest_points(self, q: np.ndarray, margin: float) -> list[tuple]:
         """Robot link vs obstacle / other link pairs closer than `margin` at q (the moving base
         link's rows are left out: it never moves relative to the scene).

@@ -16,7 +16,8 @@ def _json(capsys, argv: list[str]) -> dict:
     return json.loads(capsys.readouterr().out)
 
 
-def test_decompose_json_fields(tmp_path, capsys):
+def test_decompose_json_fields(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("HAP_GYM_CACHE", str(tmp_path / "cache"))  # a cold cache, every run
     spec = load_env_spec("bookshelf-ur5")
     P = grid_poses(spec)
     pos = P[:, :3, 3]
