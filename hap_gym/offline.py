@@ -33,7 +33,7 @@ from hap_gym.paths import agents_dir
 from hap_gym.roadmap import FORMAT_VERSION, CacheError, Decomposition
 from hap_gym.spec import EnvSpec
 from hap_gym.taskspace import grid_poses
-from hap_gym.world import World, any_valid_ik, valid_ik
+from hap_gym.world import COLLISION_MODEL_VERSION, World, any_valid_ik, valid_ik
 
 EDGE_CHECK_STEP = 0.03  # m between the interior poses of an edge that must have a valid IK
 
@@ -170,7 +170,14 @@ class OfflineProblem:
 
 def decomposition_key(spec: EnvSpec, poses: np.ndarray, params: HAPParams, empty: bool) -> str:
     h = hashlib.sha256()
-    for part in (spec.digest(), params.to_json(), f"v{FORMAT_VERSION}", f"empty={empty}"):
+    parts = (
+        spec.digest(),
+        params.to_json(),
+        f"v{FORMAT_VERSION}",
+        f"collision={COLLISION_MODEL_VERSION}",
+        f"empty={empty}",
+    )
+    for part in parts:
         h.update(part.encode())
     h.update(np.ascontiguousarray(poses).tobytes())
     return h.hexdigest()[:24]

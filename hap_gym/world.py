@@ -20,6 +20,7 @@ with c_stdout_to_stderr():
     import pybullet as p
     from pybullet_utils.bullet_client import BulletClient
 
+from hap_gym.geometry import GeometryModel, Primitive
 from hap_gym.robot import IKSolutions, Robot, base_transform
 from hap_gym.spec import EnvSpec, ShelfSpec
 
@@ -80,6 +81,10 @@ def shelf_cells(shelf: ShelfSpec) -> list[tuple[np.ndarray, np.ndarray]]:
     return cells
 
 
+#: bumped when what counts as a collision changes (2: URDF cylinders loaded as implicit
+#: cylinders, not convex hulls); part of the decomposition cache key
+COLLISION_MODEL_VERSION = 2
+
 #: per-process memo of the self-collision pair analysis, keyed by URDF file and sample count
 _SELF_COLLISION_CACHE: dict[tuple, tuple] = {}
 
@@ -99,7 +104,11 @@ class World:
         # contacts are only wanted when penetrating: a small breaking threshold keeps the
         # broadphase's AABBs tight and the manifolds few
         c.setPhysicsEngineParameter(contactBreakingThreshold=0.001)
-        flags = p.URDF_USE_SELF_COLLISION | p.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
+        flags = (
+            p.URDF_USE_SELF_COLLISION
+            | p.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
+            | p.URDF_USE_IMPLICIT_CYLINDER
+        )
         self.body = c.loadURDF(str(self.robot.urdf), useFixedBase=True, flags=flags)
         self._map_joints()
         self.base_index = 0
@@ -121,9 +130,26 @@ class World:
         for b in self.static_bodies:  # the base link never moves relative to the scene
             c.setCollisionFilterPair(self.body, b, -1, -1, 0)
         self._cid = c._client
+        self.geometry: GeometryModel | None = None
         self.set_base(spec.base.home_index)
         self._configure_self_collision()
+        names = self.link_names
+        self.geometry = GeometryModel(
+            self.robot, [(names[a], names[b]) for a, b in self._self_pairs]
+        )
+        self._static_boxes = boxes
+        self._sync_geometry(objects=True)
         self.home_solutions = self._solve_home()
+        # load (or compile) the geometry kernels now, not inside the first planned segment
+        self.geometry.distance_terms(self.home_solutions[:1], 0.01)
+        self.geometry.are_valid(self.home_solutions[:1])
+
+    @property
+    def fast_checker(self) -> GeometryModel:
+        """The compiled geometry model as a validity checker for sampling-based planning:
+        the same primitives as PyBullet, about 5x faster per configuration, batched."""
+        assert self.geometry is not None
+        return self.geometry
 
     # --- lifecycle ------------------------------------------------------------------------------
     @property
@@ -182,6 +208,31 @@ class World:
         if self._pedestal is not None:
             hgt = self.spec.base.pedestal_height
             c.resetBasePositionAndOrientation(self._pedestal, [x, y, z - hgt / 2], [0, 0, 0, 1])
+        self._sync_geometry()
+
+    def _sync_geometry(self, objects: bool = False) -> None:
+        """Mirror the scene into the compiled geometry model (static part; objects too if
+        asked): the same primitives PyBullet holds."""
+        if self.geometry is None:
+            return
+        static = [
+            Primitive("box", tuple(b.half), _translation(b.center)) for b in self._static_boxes
+        ]
+        if self._pedestal is not None:
+            x, y, z, _ = self.spec.base.poses[self.base_index]
+            hgt, rad = self.spec.base.pedestal_height, self.spec.base.pedestal_radius
+            pose = _translation((x, y, z - hgt / 2))
+            static.append(Primitive("cylinder", (rad, hgt / 2, 0.0), pose))
+        self.geometry.set_static(static)
+        if objects:
+            prims = []
+            for o in self.objects:
+                T = base_transform(*o.position, o.yaw)
+                if o.kind == "box":
+                    prims.append(Primitive("box", tuple(s / 2 for s in o.size), T))
+                else:
+                    prims.append(Primitive("cylinder", (o.size[0], o.size[2] / 2, 0.0), T))
+            self.geometry.set_objects(prims)
 
     def set_objects(self, objects: list[UnknownObject]) -> None:
         """Replace the unknown objects on the shelf."""
@@ -213,6 +264,7 @@ class World:
             )
         self.objects = list(objects)
         self._scene_version += 1
+        self._sync_geometry(objects=True)
 
     @property
     def obstacle_bodies(self) -> list[int]:
@@ -471,7 +523,18 @@ class World:
     def distance_terms(
         self, Q: np.ndarray, margin: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Signed distances of all pairs within `margin` at each waypoint, with joint gradients.
+        """Signed distances of all shape pairs within `margin` at each configuration of Q, with
+        joint gradients, from the compiled geometry model (the same primitives as the PyBullet
+        scene; see `hap_gym.geometry`). Returns configuration index (M,), distance (M,),
+        d distance / d q (M, dof)."""
+        assert self.geometry is not None
+        return self.geometry.distance_terms(Q, margin)
+
+    def distance_terms_bullet(
+        self, Q: np.ndarray, margin: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`distance_terms` from PyBullet's closest-point queries: the reference the compiled
+        model is tested against (about 10x slower).
 
         Returns waypoint index (M,), distance (M,), d distance / d q (M, dof). PyBullet's normal
         points from B to A, so moving A's witness point along it increases the distance; for a
@@ -514,6 +577,12 @@ class World:
             n, pb - O[wp, lb], J[wp, lb]
         )
         return wp, R[:, 12].copy(), g
+
+
+def _translation(t) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = t
+    return T
 
 
 def _witness_gradient(n: np.ndarray, r: np.ndarray, J: np.ndarray) -> np.ndarray:

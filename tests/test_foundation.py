@@ -200,8 +200,8 @@ def test_unknown_env_name():
 
 
 def test_distance_terms_match_brute_force_queries(ur5_world):
-    """The AABB prefilters drop only pairs farther than the margin: same rows as asking
-    PyBullet about every checked pair and every obstacle."""
+    """The PyBullet reference's AABB prefilters drop only pairs farther than the margin: same
+    rows as asking PyBullet about every checked pair and every obstacle."""
     from hap_gym.taskspace import sample_objects
 
     world = ur5_world
@@ -211,7 +211,7 @@ def test_distance_terms_match_brute_force_queries(ur5_world):
         for _ in range(3):
             world.set_objects(sample_objects(world.spec, rng))
             Q = rng.uniform(world.lower, world.upper, size=(60, world.dof))
-            idx, d, _ = world.distance_terms(Q, 0.05)
+            idx, d, _ = world.distance_terms_bullet(Q, 0.05)
             for k, q in enumerate(Q):
                 world.set_q(q)
                 ref = [

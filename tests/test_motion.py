@@ -230,3 +230,20 @@ def test_ur5_bookshelf_segment_crossing_a_board_is_planned_and_validated(ur5_wor
     v, a = finite_difference_limits(res.times, res.Q)
     assert np.all(v <= world.robot.vmax * 1.02) and np.all(a <= world.robot.amax * 1.05)
     assert res.planning_time_s < 10.0
+
+
+@pytest.mark.parametrize("mu", [10.0, 1e4])
+def test_daqp_and_osqp_solve_the_same_subproblem(mu: float) -> None:
+    """The dense soft-constraint QP (DAQP) and the sparse slack QP (OSQP) are one problem."""
+    from hap_gym.motion.trajopt import _QP, _DenseQP, _Linearisation, _Points
+
+    model = disc_world()
+    s = TrajOptSettings(n_waypoints=8)
+    X = np.linspace(A, B, 8)
+    pts = _Points(8, 2, s, None)
+    lin = _Linearisation(model, pts, X, 0.05, 4, 0.0)
+    assert len(lin.d) > 3 and lin.hinge(pts).max() > 0
+    dense = _DenseQP(8, 2, pts, s).solve(X, lin, 0.2, mu, model.lower, model.upper)
+    sparse = _QP(8, 2, pts, lin.counts, s).solve(X, lin, 0.2, mu, model.lower, model.upper)
+    np.testing.assert_allclose(dense, sparse, atol=2e-3)
+    assert not np.allclose(dense, X)

@@ -72,6 +72,7 @@ class MotionSettings:
     validation_resolution: float = 0.02
     sample_rate: float = 250.0
     toppra_gridpoints: int = 100
+    qp_solver: str = "daqp"
     velocity_limit: float | None = None
     acceleration_limit: float | None = None
 
@@ -83,6 +84,8 @@ class MotionSettings:
             errors.append(
                 f"fallback_simplify must be shortcut|max|none, got {self.fallback_simplify!r}"
             )
+        if self.qp_solver not in ("daqp", "osqp"):
+            errors.append(f"qp_solver must be daqp or osqp, got {self.qp_solver!r}")
         if self.n_waypoints < 3:
             errors.append("n_waypoints must be ≥ 3")
         positive = (
@@ -284,8 +287,10 @@ def plan_segment(
 
     full: optimiser from the seed (the given polyline, else the straight line); if it fails, BIT*
     (seeded with `rng_seed`) and the optimiser from its simplified path, or that path itself if
-    the optimiser fails on it. Then TOPP-RA; if its spline leaves the validated corridor, the
-    simple retimer on the validated polyline. fast: the seed if it is valid, else a short BIT*,
+    the optimiser fails on it. BIT* checks states with `model.fast_checker` if the model has one
+    (the world's compiled geometry); whatever it returns is validated with `model.are_valid`.
+    Then TOPP-RA; if its spline leaves the validated corridor, the simple retimer on the
+    validated polyline. fast: the seed if it is valid, else a short BIT*,
     retimed with the simple retimer. An invalid start or goal fails at once.
     """
     t0 = time.perf_counter()
@@ -321,8 +326,9 @@ def plan_segment(
 
     def fallback(time_limit: float, simplify: str) -> np.ndarray | None:
         res.fallback_used = True
+        checker = getattr(model, "fast_checker", None) or model
         fb = plan_bitstar(
-            model, q_start, q_goal, time_limit=time_limit, resolution=res_m,
+            checker, q_start, q_goal, time_limit=time_limit, resolution=res_m,
             stop_at_first=s.fallback_stop_at_first, seed=rng_seed, simplify=simplify,
             box_margin=s.fallback_box_margin,
         )  # fmt: skip

@@ -1,4 +1,4 @@
-"""TrajOpt-style sequential convex trajectory optimisation (Schulman et al., 2014) on OSQP.
+"""TrajOpt-style sequential convex trajectory optimisation (Schulman et al., 2014) on a QP solver.
 
 The trajectory is T waypoints (start and goal fixed). Each convex subproblem is the QP
 
@@ -13,8 +13,9 @@ and both neighbours are pushed. Steps are accepted by the ratio of true to model
 the trust region grows on acceptance and shrinks on rejection; the penalty μ is multiplied (×10 by
 default, up to a maximum) until every hinge is satisfied.
 
-The sparsity pattern of the QP is fixed for a segment (at most K rows per collision point), so the
-OSQP problem is set up once and updated with new values each iteration.
+Each QP is solved by DAQP (dense dual active set, hinge rows as soft constraints: `_DenseQP`)
+or, on request, OSQP (sparse ADMM with explicit slacks; its sparsity pattern is fixed for a segment,
+so it is set up once and updated in place: `_QP`).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Protocol, runtime_checkable
 
+import daqp
 import numpy as np
 import osqp
 import scipy.sparse as sp
@@ -110,6 +112,8 @@ class TrajOptSettings:
 
     `min_gradient_norm` (distance unit per rad): distance rows with a smaller gradient are ignored
     (see `_Linearisation`). `slack_scale`, `slack_quadratic`: QP conditioning (see `_QP`).
+    `qp_solver`: "daqp" (dense dual active set, default) or "osqp" (sparse ADMM); both solve the
+    same convex subproblem.
     `validation_resolution`: if set, a converged trajectory is checked densely (no joint gap above
     it) with `are_valid`; invalid points between waypoints become extra collision points and the
     optimisation continues (at most `max_refinements` times) instead of returning a tunnelling path.
@@ -144,6 +148,7 @@ class TrajOptSettings:
     validation_resolution: float | None = None
     max_refinements: int = 2
     time_limit: float | None = None
+    qp_solver: str = "daqp"
 
 
 @dataclass
@@ -384,6 +389,89 @@ class _QP:
         return Xn
 
 
+@lru_cache(maxsize=32)
+def _dense_smoothness(T: int, dof: int, w_v: float, w_a: float) -> tuple[np.ndarray, np.ndarray]:
+    """The smoothness Hessian split into interior × interior and interior × end blocks (the
+    start and goal are constants, so they leave the variables)."""
+    r, c, v = _smoothness_hessian(T, dof, w_v, w_a)
+    P = np.zeros((T * dof, T * dof))
+    P[r, c] = v
+    P = P + np.triu(P, 1).T
+    inner = np.arange(dof, (T - 1) * dof)
+    ends = np.r_[np.arange(dof), np.arange((T - 1) * dof, T * dof)]
+    return P[np.ix_(inner, inner)].copy(), P[np.ix_(inner, ends)].copy()
+
+
+_DAQP_ACTIVE_LOWER = 1 | 2  # DAQP sense bits: active, at the lower bound
+_DAQP_SOFT = 8
+_DAQP_INF = 1e30
+
+
+class _DenseQP:
+    """The convexified problem as a dense QP for DAQP (a dual active-set solver, the default).
+
+    Variables are the interior waypoints only; every hinge row is a DAQP soft constraint whose
+    violation t costs μ t + ½ κ μ t² (linear weight μ, reciprocal quadratic weight 1/(κμ)),
+    which is the slack formulation of `_QP` without the slack variables (tested to give the
+    same solution). The Hessian is the constant smoothness block, rows predicted violated start
+    in the active set. On bookshelf segments (60 variables, about 60 rows) a solve takes about
+    0.1 ms against 1-20 ms for OSQP, whose ADMM needs hundreds of iterations once μ is large.
+    """
+
+    def __init__(self, T: int, dof: int, pts: _Points, s: TrajOptSettings) -> None:
+        self.T, self.dof, self.pts = T, dof, pts
+        self.ni = (T - 2) * dof
+        self.P_ii, self.P_ie = _dense_smoothness(T, dof, s.w_velocity, s.w_acceleration)
+        self.kappa = float(s.slack_quadratic)
+
+    def solve(
+        self,
+        X: np.ndarray,
+        lin: _Linearisation,
+        delta: float,
+        mu: float,
+        lower: np.ndarray,
+        upper: np.ndarray,
+    ) -> np.ndarray | None:
+        """Minimise the convexified problem around X; the new waypoints, or None on failure."""
+        T, dof, ni, pts = self.T, self.dof, self.ni, self.pts
+        R = len(lin.d)
+        lo = np.maximum(lower, X[1:-1] - delta).ravel()
+        hi = np.minimum(upper, X[1:-1] + delta).ravel()
+        f = self.P_ie @ np.r_[X[0], X[-1]]
+        A = np.zeros((R, ni))
+        rows = np.arange(R)
+        ia, ib = pts.ia[lin.pt], pts.ib[lin.pt]
+        wa, wb = pts.wa[lin.pt], pts.wb[lin.pt]
+        rhs = pts.dsafe[lin.pt] - lin.d + np.einsum("rj,rj->r", lin.g, lin.Qp[lin.pt])
+        j = np.arange(dof)
+        for idx, w in ((ia, wa), (ib, wb)):
+            inner = (idx >= 1) & (idx <= T - 2)
+            r_in = rows[inner]
+            A[r_in[:, None], (idx[inner] - 1)[:, None] * dof + j] = w[inner, None] * lin.g[inner]
+            fixed = ~inner
+            rhs[fixed] -= w[fixed] * np.einsum("rj,rj->r", lin.g[fixed], X[idx[fixed]])
+        m = ni + R
+        sense = np.zeros(m, dtype=np.int32)
+        sense[ni:] = _DAQP_SOFT
+        # a hinge row predicted violated at X starts in the active set (warm start)
+        sense[ni:][rhs - A @ X[1:-1].ravel() > 0] |= _DAQP_ACTIVE_LOWER
+        big = np.full(m, _DAQP_INF)
+        rho = big.copy()
+        rho[ni:] = 1.0 / (self.kappa * mu)
+        w_lin = np.zeros(m)
+        w_lin[ni:] = mu
+        qp = daqp.Model()
+        qp.setup(self.P_ii, f, A, np.r_[hi, big[ni:]], np.r_[lo, rhs], sense)
+        qp.soft_weights(rho_l=rho, w_l=w_lin, rho_u=big, w_u=np.zeros(m))
+        x, _, flag, _ = qp.solve()
+        if flag < 1:
+            return None
+        Xn = X.copy()
+        Xn[1:-1] = np.clip(np.asarray(x[:ni]), lo, hi).reshape(T - 2, dof)
+        return Xn
+
+
 def _smooth(X: np.ndarray, s: TrajOptSettings) -> float:
     v = s.w_velocity * float(np.sum(np.diff(X, axis=0) ** 2))
     if s.w_acceleration > 0 and len(X) >= 3:
@@ -439,7 +527,7 @@ def optimize(
     delta = s.trust_region_initial
     lin = linearise(X)
     merit = merit_of(X, lin)
-    qp: _QP | None = None
+    qp: _QP | _DenseQP | None = None
     it = refinements = 0
     validated = False
     status = "converged"
@@ -455,7 +543,10 @@ def optimize(
             if s.time_limit is not None and time.perf_counter() - t0 > s.time_limit:
                 status, stop = "time_limit", True
                 break
-            if qp is None or not qp.fits(lin):
+            if s.qp_solver == "daqp":
+                if qp is None:
+                    qp = _DenseQP(T, dof, pts, s)
+            elif qp is None or not qp.fits(lin):
                 alloc = lin.counts if qp is None else np.maximum(qp.alloc, lin.counts)
                 qp = _QP(T, dof, pts, alloc, s)
             Xn = qp.solve(X, lin, delta, mu, lower, upper)

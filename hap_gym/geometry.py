@@ -1,0 +1,692 @@
+"""Compiled collision geometry: the robot's and the scene's convex primitives, in numba.
+
+The project's URDFs and scenes are built from spheres, cylinders and boxes only, so the same
+shapes PyBullet holds (cylinders loaded as implicit cylinders there) can be queried without it,
+batched over configurations. `GeometryModel` gives
+
+- `distance_terms(Q, margin)`: signed distance and joint gradient of every robot-shape /
+  obstacle-shape and checked self pair closer than `margin`, at every configuration of Q. This
+  is what the trajectory optimiser linearises each iteration;
+- `are_valid(Q)`: limits and collision-freeness, what sampling-based planning queries.
+
+Separation distances are exact up to a relative tolerance of 1e-6: GJK on the shapes' closed-form
+support functions, with the closest point of each simplex found by trying the affine projection
+of every face that holds the newest vertex. For overlapping shapes (or closer than 1e-6) the
+depth is the smallest overlap of the shapes' supports over a set of candidate axes (both shapes'
+frame axes, the centre line, the radial directions of cylinders): an upper bound of the
+penetration depth whose direction pushes the shapes apart. PyBullet stays the reference of
+validity: every trajectory the motion pipeline returns is still checked by `World.are_valid`.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+SPHERE, CYLINDER, BOX = 0, 1, 2
+_KINDS = {"sphere": SPHERE, "cylinder": CYLINDER, "box": BOX}
+_MAX_ITER = 64
+_GJK_REL = 1e-6
+_TOUCH = 1e-6
+
+
+# --- primitives -----------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _project(typ, par, R, t, x0, x1, x2):
+    """Closest point of the shape (type, parameters, world rotation R, centre t) to x."""
+    d0, d1, d2 = x0 - t[0], x1 - t[1], x2 - t[2]
+    l0 = R[0, 0] * d0 + R[1, 0] * d1 + R[2, 0] * d2
+    l1 = R[0, 1] * d0 + R[1, 1] * d1 + R[2, 1] * d2
+    l2 = R[0, 2] * d0 + R[1, 2] * d1 + R[2, 2] * d2
+    if typ == SPHERE:
+        n = np.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
+        if n > par[0]:
+            s = par[0] / n
+            l0, l1, l2 = l0 * s, l1 * s, l2 * s
+    elif typ == CYLINDER:
+        l2 = min(max(l2, -par[1]), par[1])
+        rho = np.sqrt(l0 * l0 + l1 * l1)
+        if rho > par[0]:
+            s = par[0] / rho
+            l0, l1 = l0 * s, l1 * s
+    else:
+        l0 = min(max(l0, -par[0]), par[0])
+        l1 = min(max(l1, -par[1]), par[1])
+        l2 = min(max(l2, -par[2]), par[2])
+    return (
+        t[0] + R[0, 0] * l0 + R[0, 1] * l1 + R[0, 2] * l2,
+        t[1] + R[1, 0] * l0 + R[1, 1] * l1 + R[1, 2] * l2,
+        t[2] + R[2, 0] * l0 + R[2, 1] * l1 + R[2, 2] * l2,
+    )
+
+
+@njit(cache=True, inline="always")
+def _support(typ, par, R, t, n0, n1, n2):
+    """(h, point): the support value max_x n·x of the shape and a point attaining it (n need
+    not be a unit vector)."""
+    if typ == SPHERE:
+        nn = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        r = par[0] / nn if nn > 0 else 0.0
+        p0, p1, p2 = t[0] + r * n0, t[1] + r * n1, t[2] + r * n2
+        return p0 * n0 + p1 * n1 + p2 * n2, p0, p1, p2
+    p0, p1, p2 = t[0], t[1], t[2]
+    if typ == CYLINDER:
+        a = R[0, 2] * n0 + R[1, 2] * n1 + R[2, 2] * n2
+        sg = par[1] if a >= 0 else -par[1]
+        p0 += sg * R[0, 2]
+        p1 += sg * R[1, 2]
+        p2 += sg * R[2, 2]
+        r0, r1, r2 = n0 - a * R[0, 2], n1 - a * R[1, 2], n2 - a * R[2, 2]
+        rn = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        if rn > 1e-12:
+            s = par[0] / rn
+            p0 += s * r0
+            p1 += s * r1
+            p2 += s * r2
+    else:
+        for i in range(3):
+            a = R[0, i] * n0 + R[1, i] * n1 + R[2, i] * n2
+            sg = par[i] if a >= 0 else -par[i]
+            p0 += sg * R[0, i]
+            p1 += sg * R[1, i]
+            p2 += sg * R[2, i]
+    return p0 * n0 + p1 * n1 + p2 * n2, p0, p1, p2
+
+
+@njit(cache=True, inline="always")
+def _overlap(ta, pa, Ra, ca, tb, pb, Rb, cb, n0, n1, n2, best, out):
+    """Overlap of A and B along unit n (pointing from B to A); keeps the smallest in `out`."""
+    hb, _, _, _ = _support(tb, pb, Rb, cb, n0, n1, n2)
+    ha, x0, x1, x2 = _support(ta, pa, Ra, ca, -n0, -n1, -n2)
+    o = hb + ha
+    if o < best:
+        out[0], out[1], out[2] = x0, x1, x2
+        out[3], out[4], out[5] = x0 + o * n0, x1 + o * n1, x2 + o * n2
+        out[6], out[7], out[8] = n0, n1, n2
+        return o
+    return best
+
+
+@njit(cache=True, inline="always")
+def _axis_pair(ta, pa, Ra, ca, tb, pb, Rb, cb, u0, u1, u2, best, out):
+    n = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    if n < 1e-12:
+        return best
+    u0, u1, u2 = u0 / n, u1 / n, u2 / n
+    best = _overlap(ta, pa, Ra, ca, tb, pb, Rb, cb, u0, u1, u2, best, out)
+    return _overlap(ta, pa, Ra, ca, tb, pb, Rb, cb, -u0, -u1, -u2, best, out)
+
+
+@njit(cache=True)
+def _penetration(ta, pa, Ra, ca, tb, pb, Rb, cb, out):
+    """Smallest support overlap over the candidate axes; writes witness points and normal."""
+    best = np.inf
+    for i in range(3):
+        best = _axis_pair(ta, pa, Ra, ca, tb, pb, Rb, cb, Rb[0, i], Rb[1, i], Rb[2, i], best, out)
+        best = _axis_pair(ta, pa, Ra, ca, tb, pb, Rb, cb, Ra[0, i], Ra[1, i], Ra[2, i], best, out)
+    d0, d1, d2 = ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2]
+    best = _axis_pair(ta, pa, Ra, ca, tb, pb, Rb, cb, d0, d1, d2, best, out)
+    if tb == CYLINDER:  # radial direction of B's axis towards A's centre
+        a = d0 * Rb[0, 2] + d1 * Rb[1, 2] + d2 * Rb[2, 2]
+        best = _axis_pair(
+            ta, pa, Ra, ca, tb, pb, Rb, cb,
+            d0 - a * Rb[0, 2], d1 - a * Rb[1, 2], d2 - a * Rb[2, 2], best, out,
+        )  # fmt: skip
+    if ta == CYLINDER:
+        a = d0 * Ra[0, 2] + d1 * Ra[1, 2] + d2 * Ra[2, 2]
+        best = _axis_pair(
+            ta, pa, Ra, ca, tb, pb, Rb, cb,
+            d0 - a * Ra[0, 2], d1 - a * Ra[1, 2], d2 - a * Ra[2, 2], best, out,
+        )  # fmt: skip
+    return -best
+
+
+@njit(cache=True)
+def _closest_on_simplex(W, n, lam, idx):
+    """Barycentric coordinates `lam` of the point of the simplex W[:n] closest to the origin.
+    Every face holding the newest vertex W[n-1] (the only candidates in GJK) is tried by its
+    affine projection; the smallest valid one wins. Returns its squared norm, or -1 if the
+    origin lies inside a full tetrahedron."""
+    best = np.inf
+    last = n - 1
+    p0 = W[last]
+    for mask in range(1 << last):
+        k = 0
+        for i in range(last):
+            if mask & (1 << i):
+                idx[k] = i
+                k += 1
+        # Gram system of the directions d_a = W[idx[a]] - p0 (scalars: no temporaries)
+        g00 = g01 = g02 = g11 = g12 = g22 = 0.0
+        r0 = r1 = r2 = 0.0
+        if k >= 1:
+            i0 = idx[0]
+            a0, a1, a2 = W[i0, 0] - p0[0], W[i0, 1] - p0[1], W[i0, 2] - p0[2]
+            g00 = a0 * a0 + a1 * a1 + a2 * a2
+            r0 = -(a0 * p0[0] + a1 * p0[1] + a2 * p0[2])
+        if k >= 2:
+            i1 = idx[1]
+            b0, b1, b2 = W[i1, 0] - p0[0], W[i1, 1] - p0[1], W[i1, 2] - p0[2]
+            g01 = a0 * b0 + a1 * b1 + a2 * b2
+            g11 = b0 * b0 + b1 * b1 + b2 * b2
+            r1 = -(b0 * p0[0] + b1 * p0[1] + b2 * p0[2])
+        if k == 3:
+            i2 = idx[2]
+            c0, c1, c2 = W[i2, 0] - p0[0], W[i2, 1] - p0[1], W[i2, 2] - p0[2]
+            g02 = a0 * c0 + a1 * c1 + a2 * c2
+            g12 = b0 * c0 + b1 * c1 + b2 * c2
+            g22 = c0 * c0 + c1 * c1 + c2 * c2
+            r2 = -(c0 * p0[0] + c1 * p0[1] + c2 * p0[2])
+        m0 = m1 = m2 = 0.0
+        if k == 1:
+            if g00 < 1e-24:
+                continue
+            m0 = r0 / g00
+        elif k == 2:
+            det = g00 * g11 - g01 * g01
+            if det <= 1e-12 * g00 * g11:
+                continue
+            m0 = (r0 * g11 - g01 * r1) / det
+            m1 = (g00 * r1 - r0 * g01) / det
+        elif k == 3:
+            c00 = g11 * g22 - g12 * g12
+            c01 = g12 * g02 - g01 * g22
+            c02 = g01 * g12 - g11 * g02
+            det = g00 * c00 + g01 * c01 + g02 * c02
+            if det <= 1e-12 * g00 * g11 * g22:
+                continue
+            c11 = g00 * g22 - g02 * g02
+            c12 = g01 * g02 - g00 * g12
+            c22 = g00 * g11 - g01 * g01
+            m0 = (c00 * r0 + c01 * r1 + c02 * r2) / det
+            m1 = (c01 * r0 + c11 * r1 + c12 * r2) / det
+            m2 = (c02 * r0 + c12 * r1 + c22 * r2) / det
+        l0 = 1.0 - m0 - m1 - m2
+        if l0 < 0.0 or m0 < 0.0 or m1 < 0.0 or m2 < 0.0:
+            continue
+        if k == 3:
+            return -1.0  # the origin is inside the tetrahedron
+        v0, v1, v2 = l0 * p0[0], l0 * p0[1], l0 * p0[2]
+        if k >= 1:
+            v0 += m0 * W[idx[0], 0]
+            v1 += m0 * W[idx[0], 1]
+            v2 += m0 * W[idx[0], 2]
+        if k >= 2:
+            v0 += m1 * W[idx[1], 0]
+            v1 += m1 * W[idx[1], 1]
+            v2 += m1 * W[idx[1], 2]
+        nv = v0 * v0 + v1 * v1 + v2 * v2
+        if nv < best:
+            best = nv
+            lam[:] = 0.0
+            lam[last] = l0
+            if k >= 1:
+                lam[idx[0]] = m0
+            if k >= 2:
+                lam[idx[1]] = m1
+    return best
+
+
+@njit(cache=True)
+def pair_distance(ta, pa, Ra, ca, tb, pb, Rb, cb, out):
+    """Signed distance between convex shapes A and B; `out` gets the witness point on A, the
+    one on B and the unit normal from B to A (9 values). Separation by GJK on the shapes'
+    support functions; overlap (or contact closer than `_TOUCH`) by `_penetration`."""
+    W = np.empty((4, 3))
+    WA = np.empty((4, 3))
+    WB = np.empty((4, 3))
+    lam = np.zeros(4)
+    idx = np.empty(3, dtype=np.int64)
+    v0, v1, v2 = ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2]
+    if v0 * v0 + v1 * v1 + v2 * v2 < 1e-24:
+        v0 = 1.0
+    n = 0
+    dist2 = np.inf
+    for _ in range(_MAX_ITER):
+        _, a0, a1, a2 = _support(ta, pa, Ra, ca, -v0, -v1, -v2)
+        _, b0, b1, b2 = _support(tb, pb, Rb, cb, v0, v1, v2)
+        w0, w1, w2 = a0 - b0, a1 - b1, a2 - b2
+        vv = v0 * v0 + v1 * v1 + v2 * v2
+        if n > 0 and vv - (v0 * w0 + v1 * w1 + v2 * w2) <= _GJK_REL * vv:
+            break
+        W[n, 0], W[n, 1], W[n, 2] = w0, w1, w2
+        WA[n, 0], WA[n, 1], WA[n, 2] = a0, a1, a2
+        WB[n, 0], WB[n, 1], WB[n, 2] = b0, b1, b2
+        n += 1
+        d2 = _closest_on_simplex(W, n, lam, idx)
+        if d2 < 0.0 or d2 < _TOUCH * _TOUCH:
+            dist2 = 0.0
+            break
+        if d2 >= dist2:  # no progress: converged to round-off
+            break
+        dist2 = d2
+        m = 0
+        v0 = v1 = v2 = 0.0
+        for i in range(n):
+            if lam[i] > 0.0:
+                v0 += lam[i] * W[i, 0]
+                v1 += lam[i] * W[i, 1]
+                v2 += lam[i] * W[i, 2]
+                for c in range(3):
+                    W[m, c], WA[m, c], WB[m, c] = W[i, c], WA[i, c], WB[i, c]
+                lam[m] = lam[i]
+                m += 1
+        n = m
+    if dist2 > 0.0:
+        x0 = x1 = x2 = y0 = y1 = y2 = 0.0
+        for i in range(n):
+            x0 += lam[i] * WA[i, 0]
+            x1 += lam[i] * WA[i, 1]
+            x2 += lam[i] * WA[i, 2]
+            y0 += lam[i] * WB[i, 0]
+            y1 += lam[i] * WB[i, 1]
+            y2 += lam[i] * WB[i, 2]
+        e0, e1, e2 = x0 - y0, x1 - y1, x2 - y2
+        dist = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        if dist > _TOUCH:
+            out[0], out[1], out[2] = x0, x1, x2
+            out[3], out[4], out[5] = y0, y1, y2
+            out[6], out[7], out[8] = e0 / dist, e1 / dist, e2 / dist
+            return dist
+    return min(_penetration(ta, pa, Ra, ca, tb, pb, Rb, cb, out), 0.0)
+
+
+@njit(cache=True, inline="always")
+def _half_extent(typ, par, R, i):
+    """Half extent of the shape's world AABB along world axis i."""
+    if typ == SPHERE:
+        return par[0]
+    if typ == CYLINDER:
+        a = abs(R[i, 2])
+        return par[1] * a + par[0] * np.sqrt(max(0.0, 1.0 - a * a))
+    return par[0] * abs(R[i, 0]) + par[1] * abs(R[i, 1]) + par[2] * abs(R[i, 2])
+
+
+@njit(cache=True, inline="always")
+def _far(ts, hs, ot, oh, margin):
+    """Are two world AABBs (centres, half extents) more than `margin` apart along some axis?"""
+    for i in range(3):
+        if abs(ts[i] - ot[i]) - hs[i] - oh[i] >= margin:
+            return True
+    return False
+
+
+# --- kinematics -----------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _frames(placements, axes, T_base, q, Rj, pj, zj):
+    """World rotation/origin of every joint frame after its rotation (index 0 = the base) and
+    every joint's world axis."""
+    Rj[0] = T_base[:3, :3]
+    pj[0] = T_base[:3, 3]
+    tmp = np.empty((3, 3))
+    for j in range(len(q)):
+        P = placements[j]
+        R = Rj[j]
+        for a in range(3):
+            pj[j + 1, a] = pj[j, a] + R[a, 0] * P[0, 3] + R[a, 1] * P[1, 3] + R[a, 2] * P[2, 3]
+            for b in range(3):
+                tmp[a, b] = R[a, 0] * P[0, b] + R[a, 1] * P[1, b] + R[a, 2] * P[2, b]
+        k = axes[j]
+        for a in range(3):
+            zj[j, a] = tmp[a, 0] * k[0] + tmp[a, 1] * k[1] + tmp[a, 2] * k[2]
+        s, c = np.sin(q[j]), np.cos(q[j])
+        v = 1.0 - c
+        K = np.empty((3, 3))
+        K[0, 0] = c + k[0] * k[0] * v
+        K[0, 1] = k[0] * k[1] * v - k[2] * s
+        K[0, 2] = k[0] * k[2] * v + k[1] * s
+        K[1, 0] = k[1] * k[0] * v + k[2] * s
+        K[1, 1] = c + k[1] * k[1] * v
+        K[1, 2] = k[1] * k[2] * v - k[0] * s
+        K[2, 0] = k[2] * k[0] * v - k[1] * s
+        K[2, 1] = k[2] * k[1] * v + k[0] * s
+        K[2, 2] = c + k[2] * k[2] * v
+        for a in range(3):
+            for b in range(3):
+                Rj[j + 1, a, b] = tmp[a, 0] * K[0, b] + tmp[a, 1] * K[1, b] + tmp[a, 2] * K[2, b]
+
+
+@njit(cache=True)
+def _shape_poses(Rj, pj, s_joint, s_T, s_type, s_par, Rs, ts, hs):
+    """World pose (Rs, ts) and AABB half extents hs of every robot shape."""
+    for s in range(len(s_joint)):
+        j = s_joint[s]
+        R, L = Rj[j], s_T[s]
+        for a in range(3):
+            ts[s, a] = pj[j, a] + R[a, 0] * L[0, 3] + R[a, 1] * L[1, 3] + R[a, 2] * L[2, 3]
+            for b in range(3):
+                Rs[s, a, b] = R[a, 0] * L[0, b] + R[a, 1] * L[1, b] + R[a, 2] * L[2, b]
+        for a in range(3):
+            hs[s, a] = _half_extent(s_type[s], s_par[s], Rs[s], a)
+
+
+@njit(cache=True, inline="always")
+def _add_gradient(g, sign, joint, pj, zj, x0, x1, x2, n0, n1, n2):
+    """g += sign · n · (z_k × (x − o_k)) for the joints k moving point x."""
+    for k in range(joint):
+        r0, r1, r2 = x0 - pj[k + 1, 0], x1 - pj[k + 1, 1], x2 - pj[k + 1, 2]
+        z0, z1, z2 = zj[k, 0], zj[k, 1], zj[k, 2]
+        g[k] += sign * (
+            n0 * (z1 * r2 - z2 * r1) + n1 * (z2 * r0 - z0 * r2) + n2 * (z0 * r1 - z1 * r0)
+        )
+
+
+@njit(cache=True)
+def _distance_rows(
+    Q, placements, axes, T_base,
+    s_joint, s_T, s_type, s_par, s_bound,
+    o_type, o_par, o_R, o_t, o_h,
+    pairs, margin, out_d, out_g, out_n,
+):  # fmt: skip
+    """Rows of every configuration into its own block of out_d / out_g; out_n = rows used."""
+    B, dof = Q.shape
+    S, O = len(s_joint), len(o_type)
+    block = out_d.shape[0] // B
+    for b in range(B):
+        Rj = np.empty((dof + 1, 3, 3))
+        pj = np.empty((dof + 1, 3))
+        zj = np.empty((dof, 3))
+        Rs = np.empty((S, 3, 3))
+        ts = np.empty((S, 3))
+        hs = np.empty((S, 3))
+        w = np.empty(9)
+        _frames(placements, axes, T_base, Q[b], Rj, pj, zj)
+        _shape_poses(Rj, pj, s_joint, s_T, s_type, s_par, Rs, ts, hs)
+        row = b * block
+        for s in range(S):
+            if s_joint[s] == 0:
+                continue  # fixed to the base: no gradient, nothing to optimise
+            for o in range(O):
+                if _far(ts[s], hs[s], o_t[o], o_h[o], margin):
+                    continue
+                x = ts[s]
+                y0, y1, y2 = _project(o_type[o], o_par[o], o_R[o], o_t[o], x[0], x[1], x[2])
+                c = np.sqrt((x[0] - y0) ** 2 + (x[1] - y1) ** 2 + (x[2] - y2) ** 2)
+                if c - s_bound[s] >= margin:
+                    continue
+                d = pair_distance(
+                    s_type[s], s_par[s], Rs[s], ts[s], o_type[o], o_par[o], o_R[o], o_t[o], w
+                )
+                if d >= margin:
+                    continue
+                out_d[row] = d
+                g = out_g[row]
+                g[:] = 0.0
+                _add_gradient(g, 1.0, s_joint[s], pj, zj, w[0], w[1], w[2], w[6], w[7], w[8])
+                row += 1
+        for i in range(len(pairs)):
+            sa, sb = pairs[i, 0], pairs[i, 1]
+            if _far(ts[sa], hs[sa], ts[sb], hs[sb], margin):
+                continue
+            c = np.sqrt(np.sum((ts[sa] - ts[sb]) ** 2))
+            if c - s_bound[sa] - s_bound[sb] >= margin:
+                continue
+            d = pair_distance(
+                s_type[sa], s_par[sa], Rs[sa], ts[sa], s_type[sb], s_par[sb], Rs[sb], ts[sb], w
+            )
+            if d >= margin:
+                continue
+            out_d[row] = d
+            g = out_g[row]
+            g[:] = 0.0
+            _add_gradient(g, 1.0, s_joint[sa], pj, zj, w[0], w[1], w[2], w[6], w[7], w[8])
+            _add_gradient(g, -1.0, s_joint[sb], pj, zj, w[3], w[4], w[5], w[6], w[7], w[8])
+            row += 1
+        out_n[b] = row - b * block
+
+
+@njit(cache=True)
+def _collision_free(
+    Q, placements, axes, T_base,
+    s_joint, s_T, s_type, s_par, s_bound,
+    o_type, o_par, o_R, o_t, o_h, o_static,
+    pairs, clearance, out,
+):  # fmt: skip
+    """out[b] = no robot shape within `clearance` of an obstacle or of a checked robot shape."""
+    B, dof = Q.shape
+    S, O = len(s_joint), len(o_type)
+    for b in range(B):
+        Rj = np.empty((dof + 1, 3, 3))
+        pj = np.empty((dof + 1, 3))
+        zj = np.empty((dof, 3))
+        Rs = np.empty((S, 3, 3))
+        ts = np.empty((S, 3))
+        hs = np.empty((S, 3))
+        w = np.empty(9)
+        _frames(placements, axes, T_base, Q[b], Rj, pj, zj)
+        _shape_poses(Rj, pj, s_joint, s_T, s_type, s_par, Rs, ts, hs)
+        free = True
+        for s in range(S):
+            if not free:
+                break
+            for o in range(O):
+                if s_joint[s] == 0 and o_static[o]:
+                    continue  # the base rests on the static scene
+                if _far(ts[s], hs[s], o_t[o], o_h[o], clearance):
+                    continue
+                x = ts[s]
+                y0, y1, y2 = _project(o_type[o], o_par[o], o_R[o], o_t[o], x[0], x[1], x[2])
+                c = np.sqrt((x[0] - y0) ** 2 + (x[1] - y1) ** 2 + (x[2] - y2) ** 2)
+                if c - s_bound[s] >= clearance:
+                    continue
+                d = pair_distance(
+                    s_type[s], s_par[s], Rs[s], ts[s], o_type[o], o_par[o], o_R[o], o_t[o], w
+                )
+                if d < clearance:
+                    free = False
+                    break
+        if free:
+            for i in range(len(pairs)):
+                sa, sb = pairs[i, 0], pairs[i, 1]
+                if _far(ts[sa], hs[sa], ts[sb], hs[sb], clearance):
+                    continue
+                c = np.sqrt(np.sum((ts[sa] - ts[sb]) ** 2))
+                if c - s_bound[sa] - s_bound[sb] >= clearance:
+                    continue
+                d = pair_distance(
+                    s_type[sa], s_par[sa], Rs[sa], ts[sa], s_type[sb], s_par[sb], Rs[sb], ts[sb], w
+                )
+                if d < clearance:
+                    free = False
+                    break
+        out[b] = free
+
+
+# --- model ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Primitive:
+    """A convex primitive: kind 'sphere' (radius), 'cylinder' (radius, half length along its z)
+    or 'box' (half extents), posed by a 4x4 transform."""
+
+    kind: str
+    params: tuple[float, float, float]
+    pose: np.ndarray
+
+    @property
+    def bound(self) -> float:
+        """Radius of a ball about the centre that contains the shape."""
+        a, b, c = self.params
+        if self.kind == "sphere":
+            return a
+        if self.kind == "cylinder":
+            return float(np.hypot(a, b))
+        return float(np.sqrt(a * a + b * b + c * c))
+
+
+def _origin(el: ET.Element | None) -> np.ndarray:
+    T = np.eye(4)
+    if el is None:
+        return T
+    xyz = [float(v) for v in el.get("xyz", "0 0 0").split()]
+    rpy = [float(v) for v in el.get("rpy", "0 0 0").split()]
+    T[:3, :3] = pin.rpy.rpyToMatrix(*rpy)
+    T[:3, 3] = xyz
+    return T
+
+
+def urdf_collision_shapes(urdf: Path) -> dict[str, list[Primitive]]:
+    """The collision primitives of every link, posed in the link frame. Meshes are refused:
+    this model (and the project's URDFs) use spheres, cylinders and boxes only."""
+    root = ET.parse(urdf).getroot()
+    out: dict[str, list[Primitive]] = {}
+    for link in root.iter("link"):
+        name = link.get("name", "")
+        for col in link.findall("collision"):
+            geo = col.find("geometry")
+            shape = None if geo is None or len(geo) == 0 else geo[0]
+            if shape is None or shape.tag not in _KINDS:
+                tag = "nothing" if shape is None else shape.tag
+                raise ValueError(
+                    f"{urdf}: link {name!r}: collision geometry {tag!r} is not supported "
+                    "(use sphere, cylinder or box)"
+                )
+            T = _origin(col.find("origin"))
+            if shape.tag == "sphere":
+                params = (float(shape.get("radius")), 0.0, 0.0)
+            elif shape.tag == "cylinder":
+                params = (float(shape.get("radius")), float(shape.get("length")) / 2, 0.0)
+            else:
+                size = [float(v) / 2 for v in shape.get("size").split()]
+                params = (size[0], size[1], size[2])
+            out.setdefault(name, []).append(Primitive(shape.tag, params, T))
+    return out
+
+
+def _pack(prims: list[Primitive]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    n = len(prims)
+    typ = np.array([_KINDS[p.kind] for p in prims], dtype=np.int64)
+    par = np.array([p.params for p in prims], dtype=float).reshape(n, 3)
+    R = np.array([p.pose[:3, :3] for p in prims], dtype=float).reshape(n, 3, 3)
+    t = np.array([p.pose[:3, 3] for p in prims], dtype=float).reshape(n, 3)
+    return typ, par, R, t
+
+
+@njit(cache=True)
+def _half_extents(typ, par, R):
+    out = np.empty((len(typ), 3))
+    for s in range(len(typ)):
+        for i in range(3):
+            out[s, i] = _half_extent(typ[s], par[s], R[s], i)
+    return out
+
+
+class GeometryModel:
+    """The robot's collision shapes on its kinematic chain, and the scene's obstacles.
+
+    Built from the robot (its pinocchio model and URDF) and a list of self-collision link pairs
+    to check; obstacles are set with `set_obstacles` (static ones: shelf, floor, pedestal, which
+    the base link may touch) and `set_objects`-style replacement of the movable ones.
+    """
+
+    def __init__(self, robot, self_pairs: list[tuple[str, str]]) -> None:
+        self.robot = robot
+        self.dof = robot.dof
+        self.lower, self.upper = robot.lower, robot.upper
+        model = robot.model
+        chain = robot._chain
+        self._placements = np.ascontiguousarray(chain.placements)
+        self._axes = np.ascontiguousarray(chain.axes)
+        link_shapes = urdf_collision_shapes(robot.urdf)
+        joint, local, prims, self.shape_link = [], [], [], []
+        for name, shapes in link_shapes.items():
+            if not model.existFrame(name):
+                raise ValueError(f"{robot.urdf}: link {name!r} is not in the kinematic model")
+            frame = model.frames[model.getFrameId(name)]
+            for sh in shapes:
+                joint.append(int(frame.parentJoint))
+                local.append(frame.placement.homogeneous @ sh.pose)
+                prims.append(sh)
+                self.shape_link.append(name)
+        self._s_joint = np.array(joint, dtype=np.int64)
+        self._s_T = np.array(local, dtype=float)
+        self._s_type, self._s_par, _, _ = _pack(prims)
+        self._s_bound = np.array([p.bound for p in prims], dtype=float)
+        by_link: dict[str, list[int]] = {}
+        for i, name in enumerate(self.shape_link):
+            by_link.setdefault(name, []).append(i)
+        pairs = [
+            (a, b)
+            for la, lb in self_pairs
+            for a in by_link.get(la, [])
+            for b in by_link.get(lb, [])
+        ]
+        self._pairs = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+        self._static: list[Primitive] = []
+        self._objects: list[Primitive] = []
+        self._pack_obstacles()
+
+    @property
+    def n_shapes(self) -> int:
+        return len(self._s_joint)
+
+    @property
+    def obstacles(self) -> list[Primitive]:
+        return self._static + self._objects
+
+    def set_static(self, prims: list[Primitive]) -> None:
+        """The static scene (shelf, floor, pedestal): the base link is allowed to rest on it."""
+        self._static = list(prims)
+        self._pack_obstacles()
+
+    def set_objects(self, prims: list[Primitive]) -> None:
+        """The unknown objects (checked against every robot shape)."""
+        self._objects = list(prims)
+        self._pack_obstacles()
+
+    def _pack_obstacles(self) -> None:
+        obs = self.obstacles
+        self._o_type, self._o_par, self._o_R, self._o_t = _pack(obs)
+        self._o_h = _half_extents(self._o_type, self._o_par, self._o_R)
+        self._o_static = np.array(
+            [True] * len(self._static) + [False] * len(self._objects), dtype=np.bool_
+        )
+
+    def _common(self, Q: np.ndarray) -> tuple:
+        return (
+            Q, self._placements, self._axes, np.ascontiguousarray(self.robot.T_world_base),
+            self._s_joint, self._s_T, self._s_type, self._s_par, self._s_bound,
+            self._o_type, self._o_par, self._o_R, self._o_t, self._o_h,
+        )  # fmt: skip
+
+    def distance_terms(
+        self, Q: np.ndarray, margin: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows for shape pairs closer than `margin`: configuration index (M,), signed distance
+        (M,) (negative = penetration), d distance / d q (M, dof). Shapes fixed to the base are
+        left out (their distances do not depend on q)."""
+        Q = np.ascontiguousarray(np.atleast_2d(np.asarray(Q, dtype=float)))
+        B = len(Q)
+        block = self.n_shapes * len(self._o_type) + len(self._pairs)
+        out_d = np.empty(B * block)
+        out_g = np.empty((B * block, self.dof))
+        out_n = np.zeros(B, dtype=np.int64)
+        _distance_rows(*self._common(Q), self._pairs, float(margin), out_d, out_g, out_n)
+        keep = (np.arange(block)[None, :] < out_n[:, None]).ravel()
+        idx = np.repeat(np.arange(B), out_n)
+        return idx, out_d[keep], out_g[keep]
+
+    def collision_free(self, Q: np.ndarray, clearance: float = 0.0) -> np.ndarray:
+        """(B,) bool: no robot shape within `clearance` of an obstacle or a checked shape."""
+        Q = np.ascontiguousarray(np.atleast_2d(np.asarray(Q, dtype=float)))
+        out = np.zeros(len(Q), dtype=np.bool_)
+        _collision_free(*self._common(Q), self._o_static, self._pairs, float(clearance), out)
+        return out
+
+    def are_valid(self, Q: np.ndarray) -> np.ndarray:
+        """(B,) bool: within the joint limits and collision-free."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        ok = self.robot.within_limits(Q)
+        if ok.any():
+            ok[ok] = self.collision_free(Q[ok])
+        return ok
