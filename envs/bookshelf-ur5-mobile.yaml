@@ -44,5 +44,10 @@ objects:
   height_range: [0.05, 0.14]
   back_band: 0.08
 motion:                           # hap_gym.motion.MotionSettings; the rest are its defaults
-  n_waypoints: 12                 # tuned on 30 bookshelf-ur5 segments: 0.23 s median, 27/30 by the
-  trust_region_initial: 0.3       # optimiser alone (20 waypoints / 0.1 rad: 0.43 s, 20/30)
+  # tuned on 80 bookshelf-ur5 segments (bench motion seeds 1 and 2, not the benchmark's seed 0):
+  # optimiser alone 75 % -> 94 % against 12 waypoints / 40 iterations / TrajOpt's 0.1 and 1.5
+  n_waypoints: 16
+  max_iterations: 60
+  trust_region_initial: 0.3
+  trust_shrink: 0.3               # a rejected step cuts the trust region to 30 % (TrajOpt: 10 %)
+  trust_expand: 2.0               # an accepted one doubles it (TrajOpt: 1.5)

@@ -39,6 +39,7 @@ from gymnasium import spaces
 from scipy.spatial.transform import Rotation
 
 from hap_gym.motion.pipeline import MotionSettings, SegmentResult, plan_segment
+from hap_gym.motion.rrt import warm_up as rrt_warm_up
 from hap_gym.offline import run_decomposition
 from hap_gym.roadmap import Decomposition
 from hap_gym.spec import EnvSpec, load_env_spec
@@ -129,6 +130,8 @@ class BookshelfEnv(gym.Env):
         self.failure_penalty = float(failure_penalty)
         self.with_objects = objects
         self.world = World(spec)
+        if motion == "fast":
+            rrt_warm_up(self.world.fast_checker)
         self.robot = self.world.robot
         self.dof = self.robot.dof
         self.n_bases = len(spec.base.poses)

@@ -235,10 +235,12 @@ def _closest_on_simplex(W, n, lam, idx):
 
 
 @njit(cache=True)
-def pair_distance(ta, pa, Ra, ca, tb, pb, Rb, cb, out):
+def pair_distance(ta, pa, Ra, ca, tb, pb, Rb, cb, out, cutoff=np.inf):
     """Signed distance between convex shapes A and B; `out` gets the witness point on A, the
-    one on B and the unit normal from B to A (9 values). Separation by GJK on the shapes'
-    support functions; overlap (or contact closer than `_TOUCH`) by `_penetration`."""
+    one on B and the unit normal from B to A (9 values). If the shapes are proven farther apart
+    than `cutoff`, returns a lower bound ≥ cutoff at once and leaves `out` unset. Separation by
+    GJK on the shapes' support functions; overlap (or contact closer than `_TOUCH`) by
+    `_penetration`."""
     W = np.empty((4, 3))
     WA = np.empty((4, 3))
     WB = np.empty((4, 3))
@@ -254,7 +256,10 @@ def pair_distance(ta, pa, Ra, ca, tb, pb, Rb, cb, out):
         _, b0, b1, b2 = _support(tb, pb, Rb, cb, v0, v1, v2)
         w0, w1, w2 = a0 - b0, a1 - b1, a2 - b2
         vv = v0 * v0 + v1 * v1 + v2 * v2
-        if n > 0 and vv - (v0 * w0 + v1 * w1 + v2 * w2) <= _GJK_REL * vv:
+        vw = v0 * w0 + v1 * w1 + v2 * w2
+        if vw > 0.0 and vw * vw > cutoff * cutoff * vv:
+            return vw / np.sqrt(vv)  # a separating plane farther than the cutoff
+        if n > 0 and vv - vw <= _GJK_REL * vv:
             break
         W[n, 0], W[n, 1], W[n, 2] = w0, w1, w2
         WA[n, 0], WA[n, 1], WA[n, 2] = a0, a1, a2
@@ -414,7 +419,16 @@ def _distance_rows(
                 if c - s_bound[s] >= margin:
                     continue
                 d = pair_distance(
-                    s_type[s], s_par[s], Rs[s], ts[s], o_type[o], o_par[o], o_R[o], o_t[o], w
+                    s_type[s],
+                    s_par[s],
+                    Rs[s],
+                    ts[s],
+                    o_type[o],
+                    o_par[o],
+                    o_R[o],
+                    o_t[o],
+                    w,
+                    margin,
                 )
                 if d >= margin:
                     continue
@@ -431,7 +445,16 @@ def _distance_rows(
             if c - s_bound[sa] - s_bound[sb] >= margin:
                 continue
             d = pair_distance(
-                s_type[sa], s_par[sa], Rs[sa], ts[sa], s_type[sb], s_par[sb], Rs[sb], ts[sb], w
+                s_type[sa],
+                s_par[sa],
+                Rs[sa],
+                ts[sa],
+                s_type[sb],
+                s_par[sb],
+                Rs[sb],
+                ts[sb],
+                w,
+                margin,
             )
             if d >= margin:
                 continue
@@ -445,60 +468,76 @@ def _distance_rows(
 
 
 @njit(cache=True)
-def _collision_free(
-    Q, placements, axes, T_base,
-    s_joint, s_T, s_type, s_par, s_bound,
-    o_type, o_par, o_R, o_t, o_h, o_static,
-    pairs, clearance, out,
-):  # fmt: skip
-    """out[b] = no robot shape within `clearance` of an obstacle or of a checked robot shape."""
-    B, dof = Q.shape
+def _free_one(q, G, clearance):
+    """Is configuration q collision-free (no robot shape within `clearance` of an obstacle or of
+    a checked robot shape)? G: the model's arrays (see `GeometryModel._kernel_args`)."""
+    (placements, axes, T_base, s_joint, s_T, s_type, s_par, s_bound,
+     o_type, o_par, o_R, o_t, o_h, o_static, pairs) = G  # fmt: skip
+    dof = len(q)
     S, O = len(s_joint), len(o_type)
-    for b in range(B):
-        Rj = np.empty((dof + 1, 3, 3))
-        pj = np.empty((dof + 1, 3))
-        zj = np.empty((dof, 3))
-        Rs = np.empty((S, 3, 3))
-        ts = np.empty((S, 3))
-        hs = np.empty((S, 3))
-        w = np.empty(9)
-        _frames(placements, axes, T_base, Q[b], Rj, pj, zj)
-        _shape_poses(Rj, pj, s_joint, s_T, s_type, s_par, Rs, ts, hs)
-        free = True
-        for s in range(S):
-            if not free:
-                break
-            for o in range(O):
-                if s_joint[s] == 0 and o_static[o]:
-                    continue  # the base rests on the static scene
-                if _far(ts[s], hs[s], o_t[o], o_h[o], clearance):
-                    continue
-                x = ts[s]
-                y0, y1, y2 = _project(o_type[o], o_par[o], o_R[o], o_t[o], x[0], x[1], x[2])
-                c = np.sqrt((x[0] - y0) ** 2 + (x[1] - y1) ** 2 + (x[2] - y2) ** 2)
-                if c - s_bound[s] >= clearance:
-                    continue
-                d = pair_distance(
-                    s_type[s], s_par[s], Rs[s], ts[s], o_type[o], o_par[o], o_R[o], o_t[o], w
-                )
-                if d < clearance:
-                    free = False
-                    break
-        if free:
-            for i in range(len(pairs)):
-                sa, sb = pairs[i, 0], pairs[i, 1]
-                if _far(ts[sa], hs[sa], ts[sb], hs[sb], clearance):
-                    continue
-                c = np.sqrt(np.sum((ts[sa] - ts[sb]) ** 2))
-                if c - s_bound[sa] - s_bound[sb] >= clearance:
-                    continue
-                d = pair_distance(
-                    s_type[sa], s_par[sa], Rs[sa], ts[sa], s_type[sb], s_par[sb], Rs[sb], ts[sb], w
-                )
-                if d < clearance:
-                    free = False
-                    break
-        out[b] = free
+    Rj = np.empty((dof + 1, 3, 3))
+    pj = np.empty((dof + 1, 3))
+    zj = np.empty((dof, 3))
+    Rs = np.empty((S, 3, 3))
+    ts = np.empty((S, 3))
+    hs = np.empty((S, 3))
+    w = np.empty(9)
+    _frames(placements, axes, T_base, q, Rj, pj, zj)
+    _shape_poses(Rj, pj, s_joint, s_T, s_type, s_par, Rs, ts, hs)
+    for s in range(S):
+        for o in range(O):
+            if s_joint[s] == 0 and o_static[o]:
+                continue  # the base rests on the static scene
+            if _far(ts[s], hs[s], o_t[o], o_h[o], clearance):
+                continue
+            x = ts[s]
+            y0, y1, y2 = _project(o_type[o], o_par[o], o_R[o], o_t[o], x[0], x[1], x[2])
+            c = np.sqrt((x[0] - y0) ** 2 + (x[1] - y1) ** 2 + (x[2] - y2) ** 2)
+            if c - s_bound[s] >= clearance:
+                continue
+            d = pair_distance(
+                s_type[s],
+                s_par[s],
+                Rs[s],
+                ts[s],
+                o_type[o],
+                o_par[o],
+                o_R[o],
+                o_t[o],
+                w,
+                clearance,
+            )
+            if d < clearance:
+                return False
+    for i in range(len(pairs)):
+        sa, sb = pairs[i, 0], pairs[i, 1]
+        if _far(ts[sa], hs[sa], ts[sb], hs[sb], clearance):
+            continue
+        c = np.sqrt(np.sum((ts[sa] - ts[sb]) ** 2))
+        if c - s_bound[sa] - s_bound[sb] >= clearance:
+            continue
+        d = pair_distance(
+            s_type[sa],
+            s_par[sa],
+            Rs[sa],
+            ts[sa],
+            s_type[sb],
+            s_par[sb],
+            Rs[sb],
+            ts[sb],
+            w,
+            clearance,
+        )
+        if d < clearance:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _collision_free(Q, G, clearance, out):
+    """out[b] = `_free_one(Q[b])`."""
+    for b in range(len(Q)):
+        out[b] = _free_one(Q[b], G, clearance)
 
 
 # --- model ----------------------------------------------------------------------------------------
@@ -659,6 +698,15 @@ class GeometryModel:
             self._o_type, self._o_par, self._o_R, self._o_t, self._o_h,
         )  # fmt: skip
 
+    def _kernel_args(self) -> tuple:
+        """The model as one tuple of arrays, for the compiled validity checks."""
+        return (
+            self._placements, self._axes, np.ascontiguousarray(self.robot.T_world_base),
+            self._s_joint, self._s_T, self._s_type, self._s_par, self._s_bound,
+            self._o_type, self._o_par, self._o_R, self._o_t, self._o_h, self._o_static,
+            self._pairs,
+        )  # fmt: skip
+
     def distance_terms(
         self, Q: np.ndarray, margin: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -680,7 +728,7 @@ class GeometryModel:
         """(B,) bool: no robot shape within `clearance` of an obstacle or a checked shape."""
         Q = np.ascontiguousarray(np.atleast_2d(np.asarray(Q, dtype=float)))
         out = np.zeros(len(Q), dtype=np.bool_)
-        _collision_free(*self._common(Q), self._o_static, self._pairs, float(clearance), out)
+        _collision_free(Q, self._kernel_args(), float(clearance), out)
         return out
 
     def are_valid(self, Q: np.ndarray) -> np.ndarray:

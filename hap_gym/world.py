@@ -82,8 +82,9 @@ def shelf_cells(shelf: ShelfSpec) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 #: bumped when what counts as a collision changes (2: URDF cylinders loaded as implicit
-#: cylinders, not convex hulls); part of the decomposition cache key
-COLLISION_MODEL_VERSION = 2
+#: cylinders, not convex hulls; 3: valid = free in PyBullet and in the compiled geometry); part
+#: of the decomposition cache key
+COLLISION_MODEL_VERSION = 3
 
 #: per-process memo of the self-collision pair analysis, keyed by URDF file and sample count
 _SELF_COLLISION_CACHE: dict[tuple, tuple] = {}
@@ -437,17 +438,30 @@ class World:
         return False
 
     def is_valid(self, q: np.ndarray) -> bool:
-        """Within limits and collision-free (self and environment, unknown objects included)."""
-        q = np.asarray(q, dtype=float)
-        if not self.robot.within_limits(q)[0]:
-            return False
-        self.set_q(q)
-        return not self._in_collision()
+        """Within limits and collision-free (self and environment, unknown objects included):
+        see `are_valid`."""
+        return bool(self.are_valid(np.asarray(q, dtype=float)[None])[0])
 
     def are_valid(self, Q: np.ndarray) -> np.ndarray:
-        """Batched `is_valid` over configurations (B, dof)."""
+        """(B,) bool: within limits and collision-free in PyBullet *and* in the compiled geometry
+        model (the same shapes; it is the conservative one within half a millimetre of contact).
+        Requiring both keeps every configuration the world accepts (task candidates, home,
+        validated trajectories) one the planners, which work on the compiled model, can start
+        from."""
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         ok = self.robot.within_limits(Q)
+        if self.geometry is not None and ok.any():
+            ok[ok] = self.geometry.collision_free(Q[ok])
+        return self._bullet_free(Q, ok)
+
+    def are_valid_bullet(self, Q: np.ndarray) -> np.ndarray:
+        """Within limits and collision-free in PyBullet alone (the reference the compiled model
+        is tested against)."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        return self._bullet_free(Q, self.robot.within_limits(Q))
+
+    def _bullet_free(self, Q: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """ok[i] &= PyBullet finds no contact at Q[i] (only rows still ok are queried)."""
         reset = p.resetJointStatesMultiDof
         body, joints, cid = self.body, self.joint_indices, self.client._client
         rows = Q[:, :, None].tolist()

@@ -93,7 +93,7 @@ def test_agrees_with_pybullet_on_random_configurations(ur5_world, sawyer_world):
         world.set_objects(sample_objects(world.spec, rng))
         try:
             Q = rng.uniform(world.lower, world.upper, size=(400, world.dof))
-            vb = world.are_valid(Q)
+            vb = world.are_valid_bullet(Q)
             vg = world.geometry.are_valid(Q)
             assert not np.any(vg & ~vb), "compiled model accepted a configuration PyBullet rejects"
             ib, db, _ = world.distance_terms_bullet(Q, 0.01)
@@ -143,3 +143,12 @@ def test_unsupported_collision_geometry_is_named(tmp_path):
     )
     with pytest.raises(ValueError, match=r"arm.urdf: link 'l0'.*'mesh' is not supported"):
         urdf_collision_shapes(urdf)
+
+
+def test_world_validity_requires_both_models(ur5_world):
+    world = ur5_world
+    rng = np.random.default_rng(8)
+    Q = rng.uniform(world.lower, world.upper, size=(300, world.dof))
+    both = world.are_valid_bullet(Q) & world.geometry.are_valid(Q)
+    np.testing.assert_array_equal(world.are_valid(Q), both)
+    assert world.is_valid(Q[np.argmax(both)]) and not world.is_valid(Q[np.argmin(both)])

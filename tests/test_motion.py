@@ -247,3 +247,72 @@ def test_daqp_and_osqp_solve_the_same_subproblem(mu: float) -> None:
     sparse = _QP(8, 2, pts, lin.counts, s).solve(X, lin, 0.2, mu, model.lower, model.upper)
     np.testing.assert_allclose(dense, sparse, atol=2e-3)
     assert not np.allclose(dense, X)
+
+
+def test_compiled_rrt_connect_plans_around_the_shelf(ur5_world) -> None:
+    """The fast mode's fallback: a board-crossing move is planned by RRT-Connect on the compiled
+    geometry; the path passes PyBullet's dense check; the same generator seed gives the same
+    path; an exhausted budget and an invalid goal fail cleanly."""
+    from hap_gym.motion.rrt import path_free, plan_rrt_connect
+
+    world = ur5_world
+    world.set_objects([])
+    geo = world.fast_checker
+    crossing = [
+        (a, b) for a, b in _ur5_pairs(world) if not check_path(world, np.array([a, b]), 0.02)
+    ]
+    solved = 0
+    for q0, q1 in crossing[:4]:
+        r = plan_rrt_connect(geo, q0, q1, np.random.default_rng(7), max_samples=3000)
+        if not r.success:
+            continue
+        solved += 1
+        np.testing.assert_allclose(r.path[[0, -1]], [q0, q1])
+        assert path_free(geo, r.path, 0.02)
+        assert check_path(world, r.path, 0.02)
+        again = plan_rrt_connect(geo, q0, q1, np.random.default_rng(7), max_samples=3000)
+        np.testing.assert_array_equal(r.path, again.path)
+    assert solved >= 1
+    q0, q1 = crossing[0]
+    r = plan_rrt_connect(geo, q0, q1, np.random.default_rng(7), max_samples=1)
+    assert not r.success and r.status == "budget_spent" and len(r.path) == 0
+    bad = q1.copy()
+    bad[1] = -np.pi / 2 + 0.8  # upper arm swung down through the pedestal and floor
+    if not geo.are_valid(bad[None])[0]:
+        r = plan_rrt_connect(geo, q0, bad, np.random.default_rng(7))
+        assert not r.success and r.status == "invalid_goal"
+
+
+def test_path_free_matches_the_batched_dense_check(ur5_world) -> None:
+    from hap_gym.motion.rrt import path_free
+
+    world = ur5_world
+    geo = world.fast_checker
+    rng = np.random.default_rng(11)
+    agree = 0
+    for _ in range(30):
+        P = world.home_solutions[:1] + rng.normal(0, 0.6, (3, world.dof))
+        ref = bool(geo.are_valid(densify(P, 0.02)).all())
+        assert path_free(geo, P, 0.02) == ref
+        agree += ref
+    assert 0 < agree < 30
+
+
+def test_fast_mode_falls_back_to_rrt_connect_on_the_world(ur5_world) -> None:
+    world = ur5_world
+    world.set_objects([])
+    q0, q1 = next(
+        (a, b) for a, b in _ur5_pairs(world) if not check_path(world, np.array([a, b]), 0.02)
+    )
+    res = plan_segment(
+        world, q0, q1, settings=MotionSettings(mode="fast", fast_fallback_samples=3000),
+        rng_seed=1, vmax=world.robot.vmax, amax=world.robot.amax,
+    )  # fmt: skip
+    assert res.validator == "geometry" and res.fallback_used
+    if res.success:
+        assert res.source == "fallback"
+        # checked at the pipeline's resolution (a grazing RRT path has no clearance to spare)
+        assert check_path(world, res.waypoints, 0.02)
+        np.testing.assert_allclose(res.Q[[0, -1]], [q0, q1], atol=1e-9)
+    else:
+        assert res.failure_reason == "seed_invalid_and_fallback_failed"

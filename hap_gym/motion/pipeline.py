@@ -14,7 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from hap_gym.geometry import GeometryModel
 from hap_gym.motion.fallback import plan_bitstar
+from hap_gym.motion.rrt import path_free, plan_rrt_connect
 from hap_gym.motion.timing import max_jerk, retime_simple, retime_toppra
 from hap_gym.motion.trajopt import (
     CollisionModel,
@@ -34,7 +36,9 @@ class MotionSettings:
     world's distance unit (m) for the margins.
 
     mode: "full" (optimiser → BIT* fallback → TOPP-RA) or "fast" (dense check of the seed, simple
-    trapezoidal retiming, short BIT* only if the seed collides; meant for fast gym stepping).
+    trapezoidal retiming, a compiled RRT-Connect of at most `fast_fallback_samples` samples only
+    if the seed collides, or BIT* for `fast_fallback_time_limit` s on models without compiled
+    geometry; meant for fast gym stepping).
     velocity_limit / acceleration_limit: if set, one value for every joint that overrides the
     model's `vmax` / `amax`. fallback_box_margin: BIT* samples the joint box spanned by start and
     goal widened by this much (rad) on each side, within the limits; None = the full limits.
@@ -68,6 +72,7 @@ class MotionSettings:
     fallback_simplify: str = "shortcut"
     fallback_box_margin: float | None = float(np.pi / 2)
     fast_fallback_time_limit: float = 0.2
+    fast_fallback_samples: int = 300
     straight_shortcut: bool = True
     validation_resolution: float = 0.02
     sample_rate: float = 250.0
@@ -91,7 +96,7 @@ class MotionSettings:
         positive = (
             "validation_resolution", "sample_rate", "fallback_time_limit",
             "fast_fallback_time_limit", "trust_region_initial", "trust_min", "collision_substep",
-            "penalty_initial", "w_velocity",
+            "penalty_initial", "w_velocity", "fast_fallback_samples",
         )  # fmt: skip
         for name in positive:
             if not getattr(self, name) > 0:
@@ -172,6 +177,7 @@ class SegmentResult:
     fallback_time_s: float = 0.0
     validation_time_s: float = 0.0
     retime_time_s: float = 0.0
+    validator: str = "model"
     fallback_used: bool = False
     optimizer_success: bool = False
     source: str = ""
@@ -287,8 +293,9 @@ def plan_segment(
 
     full: optimiser from the seed (the given polyline, else the straight line); if it fails, BIT*
     (seeded with `rng_seed`) and the optimiser from its simplified path, or that path itself if
-    the optimiser fails on it. BIT* checks states with `model.fast_checker` if the model has one
-    (the world's compiled geometry); whatever it returns is validated with `model.are_valid`.
+    the optimiser fails on it. The optimiser (distances, its dense checks) and BIT* work on
+    `model.fast_checker` if the model has one (the world's compiled geometry); the trajectory
+    returned is validated densely with `model.are_valid`.
     Then TOPP-RA; if its spline leaves the validated corridor, the simple retimer on the
     validated polyline. fast: the seed if it is valid, else a short BIT*,
     retimed with the simple retimer. An invalid start or goal fails at once.
@@ -309,9 +316,12 @@ def plan_segment(
         res.planning_time_s = time.perf_counter() - t0
         return res
 
-    def timed_check(Q: np.ndarray) -> bool:
+    def timed_check(Q: np.ndarray, checker: CollisionModel | None = None) -> bool:
         tc = time.perf_counter()
-        ok = check_path(model, Q, res_m)
+        if isinstance(checker, GeometryModel):
+            ok = path_free(checker, Q, res_m)
+        else:
+            ok = check_path(checker or model, Q, res_m)
         res.validation_time_s += time.perf_counter() - tc
         return ok
 
@@ -323,12 +333,14 @@ def plan_segment(
     if not ends[1]:
         return finish("goal_invalid")
     seed = _seed_polyline(seed_path, q_start, q_goal)
+    # distances, the optimiser's own dense checks and BIT*'s state checks: the model's compiled
+    # geometry if it has one; the trajectory returned is always checked with `model.are_valid`
+    fast = getattr(model, "fast_checker", None) or model
 
     def fallback(time_limit: float, simplify: str) -> np.ndarray | None:
         res.fallback_used = True
-        checker = getattr(model, "fast_checker", None) or model
         fb = plan_bitstar(
-            checker, q_start, q_goal, time_limit=time_limit, resolution=res_m,
+            fast, q_start, q_goal, time_limit=time_limit, resolution=res_m,
             stop_at_first=s.fallback_stop_at_first, seed=rng_seed, simplify=simplify,
             box_margin=s.fallback_box_margin,
         )  # fmt: skip
@@ -340,11 +352,25 @@ def plan_segment(
 
     path: np.ndarray | None = None
     if s.mode == "fast":
-        if timed_check(seed):
+        # fast mode validates with the compiled geometry when the model has one (conservative
+        # against PyBullet, see tests/test_geometry.py), and falls back to compiled RRT-Connect
+        res.validator = "geometry" if fast is not model else "model"
+        if timed_check(seed, fast):
             path, res.source = seed, "seed"
         else:
-            fb_path = fallback(s.fast_fallback_time_limit, "shortcut")
-            if fb_path is not None and timed_check(fb_path):
+            if isinstance(fast, GeometryModel):
+                res.fallback_used = True
+                rr = plan_rrt_connect(
+                    fast, q_start, q_goal, np.random.default_rng(rng_seed), res_m,
+                    max_samples=s.fast_fallback_samples, box_margin=s.fallback_box_margin,
+                )  # fmt: skip
+                res.fallback_time_s += rr.time_s
+                fb_path = rr.path if rr.success else None
+                if fb_path is None:
+                    res.notes.append(f"fallback (rrt-connect): {rr.status}")
+            else:
+                fb_path = fallback(s.fast_fallback_time_limit, "shortcut")
+            if fb_path is not None and timed_check(fb_path, fast):
                 path, res.source = fb_path, "fallback"
         if path is None:
             return finish("seed_invalid_and_fallback_failed")
@@ -354,10 +380,11 @@ def plan_segment(
         res.retimer = "simple"
     else:
         path = _straight_if_valid(seed_path, seed, s, timed_check, res)
+        path_checked = path is not None  # by `model` itself, densely
         if path is None:
             tos = s.trajopt()
             interior = seed[1:-1] if len(seed) > 2 else None
-            opt = optimize(model, q_start, q_goal, seed=interior, settings=tos)
+            opt = optimize(fast, q_start, q_goal, seed=interior, settings=tos)
             res.optimizer_time_s += opt.time_s
             res.optimizer_iterations += opt.iterations
             if opt.success and opt.densely_validated:
@@ -366,7 +393,7 @@ def plan_segment(
                 res.notes.append(f"optimizer: {opt.status}")
                 fb_path = fallback(s.fallback_time_limit, s.fallback_simplify)
                 if fb_path is not None:
-                    opt2 = optimize(model, q_start, q_goal, seed=fb_path[1:-1], settings=tos)
+                    opt2 = optimize(fast, q_start, q_goal, seed=fb_path[1:-1], settings=tos)
                     res.optimizer_time_s += opt2.time_s
                     res.optimizer_iterations += opt2.iterations
                     if opt2.success and opt2.densely_validated:
@@ -375,6 +402,7 @@ def plan_segment(
                         res.notes.append(f"optimizer on fallback path: {opt2.status}")
                         if timed_check(fb_path):
                             path, res.source = fb_path, "fallback"
+                            path_checked = True
         if path is None:
             return finish("optimizer_and_fallback_failed")
         tr = time.perf_counter()
@@ -385,6 +413,8 @@ def plan_segment(
             res.retimer = "toppra"
         else:
             res.notes.append("toppra failed" if timed is None else "toppra spline left the path")
+            if not path_checked and not (fast is model or timed_check(path)):
+                return finish("validation_failed")
             tr = time.perf_counter()
             times, Q = retime_simple(path, vlim, alim, s.sample_rate)
             res.retime_time_s += time.perf_counter() - tr

@@ -423,6 +423,9 @@ class _DenseQP:
         self.ni = (T - 2) * dof
         self.P_ii, self.P_ie = _dense_smoothness(T, dof, s.w_velocity, s.w_acceleration)
         self.kappa = float(s.slack_quadratic)
+        self.model: daqp.Model | None = None
+        self.cap = 0  # hinge rows the DAQP workspace holds; unused rows have no lower bound
+        self.mu: float | None = None
 
     def solve(
         self,
@@ -433,13 +436,17 @@ class _DenseQP:
         lower: np.ndarray,
         upper: np.ndarray,
     ) -> np.ndarray | None:
-        """Minimise the convexified problem around X; the new waypoints, or None on failure."""
+        """Minimise the convexified problem around X; the new waypoints, or None on failure.
+        The DAQP workspace is set up once per capacity of hinge rows and updated in place."""
         T, dof, ni, pts = self.T, self.dof, self.ni, self.pts
         R = len(lin.d)
         lo = np.maximum(lower, X[1:-1] - delta).ravel()
         hi = np.minimum(upper, X[1:-1] + delta).ravel()
-        f = self.P_ie @ np.r_[X[0], X[-1]]
-        A = np.zeros((R, ni))
+        setup = self.model is None or R > self.cap
+        if setup:
+            self.cap = max(16, int(1.5 * R))
+        cap = self.cap
+        A = np.zeros((cap, ni))
         rows = np.arange(R)
         ia, ib = pts.ia[lin.pt], pts.ib[lin.pt]
         wa, wb = pts.wa[lin.pt], pts.wb[lin.pt]
@@ -451,20 +458,28 @@ class _DenseQP:
             A[r_in[:, None], (idx[inner] - 1)[:, None] * dof + j] = w[inner, None] * lin.g[inner]
             fixed = ~inner
             rhs[fixed] -= w[fixed] * np.einsum("rj,rj->r", lin.g[fixed], X[idx[fixed]])
-        m = ni + R
+        m = ni + cap
         sense = np.zeros(m, dtype=np.int32)
         sense[ni:] = _DAQP_SOFT
         # a hinge row predicted violated at X starts in the active set (warm start)
-        sense[ni:][rhs - A @ X[1:-1].ravel() > 0] |= _DAQP_ACTIVE_LOWER
-        big = np.full(m, _DAQP_INF)
-        rho = big.copy()
-        rho[ni:] = 1.0 / (self.kappa * mu)
-        w_lin = np.zeros(m)
-        w_lin[ni:] = mu
-        qp = daqp.Model()
-        qp.setup(self.P_ii, f, A, np.r_[hi, big[ni:]], np.r_[lo, rhs], sense)
-        qp.soft_weights(rho_l=rho, w_l=w_lin, rho_u=big, w_u=np.zeros(m))
-        x, _, flag, _ = qp.solve()
+        sense[ni : ni + R][rhs - A[:R] @ X[1:-1].ravel() > 0] |= _DAQP_ACTIVE_LOWER
+        bupper = np.r_[hi, np.full(cap, _DAQP_INF)]
+        blower = np.r_[lo, rhs, np.full(cap - R, -_DAQP_INF)]
+        if setup:
+            self.model = daqp.Model()
+            f = self.P_ie @ np.r_[X[0], X[-1]]
+            self.model.setup(self.P_ii, f, A, bupper, blower, sense)
+        else:
+            self.model.update(A=A, bupper=bupper, blower=blower, sense=sense)
+        if setup or mu != self.mu:
+            big = np.full(m, _DAQP_INF)
+            rho = big.copy()
+            rho[ni:] = 1.0 / (self.kappa * mu)
+            w_lin = np.zeros(m)
+            w_lin[ni:] = mu
+            self.model.soft_weights(rho_l=rho, w_l=w_lin, rho_u=big, w_u=np.zeros(m))
+            self.mu = mu
+        x, _, flag, _ = self.model.solve()
         if flag < 1:
             return None
         Xn = X.copy()
