@@ -68,13 +68,18 @@ def _cmd_decompose(args: argparse.Namespace) -> int:
     covered = np.zeros(len(valid), dtype=bool)
     for k in range(dec.n_subspaces):
         covered[dec.mapped(k)] = True
+    reach = dec.stats.get("subspace_reachable")
     result = {
         "env": spec.name,
         "n_poses": int(len(valid)),
         "n_valid": int(valid.sum()),
         "n_edges": info.get("n_edges"),
         "subspaces": [
-            {"size": int(len(dec.mapped(k))), "base_index": int(dec.base_index[k])}
+            {
+                "size": int(len(dec.mapped(k))),
+                "base_index": int(dec.base_index[k]),
+                "reachable_from_home": reach[k] if reach is not None else None,
+            }
             for k in range(dec.n_subspaces)
         ],
         "coverage": float(covered[valid].mean()) if valid.any() else 0.0,

@@ -168,6 +168,40 @@ class OfflineProblem:
         return [for_base(b) for b in range(len(self.iksets))]
 
 
+#: RRT-Connect samples spent proving a subspace reachable from home (see subspace_reachability)
+REACHABILITY_SAMPLES = 3000
+
+
+def entry_node(dec: Decomposition, k: int, q_home: np.ndarray) -> int:
+    """The subspace's mapped node nearest home (C-space L∞): where HAP enters it from home."""
+    nodes = dec.mapped(k)
+    return int(nodes[int(np.argmin(np.abs(dec.configs[k, nodes] - q_home).max(axis=1)))])
+
+
+def subspace_reachability(
+    world: World, dec: Decomposition, samples: int = REACHABILITY_SAMPLES
+) -> np.ndarray:
+    """(K,) bool: can the arm get from home to the subspace's entry node in the static scene?
+    A compiled RRT-Connect (seeded, `samples` samples) at the subspace's base. A subspace can
+    lie in a pocket of C-space that no motion from home reaches (seen on the UR5: a wrist-flipped
+    branch deep in a cell); HAP would assign tasks to it and every one of them would fail."""
+    from hap_gym.motion.rrt import plan_rrt_connect
+
+    out = np.zeros(dec.n_subspaces, dtype=bool)
+    base0 = world.base_index
+    try:
+        for k in range(dec.n_subspaces):
+            world.set_base(int(dec.base_index[k]))
+            q = dec.configs[k, entry_node(dec, k, dec.home)]
+            r = plan_rrt_connect(
+                world.fast_checker, dec.home, q, np.random.default_rng(k), max_samples=samples
+            )
+            out[k] = r.success
+    finally:
+        world.set_base(base0)
+    return out
+
+
 def decomposition_key(spec: EnvSpec, poses: np.ndarray, params: HAPParams, empty: bool) -> str:
     h = hashlib.sha256()
     parts = (
@@ -175,6 +209,7 @@ def decomposition_key(spec: EnvSpec, poses: np.ndarray, params: HAPParams, empty
         params.to_json(),
         f"v{FORMAT_VERSION}",
         f"collision={COLLISION_MODEL_VERSION}",
+        f"reach={REACHABILITY_SAMPLES}",
         f"empty={empty}",
     )
     for part in parts:
@@ -222,15 +257,21 @@ def run_decomposition(
             home_ik_solutions=world.home_solutions,
             key=key,
         )
+        t_reach = time.perf_counter()
+        reachable = subspace_reachability(world, dec)
+        t_reach = time.perf_counter() - t_reach
     seconds = time.perf_counter() - t0
     info = {
         "n_poses": int(len(poses)),
         "n_valid": int(prob.valid.sum()),
         "n_edges": int(len(prob.edges)),
         "prep_seconds": t_prep,
+        "reachability_seconds": t_reach,
         "seconds": seconds,
     }
-    dec.stats_json = json.dumps({**dec.stats, "run_info": info})
+    dec.stats_json = json.dumps(
+        {**dec.stats, "run_info": info, "subspace_reachable": reachable.tolist()}
+    )
     if use_cache:
         path.parent.mkdir(parents=True, exist_ok=True)
         dec.save_npz(path)

@@ -139,6 +139,10 @@ class HAPSequencer:
         sizes = [len(dec.mapped(k)) for k in range(dec.n_subspaces)]
         keep = sorted(range(dec.n_subspaces), key=lambda k: sizes[k], reverse=True)
         keep = keep[: max(1, dec.n_subspaces - settings.drop_smallest_subspaces)]
+        # subspaces the offline stage could not reach from home are never entered
+        reach = dec.stats.get("subspace_reachable")
+        self.unreachable = [] if reach is None else [k for k in keep if not reach[k]]
+        keep = [k for k in keep if k not in self.unreachable] or keep[:1]
         self.subspaces = sorted(keep)  # in the order they were found
         self._nodes = {k: dec.mapped(k) for k in self.subspaces}
         self._trees = {k: cKDTree(dec.positions[self._nodes[k]]) for k in self.subspaces}

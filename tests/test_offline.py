@@ -100,3 +100,16 @@ def test_unknown_parameter_is_named():
     spec = load_env_spec("bookshelf-ur5")
     with pytest.raises(ValueError, match="epsilonn"):
         load_hap_params(spec, {"epsilonn": 0.3})
+
+
+def test_subspace_reachability_is_recorded_and_used():
+    """Every subspace is checked for a motion from home; HAP never enters one that failed."""
+    from hap_gym.sequencing import HAPOnlineSettings, HAPSequencer
+
+    spec = load_env_spec("bookshelf-ur5")
+    dec, _ = run_decomposition(spec)
+    reach = dec.stats["subspace_reachable"]
+    assert len(reach) == dec.n_subspaces and reach[0]
+    seq = HAPSequencer(dec, HAPOnlineSettings())
+    assert set(seq.subspaces) == {k for k in range(dec.n_subspaces) if reach[k]}
+    assert seq.unreachable == [k for k in range(dec.n_subspaces) if not reach[k]]
