@@ -12,6 +12,24 @@ from hap_gym.taskspace import grid_poses
 from hap_gym.world import World, valid_ik
 
 
+def machine_reference(repeats: int = 3) -> float:
+    """Seconds for a fixed single-core workload (a 2M-step pure-Python loop and 20 products of
+    200x200 matrices), best of `repeats`. Printed with every benchmark so that runs on machines
+    (or on one shared machine at different moments, whose speed can drift by 2-3x) can be
+    compared."""
+    a = np.random.default_rng(0).random((200, 200))
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        s = 0
+        for i in range(2_000_000):
+            s += i
+        for _ in range(20):
+            a @ a
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def bench_kinematics(env: str, checks: int = 20000, seed: int = 0) -> dict:
     """All-solution IK over the grid, FK cross-checks and collision-check rate."""
     spec = load_env_spec(env)

@@ -28,6 +28,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench.bench_sequence(args.env, tasks, args.trials, seed=args.seed)
     else:
         raise SystemExit(f"unknown benchmark {args.what!r}")
+    result["machine_reference_s"] = bench.machine_reference()
     _emit(result, args.json)
     return 0
 

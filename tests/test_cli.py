@@ -63,6 +63,7 @@ def test_bench_sequence_json(capsys):
     for m in d["methods"].values():
         assert {"sequencing_time_median_s", "tour_cost_median", "unreachable_tasks"} <= set(m)
         assert set(m["by_tasks"]) == {"4", "6"}
+    assert 0 < d["machine_reference_s"] < 60
 
 
 def test_compare_json_and_trace(tmp_path, capsys):
