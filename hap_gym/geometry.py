@@ -28,6 +28,8 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from hap_gym.ik_numeric import _mm3, _rodrigues
+
 SPHERE, CYLINDER, BOX = 0, 1, 2
 _KINDS = {"sphere": SPHERE, "cylinder": CYLINDER, "box": BOX}
 _MAX_ITER = 64
@@ -323,7 +325,12 @@ def _far(ts, hs, ot, oh, margin):
     return False
 
 
-# --- kinematics -----------------------------------------------------------------------------------
+# --- kinematics and batched queries -------------------------------------------------------------
+#
+# The model reaches the kernels as one tuple G (see `GeometryModel._kernel_args`):
+# (placements, axes, T_base, s_joint, s_T, s_type, s_par, s_bound,
+#  o_type, o_par, o_R, o_t, o_h, o_static, pairs)
+# and each batch allocates one workspace W = (Rj, pj, zj, Rs, ts, hs, witness) (`_workspace`).
 
 
 @njit(cache=True)
@@ -333,31 +340,18 @@ def _frames(placements, axes, T_base, q, Rj, pj, zj):
     Rj[0] = T_base[:3, :3]
     pj[0] = T_base[:3, 3]
     tmp = np.empty((3, 3))
+    K = np.empty((3, 3))
     for j in range(len(q)):
         P = placements[j]
         R = Rj[j]
         for a in range(3):
             pj[j + 1, a] = pj[j, a] + R[a, 0] * P[0, 3] + R[a, 1] * P[1, 3] + R[a, 2] * P[2, 3]
-            for b in range(3):
-                tmp[a, b] = R[a, 0] * P[0, b] + R[a, 1] * P[1, b] + R[a, 2] * P[2, b]
+        _mm3(R, P[:3, :3], tmp)
         k = axes[j]
         for a in range(3):
             zj[j, a] = tmp[a, 0] * k[0] + tmp[a, 1] * k[1] + tmp[a, 2] * k[2]
-        s, c = np.sin(q[j]), np.cos(q[j])
-        v = 1.0 - c
-        K = np.empty((3, 3))
-        K[0, 0] = c + k[0] * k[0] * v
-        K[0, 1] = k[0] * k[1] * v - k[2] * s
-        K[0, 2] = k[0] * k[2] * v + k[1] * s
-        K[1, 0] = k[1] * k[0] * v + k[2] * s
-        K[1, 1] = c + k[1] * k[1] * v
-        K[1, 2] = k[1] * k[2] * v - k[0] * s
-        K[2, 0] = k[2] * k[0] * v - k[1] * s
-        K[2, 1] = k[2] * k[1] * v + k[0] * s
-        K[2, 2] = c + k[2] * k[2] * v
-        for a in range(3):
-            for b in range(3):
-                Rj[j + 1, a, b] = tmp[a, 0] * K[0, b] + tmp[a, 1] * K[1, b] + tmp[a, 2] * K[2, b]
+        _rodrigues(k, q[j], K)
+        _mm3(tmp, K, Rj[j + 1])
 
 
 @njit(cache=True)
@@ -368,10 +362,50 @@ def _shape_poses(Rj, pj, s_joint, s_T, s_type, s_par, Rs, ts, hs):
         R, L = Rj[j], s_T[s]
         for a in range(3):
             ts[s, a] = pj[j, a] + R[a, 0] * L[0, 3] + R[a, 1] * L[1, 3] + R[a, 2] * L[2, 3]
-            for b in range(3):
-                Rs[s, a, b] = R[a, 0] * L[0, b] + R[a, 1] * L[1, b] + R[a, 2] * L[2, b]
+        _mm3(R, L[:3, :3], Rs[s])
         for a in range(3):
             hs[s, a] = _half_extent(s_type[s], s_par[s], Rs[s], a)
+
+
+@njit(cache=True)
+def _workspace(dof, S):
+    return (
+        np.empty((dof + 1, 3, 3)), np.empty((dof + 1, 3)), np.empty((dof, 3)),
+        np.empty((S, 3, 3)), np.empty((S, 3)), np.empty((S, 3)), np.empty(9),
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def _pose_shapes(q, G, W):
+    """Fill the workspace with the joint frames and robot shape poses at q."""
+    Rj, pj, zj, Rs, ts, hs, _ = W
+    _frames(G[0], G[1], G[2], q, Rj, pj, zj)
+    _shape_poses(Rj, pj, G[3], G[4], G[5], G[6], Rs, ts, hs)
+
+
+@njit(cache=True)
+def _obstacle_distance(s, o, Rs, ts, s_type, s_par, s_bound, o_type, o_par, o_R, o_t, w,
+                       cutoff):  # fmt: skip
+    """Signed distance of robot shape s to obstacle o (witness in w), or a value ≥ cutoff once
+    they are proven farther apart: the shape's bounding ball, then GJK. Callers test the world
+    AABBs first (`_far`), in their loop: most pairs end there, before any call."""
+    x = ts[s]
+    y0, y1, y2 = _project(o_type[o], o_par[o], o_R[o], o_t[o], x[0], x[1], x[2])
+    if np.sqrt((x[0] - y0) ** 2 + (x[1] - y1) ** 2 + (x[2] - y2) ** 2) - s_bound[s] >= cutoff:
+        return cutoff
+    return pair_distance(
+        s_type[s], s_par[s], Rs[s], ts[s], o_type[o], o_par[o], o_R[o], o_t[o], w, cutoff
+    )
+
+
+@njit(cache=True)
+def _self_distance(sa, sb, Rs, ts, s_type, s_par, s_bound, w, cutoff):
+    """As `_obstacle_distance`, for the robot shapes sa and sb."""
+    if np.sqrt(np.sum((ts[sa] - ts[sb]) ** 2)) - s_bound[sa] - s_bound[sb] >= cutoff:
+        return cutoff
+    return pair_distance(
+        s_type[sa], s_par[sa], Rs[sa], ts[sa], s_type[sb], s_par[sb], Rs[sb], ts[sb], w, cutoff
+    )
 
 
 @njit(cache=True, inline="always")
@@ -386,26 +420,17 @@ def _add_gradient(g, sign, joint, pj, zj, x0, x1, x2, n0, n1, n2):
 
 
 @njit(cache=True)
-def _distance_rows(
-    Q, placements, axes, T_base,
-    s_joint, s_T, s_type, s_par, s_bound,
-    o_type, o_par, o_R, o_t, o_h,
-    pairs, margin, out_d, out_g, out_n,
-):  # fmt: skip
+def _distance_rows(Q, G, margin, out_d, out_g, out_n):
     """Rows of every configuration into its own block of out_d / out_g; out_n = rows used."""
+    (_, _, _, s_joint, _, s_type, s_par, s_bound,
+     o_type, o_par, o_R, o_t, o_h, _, pairs) = G  # fmt: skip
     B, dof = Q.shape
     S, O = len(s_joint), len(o_type)
     block = out_d.shape[0] // B
+    W = _workspace(dof, S)
+    _, pj, zj, Rs, ts, hs, w = W
     for b in range(B):
-        Rj = np.empty((dof + 1, 3, 3))
-        pj = np.empty((dof + 1, 3))
-        zj = np.empty((dof, 3))
-        Rs = np.empty((S, 3, 3))
-        ts = np.empty((S, 3))
-        hs = np.empty((S, 3))
-        w = np.empty(9)
-        _frames(placements, axes, T_base, Q[b], Rj, pj, zj)
-        _shape_poses(Rj, pj, s_joint, s_T, s_type, s_par, Rs, ts, hs)
+        _pose_shapes(Q[b], G, W)
         row = b * block
         for s in range(S):
             if s_joint[s] == 0:
@@ -413,22 +438,8 @@ def _distance_rows(
             for o in range(O):
                 if _far(ts[s], hs[s], o_t[o], o_h[o], margin):
                     continue
-                x = ts[s]
-                y0, y1, y2 = _project(o_type[o], o_par[o], o_R[o], o_t[o], x[0], x[1], x[2])
-                c = np.sqrt((x[0] - y0) ** 2 + (x[1] - y1) ** 2 + (x[2] - y2) ** 2)
-                if c - s_bound[s] >= margin:
-                    continue
-                d = pair_distance(
-                    s_type[s],
-                    s_par[s],
-                    Rs[s],
-                    ts[s],
-                    o_type[o],
-                    o_par[o],
-                    o_R[o],
-                    o_t[o],
-                    w,
-                    margin,
+                d = _obstacle_distance(
+                    s, o, Rs, ts, s_type, s_par, s_bound, o_type, o_par, o_R, o_t, w, margin
                 )
                 if d >= margin:
                     continue
@@ -441,21 +452,7 @@ def _distance_rows(
             sa, sb = pairs[i, 0], pairs[i, 1]
             if _far(ts[sa], hs[sa], ts[sb], hs[sb], margin):
                 continue
-            c = np.sqrt(np.sum((ts[sa] - ts[sb]) ** 2))
-            if c - s_bound[sa] - s_bound[sb] >= margin:
-                continue
-            d = pair_distance(
-                s_type[sa],
-                s_par[sa],
-                Rs[sa],
-                ts[sa],
-                s_type[sb],
-                s_par[sb],
-                Rs[sb],
-                ts[sb],
-                w,
-                margin,
-            )
+            d = _self_distance(sa, sb, Rs, ts, s_type, s_par, s_bound, w, margin)
             if d >= margin:
                 continue
             out_d[row] = d
@@ -468,44 +465,19 @@ def _distance_rows(
 
 
 @njit(cache=True)
-def _free_one(q, G, clearance):
+def _free_one(q, G, clearance, W):
     """Is configuration q collision-free (no robot shape within `clearance` of an obstacle or of
-    a checked robot shape)? G: the model's arrays (see `GeometryModel._kernel_args`)."""
-    (placements, axes, T_base, s_joint, s_T, s_type, s_par, s_bound,
+    a checked robot shape)? W: a workspace from `_workspace`."""
+    (_, _, _, s_joint, _, s_type, s_par, s_bound,
      o_type, o_par, o_R, o_t, o_h, o_static, pairs) = G  # fmt: skip
-    dof = len(q)
-    S, O = len(s_joint), len(o_type)
-    Rj = np.empty((dof + 1, 3, 3))
-    pj = np.empty((dof + 1, 3))
-    zj = np.empty((dof, 3))
-    Rs = np.empty((S, 3, 3))
-    ts = np.empty((S, 3))
-    hs = np.empty((S, 3))
-    w = np.empty(9)
-    _frames(placements, axes, T_base, q, Rj, pj, zj)
-    _shape_poses(Rj, pj, s_joint, s_T, s_type, s_par, Rs, ts, hs)
-    for s in range(S):
-        for o in range(O):
-            if s_joint[s] == 0 and o_static[o]:
-                continue  # the base rests on the static scene
-            if _far(ts[s], hs[s], o_t[o], o_h[o], clearance):
-                continue
-            x = ts[s]
-            y0, y1, y2 = _project(o_type[o], o_par[o], o_R[o], o_t[o], x[0], x[1], x[2])
-            c = np.sqrt((x[0] - y0) ** 2 + (x[1] - y1) ** 2 + (x[2] - y2) ** 2)
-            if c - s_bound[s] >= clearance:
-                continue
-            d = pair_distance(
-                s_type[s],
-                s_par[s],
-                Rs[s],
-                ts[s],
-                o_type[o],
-                o_par[o],
-                o_R[o],
-                o_t[o],
-                w,
-                clearance,
+    _, _, _, Rs, ts, hs, w = W
+    _pose_shapes(q, G, W)
+    for s in range(len(s_joint)):
+        for o in range(len(o_type)):
+            if (s_joint[s] == 0 and o_static[o]) or _far(ts[s], hs[s], o_t[o], o_h[o], clearance):
+                continue  # the base rests on the static scene; or the AABBs are apart
+            d = _obstacle_distance(
+                s, o, Rs, ts, s_type, s_par, s_bound, o_type, o_par, o_R, o_t, w, clearance
             )
             if d < clearance:
                 return False
@@ -513,22 +485,7 @@ def _free_one(q, G, clearance):
         sa, sb = pairs[i, 0], pairs[i, 1]
         if _far(ts[sa], hs[sa], ts[sb], hs[sb], clearance):
             continue
-        c = np.sqrt(np.sum((ts[sa] - ts[sb]) ** 2))
-        if c - s_bound[sa] - s_bound[sb] >= clearance:
-            continue
-        d = pair_distance(
-            s_type[sa],
-            s_par[sa],
-            Rs[sa],
-            ts[sa],
-            s_type[sb],
-            s_par[sb],
-            Rs[sb],
-            ts[sb],
-            w,
-            clearance,
-        )
-        if d < clearance:
+        if _self_distance(sa, sb, Rs, ts, s_type, s_par, s_bound, w, clearance) < clearance:
             return False
     return True
 
@@ -536,8 +493,50 @@ def _free_one(q, G, clearance):
 @njit(cache=True)
 def _collision_free(Q, G, clearance, out):
     """out[b] = `_free_one(Q[b])`."""
+    W = _workspace(Q.shape[1], len(G[3]))
     for b in range(len(Q)):
-        out[b] = _free_one(Q[b], G, clearance)
+        out[b] = _free_one(Q[b], G, clearance, W)
+
+
+@njit(cache=True)
+def _edge_free(a, b, G, resolution, W):
+    """Are all points of the segment a→b (no joint gap above `resolution`) collision-free?
+    The end b included, a assumed checked. Coarse to fine (every 8th point, then the points
+    between), so that a blocked edge is usually rejected after a few checks."""
+    gap = 0.0
+    for j in range(len(a)):
+        gap = max(gap, abs(b[j] - a[j]))
+    n = max(1, int(np.ceil(gap / resolution - 1e-12)))
+    q = np.empty(len(a))
+    stride = 1
+    while stride * 2 <= min(n, 8):
+        stride *= 2
+    first = True
+    while stride >= 1:
+        for k in range(stride, n + 1, stride):
+            if not first and (k // stride) % 2 == 0:
+                continue  # checked at the coarser stride
+            t = k / n
+            for j in range(len(a)):
+                q[j] = a[j] + t * (b[j] - a[j])
+            if not _free_one(q, G, 0.0, W):
+                return False
+        if stride == 1:
+            break
+        stride //= 2
+        first = False
+    return True
+
+
+@njit(cache=True)
+def _path_free(path, G, resolution):
+    W = _workspace(path.shape[1], len(G[3]))
+    if not _free_one(path[0], G, 0.0, W):
+        return False
+    for i in range(len(path) - 1):
+        if not _edge_free(path[i], path[i + 1], G, resolution, W):
+            return False
+    return True
 
 
 # --- model ----------------------------------------------------------------------------------------
@@ -691,13 +690,6 @@ class GeometryModel:
             [True] * len(self._static) + [False] * len(self._objects), dtype=np.bool_
         )
 
-    def _common(self, Q: np.ndarray) -> tuple:
-        return (
-            Q, self._placements, self._axes, np.ascontiguousarray(self.robot.T_world_base),
-            self._s_joint, self._s_T, self._s_type, self._s_par, self._s_bound,
-            self._o_type, self._o_par, self._o_R, self._o_t, self._o_h,
-        )  # fmt: skip
-
     def _kernel_args(self) -> tuple:
         """The model as one tuple of arrays, for the compiled validity checks."""
         return (
@@ -719,7 +711,7 @@ class GeometryModel:
         out_d = np.empty(B * block)
         out_g = np.empty((B * block, self.dof))
         out_n = np.zeros(B, dtype=np.int64)
-        _distance_rows(*self._common(Q), self._pairs, float(margin), out_d, out_g, out_n)
+        _distance_rows(Q, self._kernel_args(), float(margin), out_d, out_g, out_n)
         keep = (np.arange(block)[None, :] < out_n[:, None]).ravel()
         idx = np.repeat(np.arange(B), out_n)
         return idx, out_d[keep], out_g[keep]
@@ -738,3 +730,11 @@ class GeometryModel:
         if ok.any():
             ok[ok] = self.collision_free(Q[ok])
         return ok
+
+    def path_free(self, path: np.ndarray, resolution: float) -> bool:
+        """Is the polyline within the limits and collision-free, checked at configurations no
+        more than `resolution` apart in every joint (one compiled call, coarse to fine)?"""
+        path = np.ascontiguousarray(np.atleast_2d(path), dtype=float)
+        if not np.all(self.robot.within_limits(path)):
+            return False
+        return bool(_path_free(path, self._kernel_args(), float(resolution)))

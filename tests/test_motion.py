@@ -253,7 +253,7 @@ def test_compiled_rrt_connect_plans_around_the_shelf(ur5_world) -> None:
     """The fast mode's fallback: a board-crossing move is planned by RRT-Connect on the compiled
     geometry; the path passes PyBullet's dense check; the same generator seed gives the same
     path; an exhausted budget and an invalid goal fail cleanly."""
-    from hap_gym.motion.rrt import path_free, plan_rrt_connect
+    from hap_gym.motion.rrt import plan_rrt_connect
 
     world = ur5_world
     world.set_objects([])
@@ -268,7 +268,7 @@ def test_compiled_rrt_connect_plans_around_the_shelf(ur5_world) -> None:
             continue
         solved += 1
         np.testing.assert_allclose(r.path[[0, -1]], [q0, q1])
-        assert path_free(geo, r.path, 0.02)
+        assert geo.path_free(r.path, 0.02)
         assert check_path(world, r.path, 0.02)
         again = plan_rrt_connect(geo, q0, q1, np.random.default_rng(7), max_samples=3000)
         np.testing.assert_array_equal(r.path, again.path)
@@ -284,8 +284,6 @@ def test_compiled_rrt_connect_plans_around_the_shelf(ur5_world) -> None:
 
 
 def test_path_free_matches_the_batched_dense_check(ur5_world) -> None:
-    from hap_gym.motion.rrt import path_free
-
     world = ur5_world
     geo = world.fast_checker
     rng = np.random.default_rng(11)
@@ -293,7 +291,7 @@ def test_path_free_matches_the_batched_dense_check(ur5_world) -> None:
     for _ in range(30):
         P = world.home_solutions[:1] + rng.normal(0, 0.6, (3, world.dof))
         ref = bool(geo.are_valid(densify(P, 0.02)).all())
-        assert path_free(geo, P, 0.02) == ref
+        assert geo.path_free(P, 0.02) == ref
         agree += ref
     assert 0 < agree < 30
 

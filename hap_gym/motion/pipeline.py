@@ -16,7 +16,7 @@ import numpy as np
 
 from hap_gym.geometry import GeometryModel
 from hap_gym.motion.fallback import plan_bitstar
-from hap_gym.motion.rrt import path_free, plan_rrt_connect
+from hap_gym.motion.rrt import plan_rrt_connect
 from hap_gym.motion.timing import max_jerk, retime_simple, retime_toppra
 from hap_gym.motion.trajopt import (
     CollisionModel,
@@ -225,7 +225,12 @@ def dense_checkpoints(Q: np.ndarray, resolution: float) -> np.ndarray:
 
 
 def check_path(model: CollisionModel, Q: np.ndarray, resolution: float) -> bool:
-    """True if every dense checkpoint of the polyline Q is valid (one batched call)."""
+    """True if every dense checkpoint of the polyline Q is valid: the model's own `path_free`
+    if it has one (the compiled geometry checks in one call, coarse to fine), else one batched
+    `are_valid` call on `dense_checkpoints`."""
+    path_free = getattr(model, "path_free", None)
+    if path_free is not None:
+        return bool(path_free(Q, resolution))
     return bool(np.all(model.are_valid(dense_checkpoints(Q, resolution))))
 
 
@@ -318,10 +323,7 @@ def plan_segment(
 
     def timed_check(Q: np.ndarray, checker: CollisionModel | None = None) -> bool:
         tc = time.perf_counter()
-        if isinstance(checker, GeometryModel):
-            ok = path_free(checker, Q, res_m)
-        else:
-            ok = check_path(checker or model, Q, res_m)
+        ok = check_path(checker or model, Q, res_m)
         res.validation_time_s += time.perf_counter() - tc
         return ok
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from hap_gym.geometry import GeometryModel, _free_one
+from hap_gym.geometry import GeometryModel, _edge_free, _workspace
 
 
 @dataclass
@@ -29,36 +29,6 @@ class RRTResult:
     status: str
     samples: int
     nodes: int
-
-
-@njit(cache=True)
-def _edge_free(a, b, G, resolution):
-    """Are all points of the segment a→b (no joint gap above `resolution`) collision-free?
-    The end b included, a assumed checked. Coarse to fine (every 8th point, then the points
-    between), so that a blocked edge is usually rejected after a few checks."""
-    gap = 0.0
-    for j in range(len(a)):
-        gap = max(gap, abs(b[j] - a[j]))
-    n = max(1, int(np.ceil(gap / resolution - 1e-12)))
-    q = np.empty(len(a))
-    stride = 1
-    while stride * 2 <= min(n, 8):
-        stride *= 2
-    first = True
-    while stride >= 1:
-        for k in range(stride, n + 1, stride):
-            if not first and (k // stride) % 2 == 0:
-                continue  # checked at the coarser stride
-            t = k / n
-            for j in range(len(a)):
-                q[j] = a[j] + t * (b[j] - a[j])
-            if not _free_one(q, G, 0.0):
-                return False
-        if stride == 1:
-            break
-        stride //= 2
-        first = False
-    return True
 
 
 @njit(cache=True)
@@ -112,8 +82,9 @@ def _rrt_connect(q_start, q_goal, lo, hi, G, resolution, step, max_samples, max_
     qr = np.empty(dof)
     qn = np.empty(dof)
     qc = np.empty(dof)
+    W = _workspace(dof, len(G[3]))
     a = 0  # the tree being extended
-    if _edge_free(q_start, q_goal, G, resolution):
+    if _edge_free(q_start, q_goal, G, resolution, W):
         out = np.empty((2, dof))
         out[0], out[1] = q_start, q_goal
         return out, 0, 0, 2
@@ -124,7 +95,7 @@ def _rrt_connect(q_start, q_goal, lo, hi, G, resolution, step, max_samples, max_
             qr[j] = lo[j] + rng.random() * (hi[j] - lo[j])
         i = _nearest(T[a], n[a], qr)
         _steer(T[a, i], qr, step, qn)
-        if _edge_free(T[a, i], qn, G, resolution):
+        if _edge_free(T[a, i], qn, G, resolution, W):
             T[a, n[a]], P[a, n[a]] = qn, i
             ia = n[a]
             n[a] += 1
@@ -132,7 +103,7 @@ def _rrt_connect(q_start, q_goal, lo, hi, G, resolution, step, max_samples, max_
             while n[b] + 1 < max_nodes:
                 jb = _nearest(T[b], n[b], qn)
                 reached = _steer(T[b, jb], qn, step, qc)
-                if not _edge_free(T[b, jb], qc, G, resolution):
+                if not _edge_free(T[b, jb], qc, G, resolution, W):
                     break
                 T[b, n[b]], P[b, n[b]] = qc, jb
                 n[b] += 1
@@ -155,10 +126,11 @@ def _shortcut(path, G, resolution):
     straight edge (deterministic; O(K²) edge checks for K vertices)."""
     keep = path.copy()
     m = len(keep)
+    W = _workspace(path.shape[1], len(G[3]))
     i = 0
     while i < m - 2:
         for j in range(m - 1, i + 1, -1):
-            if j > i + 1 and _edge_free(keep[i], keep[j], G, resolution):
+            if j > i + 1 and _edge_free(keep[i], keep[j], G, resolution, W):
                 cut = j - i - 1
                 keep[i + 1 : m - cut] = keep[j:m].copy()
                 m -= cut
@@ -206,25 +178,6 @@ def plan_rrt_connect(
     return RRTResult(True, path, time.perf_counter() - t0, "solved", samples, nodes)
 
 
-@njit(cache=True)
-def _path_free(path, G, resolution):
-    if not _free_one(path[0], G, 0.0):
-        return False
-    for i in range(len(path) - 1):
-        if not _edge_free(path[i], path[i + 1], G, resolution):
-            return False
-    return True
-
-
-def path_free(model: GeometryModel, path: np.ndarray, resolution: float) -> bool:
-    """Is the polyline collision-free and within the limits, checked at configurations no more
-    than `resolution` apart in every joint (one compiled call)?"""
-    path = np.ascontiguousarray(np.atleast_2d(path), dtype=float)
-    if not np.all(model.robot.within_limits(path)):
-        return False
-    return bool(_path_free(path, model._kernel_args(), float(resolution)))
-
-
 def warm_up(model: GeometryModel) -> None:
     """Load (or compile) the planner's kernels now rather than inside the first fallback."""
     q = np.ascontiguousarray(model.robot.lower + model.robot.upper, dtype=float) / 2
@@ -232,4 +185,4 @@ def warm_up(model: GeometryModel) -> None:
     rng = np.random.default_rng(0)
     _rrt_connect(q, q, model.lower, model.upper, G, 0.02, 0.5, 1, 8, rng)
     _shortcut(np.vstack([q, q, q]), G, 0.02)
-    _path_free(np.vstack([q, q]), G, 0.02)
+    model.path_free(np.vstack([q, q]), 0.02)
