@@ -27,13 +27,14 @@ from hap_gym.motion.trajopt import (
 )
 
 MODES = ("full", "fast")
-_NULLABLE = ("velocity_limit", "acceleration_limit", "fallback_box_margin")
+_NULLABLE = ("velocity_limit", "acceleration_limit", "fallback_box_margin", "time_limit")
 
 
 @dataclass(frozen=True)
-class MotionSettings:
-    """Settings of the motion pipeline (the env spec's `motion` section). Units: rad, s, and the
-    world's distance unit (m) for the margins.
+class MotionSettings(TrajOptSettings):
+    """Settings of the motion pipeline (the env spec's `motion` section): the optimiser's own
+    (`TrajOptSettings`, inherited) and those of the fallback, validation and retiming. Units:
+    rad, s, and the world's distance unit (m) for the margins.
 
     mode: "full" (optimiser → BIT* fallback → TOPP-RA) or "fast" (dense check of the seed, simple
     trapezoidal retiming, a compiled RRT-Connect of at most `fast_fallback_samples` samples only
@@ -42,31 +43,10 @@ class MotionSettings:
     velocity_limit / acceleration_limit: if set, one value for every joint that overrides the
     model's `vmax` / `amax`. fallback_box_margin: BIT* samples the joint box spanned by start and
     goal widened by this much (rad) on each side, within the limits; None = the full limits.
+    validation_resolution: the dense check of every returned trajectory (and the optimiser's).
     """
 
     mode: str = "full"
-    n_waypoints: int = 20
-    safety_margin: float = 0.02
-    distance_margin: float = 0.05
-    w_velocity: float = 1.0
-    w_acceleration: float = 0.0
-    penalty_initial: float = 10.0
-    penalty_increase: float = 10.0
-    penalty_max: float = 1e4
-    trust_region_initial: float = 0.1
-    trust_expand: float = 1.5
-    trust_shrink: float = 0.1
-    trust_min: float = 1e-4
-    improve_ratio: float = 0.25
-    min_approx_improve_frac: float = 1e-2
-    trust_region_max: float = 1.0
-    constraint_tol: float = 1e-4
-    max_iterations: int = 40
-    max_contacts_per_point: int = 4
-    min_gradient_norm: float = 1e-2
-    collision_substep: float = 0.1
-    min_substeps: int = 1
-    max_refinements: int = 2
     fallback_time_limit: float = 2.0
     fallback_stop_at_first: bool = True
     fallback_simplify: str = "shortcut"
@@ -77,7 +57,6 @@ class MotionSettings:
     validation_resolution: float = 0.02
     sample_rate: float = 250.0
     toppra_gridpoints: int = 100
-    qp_solver: str = "daqp"
     velocity_limit: float | None = None
     acceleration_limit: float | None = None
 
@@ -150,11 +129,11 @@ class MotionSettings:
         return dataclasses.asdict(self)
 
     def trajopt(self) -> TrajOptSettings:
-        """The optimiser's settings: the TrajOptSettings fields these settings also have
-        (the dense check at the validation resolution included); the rest keep their defaults."""
-        mine = {f.name for f in dataclasses.fields(self)}
-        shared = [f.name for f in dataclasses.fields(TrajOptSettings) if f.name in mine]
-        return TrajOptSettings(**{n: getattr(self, n) for n in shared})
+        """The optimiser's part of these settings (the dense check at the validation resolution
+        included)."""
+        return TrajOptSettings(
+            **{f.name: getattr(self, f.name) for f in dataclasses.fields(TrajOptSettings)}
+        )
 
 
 @dataclass
