@@ -26,7 +26,6 @@ from __future__ import annotations
 import re
 import time
 import uuid
-import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +41,7 @@ from scipy.spatial.transform import Rotation
 from hap_gym.agents import SequencerAgent
 from hap_gym.agents import make as make_agent
 from hap_gym.env import DONE, FAILED, PENDING, BookshelfEnv
+from hap_gym.geometry import Primitive, urdf_collision_shapes
 from hap_gym.sequencing import HAPOnlineSettings, HAPSequencer
 from hap_gym.world import World, shelf_boxes
 
@@ -100,49 +100,24 @@ class Shape:
 
 
 def link_geometry(world: World) -> dict[str, list[Shape]]:
-    """Collision primitives of every robot link, read from the URDF PyBullet loaded.
-
-    PyBullet's `getCollisionShapeData` reports URDF cylinders as meshes without their dimensions
-    (it builds convex hulls unless loaded with URDF_USE_IMPLICIT_CYLINDER), so the primitives are
-    taken from the URDF itself, in each link's URDF frame (the frames `LinkFrames` gives). Mesh
-    geometry is not drawn."""
+    """Collision primitives of every robot link, in each link's URDF frame (the frames
+    `LinkFrames` gives), from the same URDF reader the compiled geometry uses."""
     names = set(world.link_names.values())
     out: dict[str, list[Shape]] = {}
-    for link in ET.parse(world.robot.urdf).getroot().iter("link"):
-        name = link.get("name", "")
-        if name not in names:
-            continue
-        shapes = []
-        for col in link.iter("collision"):
-            shape = _urdf_shape(col)
-            if shape is not None:
-                shapes.append(shape)
-        if shapes:
-            out[name] = shapes
+    for name, prims in urdf_collision_shapes(world.robot.urdf).items():
+        if name in names:
+            out[name] = [_shape(p) for p in prims]
     return out
 
 
-def _urdf_shape(col: ET.Element) -> Shape | None:
-    origin = col.find("origin")
-    T = np.eye(4)
-    if origin is not None:
-        T[:3, 3] = _floats(origin.get("xyz"), 3)
-        T[:3, :3] = Rotation.from_euler("xyz", _floats(origin.get("rpy"), 3)).as_matrix()
-    geom = col.find("geometry")
-    if geom is None or len(geom) == 0:
-        return None
-    g = geom[0]
-    if g.tag == "box":
-        return Shape("box", tuple(_floats(g.get("size"), 3)), T)
-    if g.tag in ("cylinder", "capsule"):
-        return Shape(g.tag, (float(g.get("radius", 0)), float(g.get("length", 0))), T)
-    if g.tag == "sphere":
-        return Shape("sphere", (float(g.get("radius", 0)),), T)
-    return None
-
-
-def _floats(text: str | None, n: int) -> list[float]:
-    return [float(v) for v in text.split()] if text else [0.0] * n
+def _shape(p: Primitive) -> Shape:
+    """The drawing's convention (full extents and lengths) from half extents."""
+    a, b, c = p.params
+    if p.kind == "box":
+        return Shape("box", (2 * a, 2 * b, 2 * c), p.pose)
+    if p.kind == "cylinder":
+        return Shape("cylinder", (a, 2 * b), p.pose)
+    return Shape("sphere", (a,), p.pose)
 
 
 class LinkFrames:
