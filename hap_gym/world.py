@@ -138,8 +138,9 @@ class World:
         self.geometry = GeometryModel(
             self.robot, [(names[a], names[b]) for a, b in self._self_pairs]
         )
-        self._static_boxes = boxes
-        self._sync_geometry(objects=True)
+        self._shelf_prims = [Primitive("box", tuple(b.half), _translation(b.center)) for b in boxes]
+        self._sync_static()
+        self._sync_objects()
         self.home_solutions = self._solve_home()
         # load (or compile) the geometry kernels now, not inside the first planned segment
         self.geometry.distance_terms(self.home_solutions[:1], 0.01)
@@ -147,8 +148,8 @@ class World:
 
     @property
     def fast_checker(self) -> GeometryModel:
-        """The compiled geometry model as a validity checker for sampling-based planning:
-        the same primitives as PyBullet, about 5x faster per configuration, batched."""
+        """The compiled geometry model as a validity checker for sampling-based planning: the
+        same primitives as PyBullet, several times cheaper per configuration, batched."""
         assert self.geometry is not None
         return self.geometry
 
@@ -209,31 +210,31 @@ class World:
         if self._pedestal is not None:
             hgt = self.spec.base.pedestal_height
             c.resetBasePositionAndOrientation(self._pedestal, [x, y, z - hgt / 2], [0, 0, 0, 1])
-        self._sync_geometry()
+        self._sync_static()
 
-    def _sync_geometry(self, objects: bool = False) -> None:
-        """Mirror the scene into the compiled geometry model (static part; objects too if
-        asked): the same primitives PyBullet holds."""
+    def _sync_static(self) -> None:
+        """Mirror the static scene into the compiled geometry model: the shelf and floor boxes
+        (built once) and the pedestal at the current base."""
         if self.geometry is None:
             return
-        static = [
-            Primitive("box", tuple(b.half), _translation(b.center)) for b in self._static_boxes
-        ]
+        static = list(self._shelf_prims)
         if self._pedestal is not None:
             x, y, z, _ = self.spec.base.poses[self.base_index]
             hgt, rad = self.spec.base.pedestal_height, self.spec.base.pedestal_radius
             pose = _translation((x, y, z - hgt / 2))
             static.append(Primitive("cylinder", (rad, hgt / 2, 0.0), pose))
         self.geometry.set_static(static)
-        if objects:
-            prims = []
-            for o in self.objects:
-                T = base_transform(*o.position, o.yaw)
-                if o.kind == "box":
-                    prims.append(Primitive("box", tuple(s / 2 for s in o.size), T))
-                else:
-                    prims.append(Primitive("cylinder", (o.size[0], o.size[2] / 2, 0.0), T))
-            self.geometry.set_objects(prims)
+
+    def _sync_objects(self) -> None:
+        """Mirror the unknown objects into the compiled geometry model."""
+        prims = []
+        for o in self.objects:
+            T = base_transform(*o.position, o.yaw)
+            if o.kind == "box":
+                prims.append(Primitive("box", tuple(s / 2 for s in o.size), T))
+            else:
+                prims.append(Primitive("cylinder", (o.size[0], o.size[2] / 2, 0.0), T))
+        self.geometry.set_objects(prims)
 
     def set_objects(self, objects: list[UnknownObject]) -> None:
         """Replace the unknown objects on the shelf."""
@@ -265,7 +266,7 @@ class World:
             )
         self.objects = list(objects)
         self._scene_version += 1
-        self._sync_geometry(objects=True)
+        self._sync_objects()
 
     @property
     def obstacle_bodies(self) -> list[int]:

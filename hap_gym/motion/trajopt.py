@@ -414,8 +414,9 @@ class _DenseQP:
     violation t costs μ t + ½ κ μ t² (linear weight μ, reciprocal quadratic weight 1/(κμ)),
     which is the slack formulation of `_QP` without the slack variables (tested to give the
     same solution). The Hessian is the constant smoothness block, rows predicted violated start
-    in the active set. On bookshelf segments (60 variables, about 60 rows) a solve takes about
-    0.1 ms against 1-20 ms for OSQP, whose ADMM needs hundreds of iterations once μ is large.
+    in the active set. On bookshelf-ur5 segments (84 variables, about 60 rows) updating and
+    solving took about 0.8 ms in profiles, against 1-20 ms for OSQP, whose ADMM needed 100-350
+    iterations, more once μ is large.
     """
 
     def __init__(self, T: int, dof: int, pts: _Points, s: TrajOptSettings) -> None:
