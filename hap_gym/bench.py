@@ -151,7 +151,12 @@ def bench_sequence(
 
 
 def bench_motion(
-    env: str, pairs: int, seed: int = 0, seed_kind: str = "straight", mode: str = "full"
+    env: str,
+    pairs: int,
+    seed: int = 0,
+    seed_kind: str = "straight",
+    mode: str = "full",
+    goals: str = "reachable",
 ) -> dict:
     """Plan `pairs` segments between consecutive random tasks (with unknown objects).
 
@@ -159,14 +164,25 @@ def bench_motion(
     goal when a task matches no subspace), so both seed kinds plan the same moves: `straight`
     seeds with the straight line, `roadmap` with the subspace roadmap path where both ends share
     a subspace (straight otherwise).
+
+    `goals="reachable"` asks only solvable queries, as motion-planning benchmarks do: a goal
+    counts once a compiled RRT-Connect with a large budget (`REACHABILITY_SAMPLES`, the full
+    joint box, its own seeded generator) reaches it from home in the episode's scene, so every
+    planned pair is connected through home. A goal that fails that test is replaced by the
+    task's next candidate (nearest the previous goal first), and a task with no such candidate
+    is skipped; both are counted in the output. `goals="any"` plans to every valid IK solution
+    chosen as above, reachable or not.
     """
     from hap_gym.motion.pipeline import MotionSettings, plan_segment, warm_up
-    from hap_gym.offline import run_decomposition
+    from hap_gym.motion.rrt import plan_rrt_connect
+    from hap_gym.offline import REACHABILITY_SAMPLES, run_decomposition
     from hap_gym.sequencing import HAPOnlineSettings, HAPSequencer, Problem
     from hap_gym.taskspace import sample_objects, sample_tasks, task_candidates
 
     if seed_kind not in ("straight", "roadmap"):
         raise ValueError(f"--seed-kind must be straight or roadmap, got {seed_kind!r}")
+    if goals not in ("reachable", "any"):
+        raise ValueError(f"--goals must be reachable or any, got {goals!r}")
     spec = load_env_spec(env)
     dec, _ = run_decomposition(spec)
     hap = HAPSequencer(dec, HAPOnlineSettings())
@@ -174,6 +190,34 @@ def bench_motion(
     warm_up()
     rng = np.random.default_rng(seed)
     results, seeded = [], 0
+    tally = {"tested": 0, "unreachable": 0, "replaced": 0, "skipped": 0}
+
+    def reachable(world: World, q: np.ndarray) -> bool:
+        if goals == "any":
+            return True
+        r = plan_rrt_connect(
+            world.fast_checker,
+            dec.home,
+            q,
+            np.random.default_rng([seed, tally["tested"]]),
+            max_samples=REACHABILITY_SAMPLES,
+            shortcut=False,
+        )
+        tally["tested"] += 1
+        tally["unreachable"] += not r.success
+        return r.success
+
+    def goal(world: World, first: np.ndarray | None, c: np.ndarray, near: np.ndarray | None):
+        order = c if near is None else c[np.argsort(np.linalg.norm(c - near, axis=1))]
+        if first is not None:
+            order = np.vstack([first, order])
+        for i, q in enumerate(order):
+            if reachable(world, q):
+                tally["replaced"] += i > 0
+                return q, first is not None and i == 0
+        tally["skipped"] += 1
+        return None, False
+
     with World(spec) as world:
         robot = world.robot
         base = spec.base.home_index
@@ -188,17 +232,16 @@ def bench_motion(
                 c = cands[base][t]
                 if len(c) == 0 or (sub[t] >= 0 and int(dec.base_index[sub[t]]) != base):
                     continue
-                if prev is None:
-                    q = q_star[t] if sub[t] >= 0 else c[0]
-                    prev = (t, q)
+                matched = q_star[t] if sub[t] >= 0 else None
+                q, on_roadmap = goal(world, matched, c, None if prev is None else prev[1])
+                if q is None:
                     continue
-                pt, pq = prev
-                if sub[t] >= 0:
-                    q = q_star[t]
-                else:
-                    q = c[int(np.argmin(np.linalg.norm(c - pq, axis=1)))]
+                if prev is None:
+                    prev = (t, q, on_roadmap)
+                    continue
+                pt, pq, prev_on_roadmap = prev
                 path = None
-                if seed_kind == "roadmap" and sub[t] >= 0 and sub[t] == sub[pt]:
+                if seed_kind == "roadmap" and on_roadmap and prev_on_roadmap and sub[t] == sub[pt]:
                     nodes = dec.path(int(sub[t]), int(node[pt]), int(node[t]))
                     path = np.vstack([pq, dec.configs[sub[t], nodes], q])
                     seeded += 1
@@ -206,7 +249,7 @@ def bench_motion(
                     world, pq, q, path, settings, int(rng.integers(2**31)), robot.vmax, robot.amax
                 )
                 results.append(r)
-                prev = (t, q) if r.success else prev
+                prev = (t, q, on_roadmap) if r.success else prev
                 if len(results) >= pairs:
                     break
     ok = [r for r in results if r.success]
@@ -228,6 +271,11 @@ def bench_motion(
         "all_trajectories_validated": all(r.validated for r in ok),
         "sample_rate_hz": settings.sample_rate,
         "failure_reasons": _count([r.failure_reason for r in results if not r.success]),
+        "goals": goals,
+        "goals_tested_for_reachability": tally["tested"],
+        "goals_unreachable_from_home": tally["unreachable"],
+        "goals_replaced_by_another_candidate": tally["replaced"],
+        "tasks_skipped_no_reachable_candidate": tally["skipped"],
     }
 
 

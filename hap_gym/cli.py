@@ -17,7 +17,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench.bench_kinematics(args.env, checks=args.checks, seed=args.seed)
     elif args.what == "motion":
         result = bench.bench_motion(
-            args.env, args.pairs, seed=args.seed, seed_kind=args.seed_kind, mode=args.mode
+            args.env,
+            args.pairs,
+            seed=args.seed,
+            seed_kind=args.seed_kind,
+            mode=args.mode,
+            goals=args.goals,
         )
     elif args.what == "step":
         result = bench.bench_step(
@@ -30,6 +35,22 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         raise SystemExit(f"unknown benchmark {args.what!r}")
     result["machine_reference_s"] = bench.machine_reference()
     _emit(result, args.json)
+    return 0
+
+
+def _cmd_poses(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from hap_gym.taskspace import lattice_poses
+
+    spec = load_env_spec(args.env)
+    try:
+        poses = lattice_poses(spec, args.spacing, args.margin)
+    except ValueError as e:
+        print(f"error: --spacing/--margin: {e}", file=sys.stderr)
+        return 2
+    np.save(args.out, poses, allow_pickle=False)
+    print(f"{len(poses)} poses -> {args.out}", file=sys.stderr)
     return 0
 
 
@@ -215,7 +236,22 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--agent", default="hap", help="step: the agent that acts")
     b.add_argument("--seed-kind", default="straight", choices=["straight", "roadmap"])
     b.add_argument("--mode", default="full", choices=["full", "fast"], help="motion: pipeline")
+    b.add_argument(
+        "--goals",
+        default="reachable",
+        choices=["reachable", "any"],
+        help="motion: only goals an RRT-Connect reaches from home (solvable pairs), or any",
+    )
     b.set_defaults(func=_cmd_bench)
+    ps = sub.add_parser(
+        "poses", help="write a lattice of tool poses over the shelf (an .npy for --poses)"
+    )
+    ps.add_argument("env")
+    ps.add_argument("--spacing", type=float, default=0.05, help="lattice step, m")
+    ps.add_argument("--margin", type=float, default=0.05, help="inset from the outer faces, m")
+    ps.add_argument("--out", type=Path, required=True)
+    ps.set_defaults(func=_cmd_poses)
+
     dc = sub.add_parser("decompose", help="HAP offline stage: ε-GHA task-space decomposition")
     dc.add_argument("env")
     dc.add_argument("--poses", type=Path, help="an .npy of N x 4 x 4 tool-tip poses (world)")

@@ -65,6 +65,22 @@ def grid_poses(spec: EnvSpec) -> np.ndarray:
     return poses_from_positions(grid_positions(spec))
 
 
+def lattice_poses(spec: EnvSpec, spacing: float = 0.05, margin: float = 0.05) -> np.ndarray:
+    """A user-style pose set: a regular lattice over the shelf's whole volume (boards included,
+    from its front to its back; `margin` in from the side and top/bottom outer faces), pointing
+    into the shelf. (N, 4, 4). With the defaults on bookshelf-ur5: 7 x 15 x 17 = 1,785 poses."""
+    if not spacing > 0:
+        raise ValueError(f"spacing must be > 0, got {spacing}")
+    if margin < 0:
+        raise ValueError(f"margin must be >= 0, got {margin}")
+    s = spec.shelf
+    xs = _axis_range(s.front_x, s.front_x + s.depth, spacing)
+    ys = _axis_range(s.center_y - s.width / 2 + margin, s.center_y + s.width / 2 - margin, spacing)
+    zs = _axis_range(s.bottom_z + margin, s.bottom_z + s.height - margin, spacing)
+    X, Y, Z = np.meshgrid(xs, ys, zs, indexing="ij")
+    return poses_from_positions(np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1))
+
+
 def sample_tasks(spec: EnvSpec, n: int, rng: np.random.Generator) -> np.ndarray:
     """`n` task poses uniform over the cells' volume (cell chosen by volume), pointing inwards."""
     ts, g = spec.tasks, spec.grid

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from hap_gym.cli import main
 from hap_gym.spec import load_env_spec
@@ -64,6 +65,45 @@ def test_bench_sequence_json(capsys):
         assert {"sequencing_time_median_s", "tour_cost_median", "unreachable_tasks"} <= set(m)
         assert set(m["by_tasks"]) == {"4", "6"}
     assert 0 < d["machine_reference_s"] < 60
+
+
+def test_poses_lattice_round_trips_into_decompose_input(tmp_path, capsys):
+    from hap_gym.offline import load_user_poses
+
+    out = tmp_path / "lattice.npy"
+    assert main(["poses", "bookshelf-ur5", "--out", str(out)]) == 0
+    P = load_user_poses(out)
+    assert P.shape == (7 * 15 * 17, 4, 4)
+    spacing = np.diff(np.unique(P[:, 2, 3]))
+    assert np.allclose(spacing, 0.05)
+    assert main(["poses", "bookshelf-ur5", "--spacing", "0", "--out", str(out)]) == 2
+    assert "spacing must be > 0" in capsys.readouterr().err
+
+
+def test_bench_motion_json_plans_only_goals_reachable_from_home(capsys):
+    d = _json(capsys, ["bench", "motion", "bookshelf-ur5", "--pairs", "3", "--json"])
+    assert d["segments"] == 3 and d["goals"] == "reachable"
+    # the first goal and every planned goal were tested; replacements come from failed tests
+    assert d["goals_tested_for_reachability"] >= d["segments"] + 1
+    assert d["goals_replaced_by_another_candidate"] <= d["goals_unreachable_from_home"]
+    assert d["all_trajectories_validated"] is True
+    for k in ("success_rate", "optimizer_success_rate", "planning_time_median_s"):
+        assert 0 <= d[k] <= (1 if k.endswith("rate") else 60)
+
+
+def test_bench_motion_goals_any_tests_nothing(capsys):
+    d = _json(
+        capsys,
+        ["bench", "motion", "bookshelf-ur5", "--pairs", "2", "--goals", "any", "--json"],
+    )
+    assert d["segments"] == 2 and d["goals_tested_for_reachability"] == 0
+
+
+def test_bench_motion_rejects_unknown_goal_kind():
+    from hap_gym.bench import bench_motion
+
+    with pytest.raises(ValueError, match="--goals"):
+        bench_motion("bookshelf-ur5", 1, goals="nearest")
 
 
 def test_compare_json_and_trace(tmp_path, capsys):
