@@ -7,6 +7,7 @@ at rest; the last sample is exactly the path's end, so `times[-1]` is the execut
 from __future__ import annotations
 
 import logging
+from functools import lru_cache
 
 import numpy as np
 
@@ -36,6 +37,21 @@ def _rest(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.zeros(1), np.atleast_2d(q).copy()
 
 
+@lru_cache(maxsize=8)
+def _toppra_constraints(vmax: tuple[float, ...], amax: tuple[float, ...]) -> list:
+    """toppra's joint velocity and acceleration constraints (they hold only the limits; building
+    them took about a fifth of a retiming, so they are made once per pair of limits)."""
+    import toppra.constraint as constraint
+
+    return [
+        constraint.JointVelocityConstraint(np.c_[-np.array(vmax), np.array(vmax)]),
+        constraint.JointAccelerationConstraint(
+            np.c_[-np.array(amax), np.array(amax)],
+            discretization_scheme=constraint.DiscretizationType.Interpolation,
+        ),
+    ]
+
+
 def retime_toppra(
     path: np.ndarray,
     vmax: np.ndarray | float,
@@ -53,7 +69,6 @@ def retime_toppra(
     """
     import toppra as ta
     import toppra.algorithm as algo
-    import toppra.constraint as constraint
 
     logging.getLogger("toppra").setLevel(logging.WARNING)
     path = _dedup(path)
@@ -64,13 +79,7 @@ def retime_toppra(
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
     try:
         geo = ta.SplineInterpolator(s, path)
-        cons = [
-            constraint.JointVelocityConstraint(np.c_[-vmax, vmax]),
-            constraint.JointAccelerationConstraint(
-                np.c_[-amax, amax],
-                discretization_scheme=constraint.DiscretizationType.Interpolation,
-            ),
-        ]
+        cons = _toppra_constraints(tuple(vmax), tuple(amax))
         grid = np.linspace(0.0, s[-1], max(int(gridpoints), len(path)) + 1)
         inst = algo.TOPPRA(cons, geo, gridpoints=grid, parametrizer="ParametrizeSpline")
         traj = inst.compute_trajectory(0.0, 0.0)

@@ -29,6 +29,7 @@ import daqp
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from numba import njit
 
 
 @runtime_checkable
@@ -427,6 +428,12 @@ class _DenseQP:
         self.model: daqp.Model | None = None
         self.cap = 0  # hinge rows the DAQP workspace holds; unused rows have no lower bound
         self.mu: float | None = None
+        # the problem data DAQP reads, rewritten in place at every solve (sized with `cap`)
+        self.A = np.zeros((0, self.ni))
+        self.sense = np.zeros(0, dtype=np.int32)
+        self.bupper = np.zeros(0)
+        self.blower = np.zeros(0)
+        self.lin: _Linearisation | None = None  # the rows A holds
 
     def solve(
         self,
@@ -441,38 +448,37 @@ class _DenseQP:
         The DAQP workspace is set up once per capacity of hinge rows and updated in place."""
         T, dof, ni, pts = self.T, self.dof, self.ni, self.pts
         R = len(lin.d)
-        lo = np.maximum(lower, X[1:-1] - delta).ravel()
-        hi = np.minimum(upper, X[1:-1] + delta).ravel()
         setup = self.model is None or R > self.cap
         if setup:
             self.cap = max(16, int(1.5 * R))
-        cap = self.cap
-        A = np.zeros((cap, ni))
-        rows = np.arange(R)
-        ia, ib = pts.ia[lin.pt], pts.ib[lin.pt]
-        wa, wb = pts.wa[lin.pt], pts.wb[lin.pt]
-        rhs = pts.dsafe[lin.pt] - lin.d + np.einsum("rj,rj->r", lin.g, lin.Qp[lin.pt])
-        j = np.arange(dof)
-        for idx, w in ((ia, wa), (ib, wb)):
-            inner = (idx >= 1) & (idx <= T - 2)
-            r_in = rows[inner]
-            A[r_in[:, None], (idx[inner] - 1)[:, None] * dof + j] = w[inner, None] * lin.g[inner]
-            fixed = ~inner
-            rhs[fixed] -= w[fixed] * np.einsum("rj,rj->r", lin.g[fixed], X[idx[fixed]])
-        m = ni + cap
-        sense = np.zeros(m, dtype=np.int32)
-        sense[ni:] = _DAQP_SOFT
-        # a hinge row predicted violated at X starts in the active set (warm start)
-        sense[ni : ni + R][rhs - A[:R] @ X[1:-1].ravel() > 0] |= _DAQP_ACTIVE_LOWER
-        bupper = np.r_[hi, np.full(cap, _DAQP_INF)]
-        blower = np.r_[lo, rhs, np.full(cap - R, -_DAQP_INF)]
-        if setup:
-            self.model = daqp.Model()
-            f = self.P_ie @ np.r_[X[0], X[-1]]
-            self.model.setup(self.P_ii, f, A, bupper, blower, sense)
+            m = ni + self.cap
+            self.A = np.zeros((self.cap, ni))
+            self.sense = np.full(m, _DAQP_SOFT, dtype=np.int32)
+            self.bupper = np.full(m, _DAQP_INF)
+            self.blower = np.full(m, -_DAQP_INF)
+        A, sense, bupper, blower = self.A, self.sense, self.bupper, self.blower
+        lo, hi = blower[:ni], bupper[:ni]
+        np.maximum(lower, X[1:-1] - delta, out=lo.reshape(T - 2, dof))
+        np.minimum(upper, X[1:-1] + delta, out=hi.reshape(T - 2, dof))
+        if not setup and lin is self.lin:
+            # a rejected step: the same rows, a smaller trust box; DAQP keeps its last active
+            # set as the warm start
+            self.model.update(bupper=bupper, blower=blower)
         else:
-            self.model.update(A=A, bupper=bupper, blower=blower, sense=sense)
+            sense[:ni] = 0
+            _hinge_rows(
+                lin.pt, lin.d, lin.g, lin.Qp, pts.ia, pts.ib, pts.wa, pts.wb, pts.dsafe, X,
+                A, blower[ni:], sense[ni:],
+            )  # fmt: skip
+            if setup:
+                self.model = daqp.Model()
+                f = self.P_ie @ np.r_[X[0], X[-1]]
+                self.model.setup(self.P_ii, f, A, bupper, blower, sense)
+            else:
+                self.model.update(A=A, bupper=bupper, blower=blower, sense=sense)
+        self.lin = lin
         if setup or mu != self.mu:
+            m = len(sense)
             big = np.full(m, _DAQP_INF)
             rho = big.copy()
             rho[ni:] = 1.0 / (self.kappa * mu)
@@ -486,6 +492,41 @@ class _DenseQP:
         Xn = X.copy()
         Xn[1:-1] = np.clip(np.asarray(x[:ni]), lo, hi).reshape(T - 2, dof)
         return Xn
+
+
+@njit(cache=True)
+def _hinge_rows(pt, d, g, Qp, ia, ib, wa, wb, dsafe, X, A, lower, sense):
+    """The linearised hinge rows for DAQP, in place: row r is A[r] · x ≥ lower[r] over the
+    interior waypoints x, from d_r + g_r · (q_p − q_p⁰) ≥ dsafe_p with q_p = wa X[ia] + wb X[ib]
+    (terms of the fixed start and goal move to the bound). Rows past R are cleared (no lower
+    bound); a row violated at X starts in the active set (`sense` bits), a warm start."""
+    R, dof = len(d), X.shape[1]
+    T = X.shape[0]
+    for r in range(A.shape[0]):
+        for c in range(A.shape[1]):
+            A[r, c] = 0.0
+        sense[r] = _DAQP_SOFT
+        lower[r] = -_DAQP_INF
+    for r in range(R):
+        p = pt[r]
+        rhs = dsafe[p] - d[r]
+        for j in range(dof):
+            rhs += g[r, j] * Qp[p, j]
+        at_x = 0.0
+        for k in range(2):
+            idx = ia[p] if k == 0 else ib[p]
+            w = wa[p] if k == 0 else wb[p]
+            if 1 <= idx <= T - 2:
+                base = (idx - 1) * dof
+                for j in range(dof):
+                    A[r, base + j] += w * g[r, j]
+                    at_x += w * g[r, j] * X[idx, j]
+            else:
+                for j in range(dof):
+                    rhs -= w * g[r, j] * X[idx, j]
+        lower[r] = rhs
+        if rhs - at_x > 0.0:
+            sense[r] = _DAQP_SOFT | _DAQP_ACTIVE_LOWER
 
 
 def _smooth(X: np.ndarray, s: TrajOptSettings) -> float:
