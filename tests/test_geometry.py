@@ -63,6 +63,7 @@ def test_overlap_is_negative_with_an_escaping_normal():
 def test_random_pairs_match_sampled_surfaces():
     """GJK distances equal the brute-force minimum over dense samples of both shapes."""
     rng = np.random.default_rng(4)
+    checked = 0
     for _ in range(25):
         Ra, Rb = _rot(rng.normal(size=3), rng.uniform(0, 3)), _rot(rng.normal(size=3), 1.0)
         ca = rng.normal(size=3) * 0.3
@@ -82,6 +83,8 @@ def test_random_pairs_match_sampled_surfaces():
             assert d <= ref + 1e-9
             assert ref - d < 0.02
             assert np.linalg.norm(xa - xb) == pytest.approx(d, abs=1e-7)
+            checked += 1
+    assert checked >= 20, checked  # the seed gives separated pairs (25 of 25): the check ran
 
 
 def test_agrees_with_pybullet_on_random_configurations(ur5_world, sawyer_world):

@@ -278,9 +278,9 @@ def test_compiled_rrt_connect_plans_around_the_shelf(ur5_world) -> None:
     assert not r.success and r.status == "budget_spent" and len(r.path) == 0
     bad = q1.copy()
     bad[1] = -np.pi / 2 + 0.8  # upper arm swung down through the pedestal and floor
-    if not geo.are_valid(bad[None])[0]:
-        r = plan_rrt_connect(geo, q0, bad, np.random.default_rng(7))
-        assert not r.success and r.status == "invalid_goal"
+    assert not geo.are_valid(bad[None])[0]
+    r = plan_rrt_connect(geo, q0, bad, np.random.default_rng(7))
+    assert not r.success and r.status == "invalid_goal"
 
 
 def test_path_free_matches_the_batched_dense_check(ur5_world) -> None:
@@ -307,10 +307,13 @@ def test_fast_mode_falls_back_to_rrt_connect_on_the_world(ur5_world) -> None:
         rng_seed=1, vmax=world.robot.vmax, amax=world.robot.amax,
     )  # fmt: skip
     assert res.validator == "geometry" and res.fallback_used
-    if res.success:
-        assert res.source == "fallback"
-        # checked at the pipeline's resolution (a grazing RRT path has no clearance to spare)
-        assert check_path(world, res.waypoints, 0.02)
-        np.testing.assert_allclose(res.Q[[0, -1]], [q0, q1], atol=1e-9)
-    else:
-        assert res.failure_reason == "seed_invalid_and_fallback_failed"
+    assert res.success and res.source == "fallback"
+    # checked at the pipeline's resolution (a grazing RRT path has no clearance to spare)
+    assert check_path(world, res.waypoints, 0.02)
+    np.testing.assert_allclose(res.Q[[0, -1]], [q0, q1], atol=1e-9)
+    # with no budget the fallback cannot connect: the segment fails cleanly
+    res = plan_segment(
+        world, q0, q1, settings=MotionSettings(mode="fast", fast_fallback_samples=1),
+        rng_seed=1, vmax=world.robot.vmax, amax=world.robot.amax,
+    )  # fmt: skip
+    assert not res.success and res.failure_reason == "seed_invalid_and_fallback_failed"
