@@ -24,8 +24,10 @@ mobile base moves only there. Masks (`action_masks()`) forbid exactly the invali
 action space's `sample()` draws from them, so random agents and `check_env` act validly. A home
 action without a seed is seeded with the validated way back (the reverse of the moves since home).
 
-`render()` returns the camera image for "rgb_array"; "human" renders nothing (the world is a
-DIRECT client with no window; traces are the way to watch episodes).
+`render()` returns the camera image for "rgb_array". "human" streams every reset and step to a
+live Rerun viewer as they happen (the same entities as a trace, under `/<env name>`): a viewer is
+spawned at the first reset, or `viewer=` gives a recording stream of your own (connected to a
+running viewer, or saving to a file); `render()` then returns None, as Gymnasium specifies.
 """
 
 from __future__ import annotations
@@ -111,6 +113,7 @@ class BookshelfEnv(gym.Env):
         failure_penalty: float = 5.0,
         decomposition: Decomposition | None = None,
         objects: bool = True,
+        viewer: Any = None,
     ) -> None:
         self.spec_data = env if isinstance(env, EnvSpec) else load_env_spec(env)
         spec = self.spec_data
@@ -125,6 +128,17 @@ class BookshelfEnv(gym.Env):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None")
         self.render_mode = render_mode
+        if viewer is not None:
+            import rerun as rr
+
+            if render_mode != "human":
+                raise ValueError("viewer= is the live stream of render_mode='human'; set that mode")
+            if not isinstance(viewer, rr.RecordingStream):
+                raise TypeError(
+                    f"viewer must be a rerun.RecordingStream, got {type(viewer).__name__}"
+                )
+        self._viewer = viewer
+        self._live: Any = None  # the human mode's EpisodeLogger, made at the first reset
         self.motion_mode = motion
         self.motion = MotionSettings.from_dict({**spec.motion, "mode": motion})
         self.failure_penalty = float(failure_penalty)
@@ -209,7 +223,10 @@ class BookshelfEnv(gym.Env):
         else:
             poses, cands, ik_time, cut, resampled = self._sample_reachable(n, rng)
         self.ep = self._build_episode(poses, cands, ik_time, cut, resampled)
-        return self._obs(), self._info(reset=True)
+        obs, info = self._obs(), self._info(reset=True)
+        if self.render_mode == "human":
+            self._live_logger().after_reset()
+        return obs, info
 
     def _candidates(self, poses: np.ndarray):
         per_base = max(1, self.max_candidates // self.n_bases)
@@ -350,6 +367,7 @@ class BookshelfEnv(gym.Env):
         task, goal, base, seed = self._parse(action)  # raises before anything changes
         ep = self.ep
         assert ep is not None
+        q_before = ep.q.copy()
         if base != ep.base:
             self.world.set_base(base)  # only reachable at home (masked otherwise)
             ep.base = base
@@ -392,6 +410,8 @@ class BookshelfEnv(gym.Env):
         info["seed_path"] = seed_path
         if terminated or truncated:
             info["episode"] = self.episode_metrics()
+        if self.render_mode == "human":
+            self._live_logger().after_step(action, q_before, reward, terminated, truncated, info)
         return self._obs(), reward, terminated, truncated, info
 
     # --- metrics and observation ----------------------------------------------------------------
@@ -456,12 +476,39 @@ class BookshelfEnv(gym.Env):
 
     # --- rendering ------------------------------------------------------------------------------
     def render(self):
-        if self.render_mode is None:
+        """The camera image ("rgb_array"); None otherwise ("human" streams during reset/step)."""
+        if self.render_mode != "rgb_array":
             return None
-        img = self.world.camera_image()
-        if self.render_mode == "human":
-            return None
-        return img
+        return self.world.camera_image()
+
+    def _live_logger(self):
+        """The human mode's logger on the live stream (a spawned Rerun viewer by default)."""
+        if self._live is None:
+            import sys
+            import uuid
+            from pathlib import Path
+
+            import rerun as rr
+
+            from hap_gym.tracing import EpisodeLogger
+
+            rec = self._viewer
+            if rec is None:
+                rec = rr.RecordingStream(
+                    application_id="hap-gym", recording_id=f"hap-gym-live-{uuid.uuid4()}"
+                )
+                exe = Path(sys.executable).with_name("rerun")
+                try:
+                    rr.spawn(executable_path=str(exe) if exe.exists() else None, recording=rec)
+                except RuntimeError as e:
+                    raise RuntimeError(
+                        "render_mode='human' streams to a Rerun viewer and could not start one "
+                        f"({e.__class__.__name__}: {str(e).splitlines()[0]}); install the viewer "
+                        "(pip install rerun-sdk), pass viewer=<a rerun RecordingStream>, or use "
+                        "render_mode='rgb_array'"
+                    ) from None
+            self._live = EpisodeLogger(self, rec, root=self.spec_data.name)
+        return self._live
 
     def close(self) -> None:
         self.world.close()

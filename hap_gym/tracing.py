@@ -225,30 +225,31 @@ def _subspace_colors(sub: np.ndarray) -> np.ndarray:
     return c
 
 
-# --- the wrapper --------------------------------------------------------------------------------
-class TraceWrapper(gym.Wrapper):
-    """Logs every reset and step of a `BookshelfEnv` to a Rerun recording under `/<root>`.
+# --- the episode logger and the wrapper ---------------------------------------------------------
+class EpisodeLogger:
+    """Logs the resets and steps of a `BookshelfEnv` to a Rerun recording under `/<root>`: the
+    caller reports each event (`after_reset`, `after_step`). `TraceWrapper` is the gym wrapper
+    around it; the env's `render_mode="human"` streams through one to a live viewer.
 
-    Transparent: observations, rewards and infos pass through unchanged. `samples_per_segment`
-    bounds how many robot poses are logged per executed trajectory. `task_subspace(env)` gives
-    each task's subspace for `tasks/subspace` (default: HAP's matching on the env's
-    decomposition). `color` colours this root's time series (useful when overlaying agents).
-    `logging_time_s` accumulates the time spent logging."""
+    `samples_per_segment` bounds how many robot poses are logged per executed trajectory.
+    `task_subspace(env)` gives each task's subspace for `tasks/subspace` (default: HAP's
+    matching on the env's decomposition). `color` colours this root's time series (useful when
+    overlaying agents). `logging_time_s` accumulates the time spent logging."""
 
     def __init__(
         self,
-        env: gym.Env,
+        env: BookshelfEnv,
         recording: rr.RecordingStream,
         root: str = "agent",
         samples_per_segment: int = 25,
         task_subspace: Callable[[gym.Env], np.ndarray] | None = hap_task_subspaces,
         color: Sequence[int] | None = None,
     ) -> None:
-        super().__init__(env)
-        if not isinstance(env.unwrapped, BookshelfEnv):
-            raise TypeError(f"TraceWrapper needs a BookshelfEnv, got {type(env.unwrapped)}")
+        if not isinstance(env, BookshelfEnv):
+            raise TypeError(f"EpisodeLogger needs a BookshelfEnv, got {type(env)}")
         if samples_per_segment < 2:
             raise ValueError(f"samples_per_segment must be >= 2, got {samples_per_segment}")
+        self.u = env
         self.rec = recording
         self.root = root.strip("/")
         self.samples_per_segment = int(samples_per_segment)
@@ -261,7 +262,7 @@ class TraceWrapper(gym.Wrapper):
         self.logging_time_s = 0.0
         self._min_start = (0, 0.0)
         self._static_done = False
-        self._frames = LinkFrames(env.unwrapped.world)
+        self._frames = LinkFrames(env.world)
         self._base: int | None = None
         self._episode_return = 0.0
         self._n_tasks = 0
@@ -289,9 +290,9 @@ class TraceWrapper(gym.Wrapper):
         self._at(self.step_index, self.traj_time)
         self.rec.log(self._path("episode", name), rr.Scalars(float(value)))
 
-    # --- gym API --------------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        obs, info = self.env.reset(seed=seed, options=options)
+    # --- events -------------------------------------------------------------------------------
+    def after_reset(self) -> None:
+        """Log the episode the env has just reset to."""
         t0 = time.perf_counter()
         self.step_index, self.traj_time = self.next_episode_start
         self._episode_return = 0.0
@@ -300,22 +301,26 @@ class TraceWrapper(gym.Wrapper):
             self._static_done = True
         self._log_episode_start()
         self.logging_time_s += time.perf_counter() - t0
-        return obs, info
 
-    def step(self, action: dict[str, Any]):
-        u: BookshelfEnv = self.env.unwrapped
-        q_before = u.ep.q.copy() if u.ep is not None else None
-        obs, reward, terminated, truncated, info = self.env.step(action)
+    def after_step(
+        self,
+        action: dict[str, Any],
+        q_before: np.ndarray | None,
+        reward: float,
+        terminated: bool,
+        truncated: bool,
+        info: dict[str, Any],
+    ) -> None:
+        """Log the step the env has just taken from configuration `q_before`."""
         t0 = time.perf_counter()
         self._log_step(action, q_before, float(reward), info)
         if "episode" in info:
             self._log_episode_end(info["episode"], terminated, truncated)
         self.logging_time_s += time.perf_counter() - t0
-        return obs, reward, terminated, truncated, info
 
     # --- logging --------------------------------------------------------------------------------
     def _log_static(self) -> None:
-        u: BookshelfEnv = self.env.unwrapped
+        u: BookshelfEnv = self.u
         rec = self.rec
         boxes = shelf_boxes(u.spec_data.shelf)
         rec.log(
@@ -345,7 +350,7 @@ class TraceWrapper(gym.Wrapper):
             rec.log(self._path("metrics", name), style(**kw), static=True)
 
     def _log_episode_start(self) -> None:
-        u: BookshelfEnv = self.env.unwrapped
+        u: BookshelfEnv = self.u
         ep = u.ep
         rec = self.rec
         self._at(self.step_index, self.traj_time)
@@ -360,7 +365,7 @@ class TraceWrapper(gym.Wrapper):
             rr.Points3D(pos, radii=0.015, colors=self._status_colors(ep.status[:n]), labels=labels),
         )
         if self.task_subspace is not None:
-            sub = np.asarray(self.task_subspace(self.env), dtype=np.int64).reshape(n)
+            sub = np.asarray(self.task_subspace(self.u), dtype=np.int64).reshape(n)
         else:
             sub = np.full(n, -1, dtype=np.int64)
         rec.log(
@@ -463,7 +468,7 @@ class TraceWrapper(gym.Wrapper):
     def _log_step(
         self, action: dict[str, Any], q_before: np.ndarray, reward: float, info: dict[str, Any]
     ) -> None:
-        u: BookshelfEnv = self.env.unwrapped
+        u: BookshelfEnv = self.u
         rec = self.rec
         seg = info["segment"]
         traj = info["trajectory"]
@@ -566,6 +571,40 @@ class TraceWrapper(gym.Wrapper):
 
 # --- recordings ---------------------------------------------------------------------------------
 EnvSource = str | Callable[[], gym.Env] | gym.Env
+
+
+class TraceWrapper(EpisodeLogger, gym.Wrapper):
+    """Logs every reset and step of a `BookshelfEnv` to a Rerun recording under `/<root>`
+    (see `EpisodeLogger` for the arguments). Transparent: observations, rewards and infos pass
+    through unchanged."""
+
+    def __init__(
+        self,
+        env: gym.Env,
+        recording: rr.RecordingStream,
+        root: str = "agent",
+        samples_per_segment: int = 25,
+        task_subspace: Callable[[gym.Env], np.ndarray] | None = hap_task_subspaces,
+        color: Sequence[int] | None = None,
+    ) -> None:
+        gym.Wrapper.__init__(self, env)
+        if not isinstance(env.unwrapped, BookshelfEnv):
+            raise TypeError(f"TraceWrapper needs a BookshelfEnv, got {type(env.unwrapped)}")
+        EpisodeLogger.__init__(
+            self, env.unwrapped, recording, root, samples_per_segment, task_subspace, color
+        )
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.after_reset()
+        return obs, info
+
+    def step(self, action: dict[str, Any]):
+        u: BookshelfEnv = self.env.unwrapped
+        q_before = u.ep.q.copy() if u.ep is not None else None
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.after_step(action, q_before, float(reward), terminated, truncated, info)
+        return obs, reward, terminated, truncated, info
 
 
 def entity_name(agent: str) -> str:

@@ -142,6 +142,40 @@ def test_render_rgb_array():
     assert img.std() > 5, "the image shows something"
 
 
+def test_render_human_streams_every_step_to_the_viewer(tmp_path):
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    path = tmp_path / "live.rrd"
+    rec = rr.RecordingStream(application_id="hap-gym-test")
+    rec.save(path)
+    e = gym.make(ENV_IDS[0], num_tasks=2, motion="fast", render_mode="human", viewer=rec)
+    e.reset(seed=0)
+    assert e.render() is None
+    steps, done = 0, False
+    while not done:
+        _, _, term, trunc, _ = e.step(e.action_space.sample())
+        steps, done = steps + 1, term or trunc
+    e.close()
+    rec.flush()
+    rec.disconnect()
+    rows: dict[str, list[int]] = {}
+    for ch in RrdReader(path).store().stream():
+        if "step" in ch.timeline_names:
+            batch = ch.to_record_batch()
+            rows.setdefault(ch.entity_path, []).extend(batch.column("step").to_pylist())
+    root = "/bookshelf-ur5"
+    assert f"{root}/tasks/status" in rows and f"{root}/robot/tool0" in rows
+    assert sorted(rows[f"{root}/metrics/reward"]) == list(range(1, steps + 1))
+
+
+def test_human_viewer_argument_is_checked():
+    with pytest.raises(ValueError, match="render_mode='human'"):
+        gym.make(ENV_IDS[0], num_tasks=2, motion="fast", viewer=object())
+    with pytest.raises(TypeError, match="RecordingStream"):
+        gym.make(ENV_IDS[0], num_tasks=2, motion="fast", render_mode="human", viewer=object())
+
+
 def test_discrete_wrapper_masks_and_steps(env):
     w = DiscreteActions(env)
     obs, _ = w.reset(seed=4)
