@@ -2,6 +2,15 @@
 
 Both retimers return samples on a uniform grid t_k = k / rate (default 250 Hz) that starts and ends
 at rest; the last sample is exactly the path's end, so `times[-1]` is the execution time.
+
+TOPP-RA is time-optimal at the velocity and acceleration limits: its acceleration switches
+between the limits within about one interval of its grid, so the max jerk of its output is set
+by the grid more than by the path. Measured on 20 bookshelf-ur5 optimiser paths: median max jerk
+1,238 / 2,319 / 3,611 / 3,764 rad/s³ with 50 / 100 / 200 / 400 grid points, at the same median
+execution time (1.23 / 1.20 / 1.20 / 1.19 s). A minimum-jerk time law on the same spline was
+tried instead: its max jerk is mostly the law's own 60 L/T³ at the ends (a median of about
+160 rad/s³ with straight and with roadmap seeds alike; a kinked and a smooth test path of one
+length came within 4 % of each other), and moves took 2.2x longer, so it was not kept.
 """
 
 from __future__ import annotations
