@@ -21,9 +21,11 @@ validity: every trajectory the motion pipeline returns is still checked by `Worl
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba
 import numpy as np
 import pinocchio as pin
 from numba import njit
@@ -35,6 +37,8 @@ _KINDS = {"sphere": SPHERE, "cylinder": CYLINDER, "box": BOX}
 _MAX_ITER = 64
 _GJK_REL = 1e-6
 _TOUCH = 1e-6
+_ROWS_PER_TASK = 256  # configurations or segments per task of a threaded batch (`_in_threads`)
+_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (workers, pool), made on first use
 
 
 # --- primitives -----------------------------------------------------------------------------------
@@ -490,7 +494,7 @@ def _free_one(q, G, clearance, W):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _collision_free(Q, G, clearance, out):
     """out[b] = `_free_one(Q[b])`."""
     W = _workspace(Q.shape[1], len(G[3]))
@@ -499,21 +503,17 @@ def _collision_free(Q, G, clearance, out):
 
 
 @njit(cache=True)
-def _edge_free(a, b, G, resolution, W):
-    """Are all points of the segment a→b (no joint gap above `resolution`) collision-free?
-    The end b included, a assumed checked. Coarse to fine (every 8th point, then the points
-    between), so that a blocked edge is usually rejected after a few checks."""
-    gap = 0.0
-    for j in range(len(a)):
-        gap = max(gap, abs(b[j] - a[j]))
-    n = max(1, int(np.ceil(gap / resolution - 1e-12)))
+def _steps_free(a, b, n, last, G, W):
+    """Are the points a + k/n·(b − a), k = 1..last, collision-free? Coarse to fine (every 8th
+    point, then the points between), so that a blocked segment is usually rejected after a few
+    checks."""
     q = np.empty(len(a))
     stride = 1
-    while stride * 2 <= min(n, 8):
+    while stride * 2 <= min(last, 8):
         stride *= 2
     first = True
     while stride >= 1:
-        for k in range(stride, n + 1, stride):
+        for k in range(stride, last + 1, stride):
             if not first and (k // stride) % 2 == 0:
                 continue  # checked at the coarser stride
             t = k / n
@@ -528,6 +528,33 @@ def _edge_free(a, b, G, resolution, W):
     return True
 
 
+@njit(cache=True, inline="always")
+def _segment_steps(a, b, resolution):
+    """Steps n of the segment a→b such that no joint moves more than `resolution` per step."""
+    gap = 0.0
+    for j in range(len(a)):
+        gap = max(gap, abs(b[j] - a[j]))
+    return max(1, int(np.ceil(gap / resolution - 1e-12)))
+
+
+@njit(cache=True)
+def _edge_free(a, b, G, resolution, W):
+    """Are all points of the segment a→b (no joint gap above `resolution`) collision-free?
+    The end b included, a assumed checked; coarse to fine (`_steps_free`)."""
+    n = _segment_steps(a, b, resolution)
+    return _steps_free(a, b, n, n, G, W)
+
+
+@njit(cache=True, nogil=True)
+def _segments_free(QA, QB, G, resolution, out):
+    """out[i] = are the interior points of the segment QA[i]→QB[i] collision-free (the ends
+    are not checked)? Releases the GIL: `GeometryModel.segments_free` runs chunks in threads."""
+    W = _workspace(QA.shape[1], len(G[3]))
+    for i in range(len(QA)):
+        n = _segment_steps(QA[i], QB[i], resolution)
+        out[i] = _steps_free(QA[i], QB[i], n, n - 1, G, W)
+
+
 @njit(cache=True)
 def _path_free(path, G, resolution):
     W = _workspace(path.shape[1], len(G[3]))
@@ -537,6 +564,21 @@ def _path_free(path, G, resolution):
         if not _edge_free(path[i], path[i + 1], G, resolution, W):
             return False
     return True
+
+
+def _in_threads(n: int, run, parallel: bool) -> None:
+    """run(slice) over [0, n): inline, or (`parallel` and n large) as tasks of `_ROWS_PER_TASK`
+    rows on `numba.get_num_threads()` threads; the kernels release the GIL and write disjoint
+    rows, so the result does not depend on the split."""
+    global _POOL
+    workers = numba.get_num_threads()
+    if not parallel or workers <= 1 or n < 2 * _ROWS_PER_TASK:
+        run(slice(0, n))
+        return
+    if _POOL is None or _POOL[0] != workers:
+        _POOL = (workers, ThreadPoolExecutor(max_workers=workers, thread_name_prefix="geometry"))
+    starts = range(0, n, _ROWS_PER_TASK)
+    list(_POOL[1].map(lambda a: run(slice(a, min(a + _ROWS_PER_TASK, n))), starts))
 
 
 # --- model ----------------------------------------------------------------------------------------
@@ -716,19 +758,57 @@ class GeometryModel:
         idx = np.repeat(np.arange(B), out_n)
         return idx, out_d[keep], out_g[keep]
 
-    def collision_free(self, Q: np.ndarray, clearance: float = 0.0) -> np.ndarray:
-        """(B,) bool: no robot shape within `clearance` of an obstacle or a checked shape."""
+    def collision_free(
+        self, Q: np.ndarray, clearance: float = 0.0, parallel: bool = False
+    ) -> np.ndarray:
+        """(B,) bool: no robot shape within `clearance` of an obstacle or a checked shape.
+        `parallel`: split a large batch over `numba.get_num_threads()` threads."""
         Q = np.ascontiguousarray(np.atleast_2d(np.asarray(Q, dtype=float)))
         out = np.zeros(len(Q), dtype=np.bool_)
-        _collision_free(Q, self._kernel_args(), float(clearance), out)
+        G, c = self._kernel_args(), float(clearance)
+
+        def run(sl: slice) -> None:
+            _collision_free(Q[sl], G, c, out[sl])
+
+        _in_threads(len(Q), run, parallel)
         return out
 
-    def are_valid(self, Q: np.ndarray) -> np.ndarray:
-        """(B,) bool: within the joint limits and collision-free."""
+    def are_valid(self, Q: np.ndarray, parallel: bool = False) -> np.ndarray:
+        """(B,) bool: within the joint limits and collision-free (`parallel`: as in
+        `collision_free`)."""
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         ok = self.robot.within_limits(Q)
         if ok.any():
-            ok[ok] = self.collision_free(Q[ok])
+            ok[ok] = self.collision_free(Q[ok], parallel=parallel)
+        return ok
+
+    def segments_free(
+        self, QA: np.ndarray, QB: np.ndarray, resolution: float, parallel: bool = False
+    ) -> np.ndarray:
+        """(B,) bool: is every interior point of the straight segment QA[i]→QB[i] collision-free,
+        checked at ceil(L∞ length / `resolution`) equal steps (no joint moves more than
+        `resolution` between checked points), coarse to fine? The ends are *not* checked:
+        callers pass valid configurations (the decomposition: IK solutions the world accepted).
+        A segment with an end outside the joint limits is reported blocked; otherwise its
+        interior lies within them (the limit box is convex). `parallel`: as in
+        `collision_free`."""
+        QA = np.ascontiguousarray(np.atleast_2d(QA), dtype=float)
+        QB = np.ascontiguousarray(np.atleast_2d(QB), dtype=float)
+        if QA.shape != QB.shape:
+            raise ValueError(f"segment ends differ in shape: {QA.shape} vs {QB.shape}")
+        ok = self.robot.within_limits(QA) & self.robot.within_limits(QB)
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            return ok
+        A, B = QA[idx], QB[idx]
+        free = np.zeros(len(idx), dtype=np.bool_)
+        G, res = self._kernel_args(), float(resolution)
+
+        def run(sl: slice) -> None:
+            _segments_free(A[sl], B[sl], G, res, free[sl])
+
+        _in_threads(len(idx), run, parallel)
+        ok[idx] = free
         return ok
 
     def path_free(self, path: np.ndarray, resolution: float) -> bool:

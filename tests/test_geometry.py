@@ -155,3 +155,31 @@ def test_world_validity_requires_both_models(ur5_world):
     both = world.are_valid_bullet(Q) & world.geometry.are_valid(Q)
     np.testing.assert_array_equal(world.are_valid(Q), both)
     assert world.is_valid(Q[np.argmax(both)]) and not world.is_valid(Q[np.argmin(both)])
+
+
+def test_batched_segment_check_matches_the_per_configuration_check(ur5_world):
+    """`segments_free` (compiled, coarse to fine, ends not checked) gives the verdict of checking
+    every interior point of the interpolation `interpolated_segment_checker` uses, one by one."""
+    from hap_gym.decomposition import interpolated_segment_checker
+
+    world = ur5_world
+    geo = world.geometry
+    rng = np.random.default_rng(9)
+    world.set_objects(sample_objects(world.spec, rng))
+    try:
+        A = world.home_solutions[0] + rng.normal(0, 0.7, (1500, world.dof))
+        B = A + rng.normal(0, 0.25, (1500, world.dof))
+        A, B = np.clip(A, world.lower, world.upper), np.clip(B, world.lower, world.upper)
+        ref = interpolated_segment_checker(geo.are_valid, 0.05)(A, B)
+        assert 0.2 < ref.mean() < 0.9
+        np.testing.assert_array_equal(geo.segments_free(A, B, 0.05), ref)
+        np.testing.assert_array_equal(geo.segments_free(A, B, 0.05, parallel=True), ref)
+        np.testing.assert_array_equal(geo.collision_free(A, parallel=True), geo.collision_free(A))
+        # ends are not checked; an end outside the limits blocks the segment
+        q = world.home_solutions[0]
+        assert geo.segments_free(q[None], q[None] + 1e-3, 0.05)[0]
+        out = q.copy()
+        out[2] = 4.0
+        assert not geo.segments_free(q[None], out[None], 0.05)[0]
+    finally:
+        world.set_objects([])
