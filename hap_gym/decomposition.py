@@ -89,6 +89,8 @@ _INT_FIELDS = ("num_roots", "max_subspaces", "min_subspace_size", "seed")
 _TWO_PI = 2.0 * math.pi
 _CHUNK_BYTES = 96 * 1024 * 1024  # per chunk of runs: flags (2E bytes) + assign/g rows
 _PARALLEL_MIN_WORK = 2_000_000  # runs × directed slots below which runs stay in the caller
+_TWIN_CUTOFF = 3.0  # rad: below it (< π minus twin round-off) the twin tables replace the scan
+_TWIN_TABLE_MAX = 4096  # members per twin group the tables allow (product of per-joint values)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -347,10 +349,22 @@ def _dist(sols, a, b, metric, cutoff):
 
 
 @njit(cache=True, nogil=True)
-def _pair_key(a, b, key_mult):
-    if a < b:
-        return a * key_mult + b
-    return b * key_mult + a
+def _pair_key(a, b, gc, n_groups, span):
+    """Key of the class of the undirected segment between internal solutions a and b: its twin
+    groups and the difference of their 2π shifts, (g_lo · n_groups + g_hi) · span + shift code,
+    from ``gc[s] = (group, shift code)`` (`_segment_classes`). Segments that are the same motion
+    shifted by a common 2π vector (or reversed) share it. Without twin groups every solution is
+    its own group and the key is the plain pair."""
+    ga = gc[a, 0]
+    gb = gc[b, 0]
+    if ga < gb:
+        d = gc[b, 1] - gc[a, 1]
+    elif ga > gb:
+        ga, gb = gb, ga
+        d = gc[a, 1] - gc[b, 1]
+    else:
+        d = abs(gc[b, 1] - gc[a, 1])
+    return (ga * n_groups + gb) * span + d + (span - 1) // 2
 
 
 # Open-addressing hash set of non-negative int64 keys: a power-of-two table, -1 = empty slot.
@@ -397,14 +411,6 @@ def _hs_insert_many(table, bits, keys):
     return added
 
 
-@njit(cache=True)
-def _hs_contains_many(table, bits, keys):
-    out = np.empty(keys.shape[0], dtype=np.bool_)
-    for i in range(keys.shape[0]):
-        out[i] = _hs_contains(table, bits, keys[i])
-    return out
-
-
 class _KeySet:
     """Growable hash set of int64 keys usable from numba kernels (``table``, ``bits``)."""
 
@@ -423,9 +429,6 @@ class _KeySet:
             self.table = np.full(1 << self.bits, -1, dtype=np.int64)
             self.count = _hs_insert_many(self.table, self.bits, old)
         self.count += _hs_insert_many(self.table, self.bits, keys)
-
-    def contains(self, keys: np.ndarray) -> np.ndarray:
-        return _hs_contains_many(self.table, self.bits, keys)
 
 
 @njit(cache=True, nogil=True)
@@ -493,12 +496,21 @@ def _generate_map_kernel(
     ext,
     key0,
     sort_joint,
+    tw_on,
+    gval,
+    gcnt,
+    gtab,
+    gstride,
+    grp_ptr,
     eps,
     c_max,
+    bound,
     metric,
     blocked,
     blocked_bits,
-    key_mult,
+    cls_gc,
+    cls_ng,
+    cls_span,
     assign,
     g,
     flags,
@@ -513,6 +525,10 @@ def _generate_map_kernel(
 
     ``flags[s] = 1`` marks directed slot s (t → nbr_idx[s]) as an improving relaxation, i.e. an
     edge of E; its configuration pair is (assign[t], assign[u]) since assignments never change.
+
+    Returns inf as soon as J must exceed ``bound`` (the J of a finished run): when node t
+    settles, every unsettled node's final cost is ≥ g[t] (costs are non-negative), so
+    J ≥ Σ settled g + (N − settled) · g[t]. The rows then hold the run so far.
     """
     n = nbr_ptr.shape[0] - 1
     for i in range(n):
@@ -523,12 +539,19 @@ def _generate_map_kernel(
     g[root] = 0.0
     assign[root] = root_sol
     size = _heap_push(hc, hn, 0, 0.0, root)
+    limit = bound * (1.0 + 1e-9) + 1e-9  # margin: the bound's rounding must not prune a tie
+    settled = 0
+    settled_sum = 0.0
     while size > 0:
         _, t, size = _heap_pop(hc, hn, size)
         if done[t]:
             continue
-        done[t] = True
         gt = g[t]
+        if settled_sum + (n - settled) * gt > limit:
+            return np.inf
+        done[t] = True
+        settled += 1
+        settled_sum += gt
         st = assign[t]
         for s in range(nbr_ptr[t], nbr_ptr[t + 1]):
             u = nbr_idx[s]
@@ -541,31 +564,77 @@ def _generate_map_kernel(
             cutoff = (eps + dt) * (1.0 + 1e-12) + 1e-12
             su = assign[u]
             if su < 0:
-                # Candidates are sorted by key0; those with |key0 − θ(t)_j| ≥ cutoff cannot pass.
-                lo_val = sols[st, sort_joint] - cutoff
-                hi_val = sols[st, sort_joint] + cutoff
-                a = sol_ptr[u]
-                b = sol_ptr[u + 1]
-                while a < b:
-                    mid = (a + b) >> 1
-                    if key0[mid] <= lo_val:
-                        a = mid + 1
-                    else:
-                        b = mid
                 best = np.inf
                 bp = -1
-                for p in range(a, sol_ptr[u + 1]):
-                    if key0[p] >= hi_val:
-                        break
-                    dc = _dist(sols, st, p, metric, cutoff)
-                    if not abs(dc - dt) < eps:
-                        continue
-                    cost = dc + sol_bias[p]
-                    if cost < best or (cost == best and ext[p] < ext[bp]):
-                        if _hs_contains(blocked, blocked_bits, _pair_key(st, p, key_mult)):
+                if tw_on and cutoff < _TWIN_CUTOFF:
+                    # Twin tables: a candidate within cutoff < π of θ(t) must be, in every joint,
+                    # the value of its group nearest θ(t) (a group's values differ by 2π); so one
+                    # member per group is evaluated, with the exact d_C the scan would compute.
+                    for gi in range(grp_ptr[u], grp_ptr[u + 1]):
+                        m = 0.0
+                        ti = 0
+                        for j in range(sols.shape[1]):
+                            x = sols[st, j]
+                            dj = abs(x - gval[gi, j, 0])
+                            cj = 0
+                            for c in range(1, gcnt[j]):
+                                dd = abs(x - gval[gi, j, c])
+                                if dd < dj:
+                                    dj = dd
+                                    cj = c
+                            if dj > m:
+                                m = dj
+                                if m >= cutoff:
+                                    break
+                            ti += cj * gstride[j]
+                        if m >= cutoff:
                             continue
-                        best = cost
-                        bp = p
+                        p = gtab[gi, ti]
+                        if p < 0:
+                            continue
+                        dc = m if metric == 0 else _dist(sols, st, p, metric, cutoff)
+                        # the same test as the scan's below
+                        if not abs(dc - dt) < eps:
+                            continue
+                        cost = dc + sol_bias[p]
+                        if cost < best or (cost == best and ext[p] < ext[bp]):
+                            if _hs_contains(
+                                blocked,
+                                blocked_bits,
+                                _pair_key(st, p, cls_gc, cls_ng, cls_span),
+                            ):
+                                continue
+                            best = cost
+                            bp = p
+                else:
+                    # Candidates are sorted by key0; those with |key0 − θ(t)_j| ≥ cutoff cannot
+                    # pass.
+                    lo_val = sols[st, sort_joint] - cutoff
+                    hi_val = sols[st, sort_joint] + cutoff
+                    a = sol_ptr[u]
+                    b = sol_ptr[u + 1]
+                    while a < b:
+                        mid = (a + b) >> 1
+                        if key0[mid] <= lo_val:
+                            a = mid + 1
+                        else:
+                            b = mid
+                    for p in range(a, sol_ptr[u + 1]):
+                        if key0[p] >= hi_val:
+                            break
+                        dc = _dist(sols, st, p, metric, cutoff)
+                        if not abs(dc - dt) < eps:
+                            continue
+                        cost = dc + sol_bias[p]
+                        if cost < best or (cost == best and ext[p] < ext[bp]):
+                            if _hs_contains(
+                                blocked,
+                                blocked_bits,
+                                _pair_key(st, p, cls_gc, cls_ng, cls_span),
+                            ):
+                                continue
+                            best = cost
+                            bp = p
                 if bp < 0:
                     continue
                 cand = gt + best + node_pen[u]
@@ -580,7 +649,11 @@ def _generate_map_kernel(
                     continue
                 cand = gt + (dc + sol_bias[su]) + node_pen[u]
                 if cand < g[u]:
-                    if _hs_contains(blocked, blocked_bits, _pair_key(st, su, key_mult)):
+                    if _hs_contains(
+                        blocked,
+                        blocked_bits,
+                        _pair_key(st, su, cls_gc, cls_ng, cls_span),
+                    ):
                         continue
                     g[u] = cand
                     size = _heap_push(hc, hn, size, cand, u)
@@ -608,12 +681,21 @@ def _generate_maps(
     ext,
     key0,
     sort_joint,
+    tw_on,
+    gval,
+    gcnt,
+    gtab,
+    gstride,
+    grp_ptrs,
     eps,
     c_max,
+    bound,
     metric,
     blocked,
     blocked_bits,
-    key_mult,
+    cls_gc,
+    cls_ng,
+    cls_span,
     assign,
     g,
     flags,
@@ -639,12 +721,21 @@ def _generate_maps(
             ext,
             key0,
             sort_joint,
+            tw_on,
+            gval,
+            gcnt,
+            gtab,
+            gstride,
+            grp_ptrs[run_base[r]],
             eps,
             c_max,
+            bound,
             metric,
             blocked,
             blocked_bits,
-            key_mult,
+            cls_gc,
+            cls_ng,
+            cls_span,
             assign[r],
             g[r],
             flags[r],
@@ -654,16 +745,24 @@ def _generate_maps(
         )
 
 
-@njit(cache=True)
-def _unverified_keys(idx, flags, assign, slot_src, nbr_idx, key_mult, known, known_bits):
-    """Pair keys (with repeats across runs) of the improving relaxations of runs ``idx`` that
-    are not in the hash set ``known`` (serial: cheap next to the runs, and quick to compile)."""
+@njit(cache=True, nogil=True)
+def _unverified_keys(idx, flags, assign, slot_src, nbr_idx, cls, known, known_bits):
+    """Class keys of the improving relaxations of runs ``idx`` that are not in the hash set
+    ``known``, each once (in order of first use), with the pair (a, b) of internal solutions that
+    first used it: the segment checked for the class. Releases the GIL (see `_new_pairs`)."""
+    gc, ng, span = cls
     total = 0
     for i in range(idx.shape[0]):
         row = flags[idx[i]]
         for s in range(row.shape[0]):
-            total += row[s] != 0
-    out = np.empty(total, dtype=np.int64)
+            total += row[s]
+    bits = 4
+    while (1 << bits) < 2 * total:
+        bits += 1
+    seen = np.full(1 << bits, -1, dtype=np.int64)
+    keys = np.empty(total, dtype=np.int64)
+    sa = np.empty(total, dtype=np.int64)
+    sb = np.empty(total, dtype=np.int64)
     k = 0
     for i in range(idx.shape[0]):
         r = idx[i]
@@ -671,16 +770,44 @@ def _unverified_keys(idx, flags, assign, slot_src, nbr_idx, key_mult, known, kno
         a = assign[r]
         for s in range(row.shape[0]):
             if row[s]:
-                key = _pair_key(a[slot_src[s]], a[nbr_idx[s]], key_mult)
-                if not _hs_contains(known, known_bits, key):
-                    out[k] = key
+                u, v = a[slot_src[s]], a[nbr_idx[s]]
+                key = _pair_key(u, v, gc, ng, span)
+                if not _hs_contains(known, known_bits, key) and _hs_insert(seen, bits, key):
+                    keys[k] = key
+                    sa[k] = u
+                    sb[k] = v
                     k += 1
-    return out[:k]
+    return keys[:k], sa[:k], sb[:k]
 
 
 @njit(cache=True)
-def _runs_hit(idx, flags, assign, slot_src, nbr_idx, key_mult, keys, bits):
-    """Which runs in ``idx`` used a pair in the hash set (keys, bits)."""
+def _merge_new(keys, sa, sb):
+    """First occurrence of every key of the concatenated per-thread results."""
+    bits = 4
+    while (1 << bits) < 2 * keys.shape[0]:
+        bits += 1
+    seen = np.full(1 << bits, -1, dtype=np.int64)
+    keep = np.zeros(keys.shape[0], dtype=np.bool_)
+    for i in range(keys.shape[0]):
+        keep[i] = _hs_insert(seen, bits, keys[i])
+    return keys[keep], sa[keep], sb[keep]
+
+
+def _new_pairs(pending: np.ndarray, args: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`_unverified_keys` of runs ``pending``, split over threads for large batches (each part in
+    run order, parts merged in order: the same result as one call)."""
+    n_threads = numba.get_num_threads()
+    if n_threads <= 1 or len(pending) < 64:
+        return _unverified_keys(pending, *args)
+    parts = np.array_split(pending, n_threads)
+    res = list(_pool(n_threads).map(lambda part: _unverified_keys(part, *args), parts))
+    return _merge_new(*(np.concatenate(x) for x in zip(*res, strict=True)))
+
+
+@njit(cache=True)
+def _runs_hit(idx, flags, assign, slot_src, nbr_idx, cls, keys, bits):
+    """Which runs in ``idx`` used a pair whose class key is in the hash set (keys, bits)."""
+    gc, ng, span = cls
     hit = np.zeros(idx.shape[0], dtype=np.bool_)
     for i in range(idx.shape[0]):
         r = idx[i]
@@ -688,75 +815,11 @@ def _runs_hit(idx, flags, assign, slot_src, nbr_idx, key_mult, keys, bits):
         a = assign[r]
         for s in range(row.shape[0]):
             if row[s] and _hs_contains(
-                keys, bits, _pair_key(a[slot_src[s]], a[nbr_idx[s]], key_mult)
+                keys, bits, _pair_key(a[slot_src[s]], a[nbr_idx[s]], gc, ng, span)
             ):
                 hit[i] = True
                 break
     return hit
-
-
-@njit(cache=True)
-def _canonical_keys(keys, key_mult, group, gptr, gmem, shift_k):
-    """Map each pair key to the key of the physically identical pair (a', b') with a' the
-    representative of the lower twin group; keys without such a partner map to themselves."""
-    out = keys.copy()
-    dof = shift_k.shape[1]
-    for i in range(keys.shape[0]):
-        a = keys[i] // key_mult
-        b = keys[i] % key_mult
-        ga = group[a]
-        gb = group[b]
-        if ga == gb:
-            continue
-        if ga > gb:
-            a, b = b, a
-            ga, gb = gb, ga
-        for m in range(gptr[gb], gptr[gb + 1]):
-            c = gmem[m]
-            ok = True
-            for j in range(dof):
-                if shift_k[c, j] != shift_k[b, j] - shift_k[a, j]:
-                    ok = False
-                    break
-            if ok:
-                out[i] = _pair_key(gmem[gptr[ga]], c, key_mult)
-                break
-    return out
-
-
-@njit(cache=True)
-def _twin_expand(keys, key_mult, group, gptr, gmem, shift_k):
-    """All pair keys physically identical to each key (same segment shifted by a common 2π
-    vector), the key itself included; flattened."""
-    dof = shift_k.shape[1]
-    max_group = 1
-    for g in range(gptr.shape[0] - 1):
-        max_group = max(max_group, gptr[g + 1] - gptr[g])
-    out = np.empty(keys.shape[0] * max_group, dtype=np.int64)
-    k = 0
-    for i in range(keys.shape[0]):
-        a = keys[i] // key_mult
-        b = keys[i] % key_mult
-        ga = group[a]
-        gb = group[b]
-        if ga == gb:
-            out[k] = keys[i]
-            k += 1
-            continue
-        for ma in range(gptr[ga], gptr[ga + 1]):
-            a2 = gmem[ma]
-            for mb in range(gptr[gb], gptr[gb + 1]):
-                b2 = gmem[mb]
-                ok = True
-                for j in range(dof):
-                    if shift_k[b2, j] - shift_k[a2, j] != shift_k[b, j] - shift_k[a, j]:
-                        ok = False
-                        break
-                if ok:
-                    out[k] = _pair_key(a2, b2, key_mult)
-                    k += 1
-                    break
-    return out[:k]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -790,6 +853,9 @@ class _IK:
     key0: np.ndarray  # (S,) sols[:, sort_joint]
     sort_joint: int
     twins: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None  # group, gptr, gmem, shift
+    cls: tuple[np.ndarray, int, int]  # segment classes: (group, shift code), groups, span
+    tw: tuple  # twin tables (on, gval, gcnt, gtab, gstride), see _twin_tables
+    grp_ptr: np.ndarray  # (B, N + 1) twin groups of each node (empty rows without tables)
 
     @property
     def n_bases(self) -> int:
@@ -927,8 +993,82 @@ def _build_ik(ik_sets: Any, n: int) -> tuple[_IK, bool]:
         key0=np.ascontiguousarray(all_sols[:, sort_joint]),
         sort_joint=sort_joint,
         twins=twins,
+        cls=_segment_classes(len(all_sols), dof, twins),
+        **_twin_tables(all_sols, twins, sol_node, sol_base, n, len(sets)),
     )
     return ik, mobile
+
+
+def _twin_tables(
+    sols: np.ndarray,
+    twins: tuple | None,
+    sol_node: np.ndarray,
+    sol_base: np.ndarray,
+    n: int,
+    n_bases: int,
+) -> dict[str, Any]:
+    """Tables that let the kernel find an unmapped node's candidates per twin group instead of
+    scanning them: ``gval`` (G, dof, W) the distinct values (exact) of each group in each joint,
+    ``gcnt`` (dof,) their count W_j (fewer are padded by repeating the first), ``gtab`` (G, P) the
+    member holding each combination of values (index Σ c_j · gstride_j), ``grp_ptr`` (B, N + 1)
+    the groups of each node. Built only when every group is the full product of its per-joint
+    values (true for 2π twins within a joint-limit box), else ``tw[0]`` is False."""
+    dof = sols.shape[1]
+    off = (False, np.zeros((1, dof, 1)), np.ones(dof, np.int64), np.zeros((1, 1), np.int64))
+    off = off + (np.zeros(dof, np.int64),)
+    none = {"tw": off, "grp_ptr": np.zeros((n_bases, n + 1), dtype=np.int64)}
+    if twins is None or len(sols) == 0:
+        return none
+    group, gptr, gmem, shift = twins
+    G = len(gptr) - 1
+    # a member's value in joint j is told apart by its 2π shift: rank it among its group's shifts
+    by_group = shift[gmem]
+    lo = np.minimum.reduceat(by_group, gptr[:-1], axis=0)
+    rank = shift - lo[group]
+    counts = np.maximum.reduceat(by_group, gptr[:-1], axis=0) - lo + 1
+    gcnt = counts.max(axis=0)
+    P = int(np.prod(gcnt))
+    if P > _TWIN_TABLE_MAX or not np.array_equal(np.prod(counts, axis=1), np.diff(gptr)):
+        return none
+    gval = np.empty((G, dof, int(gcnt.max())))
+    gval[:, :, :] = sols[gmem[gptr[:-1]]][:, :, None]  # padding: a member's own value
+    gval[group[:, None], np.arange(dof)[None, :], rank] = sols
+    if not np.array_equal(gval[group[:, None], np.arange(dof)[None, :], rank], sols):
+        return none  # members of equal shift differ in value: the tables would not be exact
+    gstride = np.concatenate([[1], np.cumprod(gcnt[:-1])]).astype(np.int64)
+    slot = rank @ gstride
+    gtab = np.full((G, P), -1, dtype=np.int64)
+    gtab[group, slot] = np.arange(len(sols))
+    if np.count_nonzero(gtab >= 0) != len(sols):  # a repeated member: no product
+        return none
+    rep = gmem[gptr[:-1]]
+    gkey = sol_base[rep] * n + sol_node[rep]  # ascending: groups are numbered per base, node
+    grp_ptr = np.stack([np.searchsorted(gkey, b * n + np.arange(n + 1)) for b in range(n_bases)])
+    return {
+        "tw": (True, gval, gcnt, gtab, gstride),
+        "grp_ptr": grp_ptr.astype(np.int64),
+    }
+
+
+def _segment_classes(n_sols: int, dof: int, twins: tuple | None) -> tuple:
+    """(gc, n_groups, span) for :func:`_pair_key`: gc[s] = (twin group, shift code) of solution
+    s. A solution's 2π shift vector relative to its group's representative (digits in
+    [lo, hi]) is coded in base 2(hi − lo) + 1, so the code difference of two solutions spells
+    their shift difference uniquely (balanced digits); without twins every solution is its own
+    group and the code is 0."""
+    if twins is None:
+        gc = np.zeros((n_sols, 2), dtype=np.int64)
+        gc[:, 0] = np.arange(n_sols)
+        return gc, max(n_sols, 1), 1
+    group, _, _, shift = twins
+    n_groups = int(group.max()) + 1 if len(group) else 1
+    width = int(shift.max() - shift.min()) if shift.size else 0
+    base = 2 * width + 1
+    span = base**dof
+    if n_groups * n_groups * span >= 2**62:
+        raise ValueError("too many solutions and twin groups for 64-bit segment keys")
+    gc = np.stack([group, shift @ (base ** np.arange(dof, dtype=np.int64))], axis=1)
+    return np.ascontiguousarray(gc, dtype=np.int64), n_groups, span
 
 
 # ---------------------------------------------------------------------------------------------
@@ -936,37 +1076,25 @@ def _build_ik(ik_sets: Any, n: int) -> tuple[_IK, bool]:
 # ---------------------------------------------------------------------------------------------
 
 
-def _unique(x: np.ndarray) -> np.ndarray:
-    """Sorted unique int64 values (np.unique is far slower on large arrays in numpy 2.4)."""
-    s = np.sort(x)
-    if s.size == 0:
-        return s
-    keep = np.empty(s.size, dtype=bool)
-    keep[0] = True
-    np.not_equal(s[1:], s[:-1], out=keep[1:])
-    return s[keep]
-
-
 class _SegmentCache:
     """Segment verdicts shared by all runs, roots and subspaces of one decomposition.
 
-    ``free`` / ``blocked`` hold pair keys (internal solution indices) verified free / colliding;
-    the numba Dijkstra reads ``blocked``.
+    ``free`` / ``blocked`` hold segment class keys (:func:`_pair_key`) verified free / colliding;
+    the numba Dijkstra reads ``blocked``. With twin groups a class is every segment that is the
+    same motion shifted by a common 2π vector: it is checked once (on the first pair that used
+    it) and the verdict holds for every member.
     """
 
     def __init__(self, ik: _IK, callbacks: Sequence[SegmentsFree]):
         self.ik = ik
         self.callbacks = callbacks
-        self.key_mult = max(len(ik.sols), 1)
         self.free = _KeySet()
         self.blocked = _KeySet()
         self.pairs_checked = 0
         self.calls = 0
 
-    def _check(self, canon: np.ndarray) -> np.ndarray:
-        a = canon // self.key_mult
-        b = canon % self.key_mult
-        free = np.empty(len(canon), dtype=bool)
+    def _check(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        free = np.empty(len(a), dtype=bool)
         bases = self.ik.sol_base[a]
         for base in np.unique(bases):
             sel = np.flatnonzero(bases == base)
@@ -977,33 +1105,18 @@ class _SegmentCache:
                 )
             free[sel] = res.astype(bool)
             self.calls += 1
-        self.pairs_checked += len(canon)
+        self.pairs_checked += len(a)
         return free
 
-    def verify(self, raw: np.ndarray) -> np.ndarray:
-        """Check unique, not yet verified pair keys (one batched call per base pose), record the
-        verdicts and return the colliding keys. With twin groups, each class of physically
-        identical pairs is checked once and its verdict is stored for every member."""
-        if raw.size == 0:
-            return raw
-        if self.ik.twins is None:
-            ok = self._check(raw)
-            self.free.add(raw[ok])
-            self.blocked.add(raw[~ok])
-            return raw[~ok]
-        group, gptr, gmem, shift = self.ik.twins
-        canon = _canonical_keys(raw, self.key_mult, group, gptr, gmem, shift)
-        classes = _unique(canon)
-        ok = self._check(classes)[np.searchsorted(classes, canon)]
-        self.free.add(_twin_expand(raw[ok], self.key_mult, group, gptr, gmem, shift))
-        self.blocked.add(_twin_expand(raw[~ok], self.key_mult, group, gptr, gmem, shift))
-        return raw[~ok]
-        free = self.canon_free.contains(canon)
-        colliding = raw[~free]
-        # Propagate both verdicts to every 2π-twin of each pair so twin runs need no rerun.
-        self.free.add(_twin_expand(raw[free], self.key_mult, group, gptr, gmem, shift))
-        self.blocked.add(_twin_expand(colliding, self.key_mult, group, gptr, gmem, shift))
-        return colliding
+    def verify(self, keys: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Check the segments a[i]→b[i] of the unique, not yet verified class keys (one batched
+        call per base pose), record the verdicts and return the colliding keys."""
+        if keys.size == 0:
+            return keys
+        ok = self._check(a, b)
+        self.free.add(keys[ok])
+        self.blocked.add(keys[~ok])
+        return keys[~ok]
 
 
 @dataclass
@@ -1041,18 +1154,22 @@ def _scratch(n: int, slots: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return sc
 
 
+def _pool(n_threads: int) -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None or _POOL[0] != n_threads:
+        _POOL = (n_threads, ThreadPoolExecutor(max_workers=n_threads, thread_name_prefix="hap"))
+    return _POOL[1]
+
+
 def _run_maps(pending: np.ndarray, n: int, slots: int, args: tuple) -> None:
     """Run the kernels of runs ``pending`` on ``numba.get_num_threads()`` threads (the kernels
     release the GIL; tasks are small so the threads stay balanced), or inline when small."""
-    global _POOL
     n_threads = numba.get_num_threads()
     if n_threads <= 1 or len(pending) < 2 or len(pending) * slots < _PARALLEL_MIN_WORK:
         _generate_maps(pending, *args, *_scratch(n, slots))
         return
-    if _POOL is None or _POOL[0] != n_threads:
-        _POOL = (n_threads, ThreadPoolExecutor(max_workers=n_threads, thread_name_prefix="hap"))
     tasks = np.array_split(pending, min(len(pending), 8 * n_threads))
-    list(_POOL[1].map(lambda t: _generate_maps(t, *args, *_scratch(n, slots)), tasks))
+    list(_pool(n_threads).map(lambda t: _generate_maps(t, *args, *_scratch(n, slots)), tasks))
 
 
 def _solve_runs(
@@ -1066,14 +1183,22 @@ def _solve_runs(
 ) -> _Best:
     """All Alg. 2 runs of one iteration with lazy collision checking; keeps the first lowest J.
 
-    Runs are processed in chunks bounded in memory; per chunk and round, all pairs not verified
-    yet go to the checker in one batched call, and only runs that used a colliding pair rerun.
+    Runs are processed in chunks bounded in memory, each in stages: the first run of every
+    root, then the first of every other twin group of root solutions, then the rest. Per stage
+    and round, all pairs not verified yet go to the checker in one batched call, and only runs
+    that used a colliding pair rerun; a run none of whose pairs collided is final. The lowest J
+    of the final runs so far bounds the later stages: a run whose J provably exceeds it stops
+    early (see `_generate_map_kernel`) and cannot be the first lowest. A stopped run's pairs so
+    far are verified like any run's: if one collides it reruns, since only a prefix of
+    verified-free pairs is the prefix of the eager run (the lazy-equals-eager argument of
+    :func:`generate_map`, step by step).
     """
     n, slots = graph.n, len(graph.nbr_idx)
     r_total = len(runs.root)
     chunk = max(1, min(r_total, _CHUNK_BYTES // max(slots + 16 * n, 1)))
     best = _Best()
     metric = _METRICS[params.metric_c]
+    sol_group = ik.twins[0] if ik.twins is not None else np.arange(len(ik.sols))
     for start in range(0, r_total, chunk):
         stop = min(start + chunk, r_total)
         m = stop - start
@@ -1081,12 +1206,13 @@ def _solve_runs(
         g = np.empty((m, n), dtype=np.float64)
         flags = np.empty((m, slots), dtype=np.uint8)
         obj = np.empty(m, dtype=np.float64)
-        # Pilot stage: the runs of the chunk's first root go first; their verified pairs (shared
-        # with most other runs that map the same branch) spare the remaining runs most reruns.
-        roots = runs.root[start:stop]
-        pilot = np.flatnonzero(roots == roots[0])
-        rest = np.flatnonzero(roots != roots[0])
-        for pending in (pilot, rest):
+        stage = np.full(m, 2, dtype=np.int64)
+        roots = runs.root[start:stop] * ik.n_bases + runs.base[start:stop]
+        stage[np.unique(sol_group[runs.sol[start:stop]], return_index=True)[1]] = 1
+        stage[np.unique(roots, return_index=True)[1]] = 0
+        bound = best.objective
+        for k in range(3):
+            pending = np.flatnonzero(stage == k)
             while pending.size:
                 _run_maps(
                     pending,
@@ -1106,12 +1232,15 @@ def _solve_runs(
                         ik.ext,
                         ik.key0,
                         ik.sort_joint,
+                        *ik.tw,
+                        ik.grp_ptr,
                         float(params.epsilon),
                         float(params.c_max),
+                        float(bound),
                         metric,
                         cache.blocked.table,
                         cache.blocked.bits,
-                        cache.key_mult,
+                        *ik.cls,
                         assign,
                         g,
                         flags,
@@ -1120,31 +1249,36 @@ def _solve_runs(
                 )
                 best.dijkstra_runs += len(pending)
                 best.rounds += 1
-                new = _unverified_keys(
+                new = _new_pairs(
                     pending,
-                    flags,
-                    assign,
-                    graph.slot_src,
-                    graph.nbr_idx,
-                    cache.key_mult,
-                    cache.free.table,
-                    cache.free.bits,
+                    (
+                        flags,
+                        assign,
+                        graph.slot_src,
+                        graph.nbr_idx,
+                        ik.cls,
+                        cache.free.table,
+                        cache.free.bits,
+                    ),
                 )
-                colliding = cache.verify(_unique(new))
-                if colliding.size == 0:
-                    break
-                hit_set = _KeySet()
-                hit_set.add(colliding)
-                hit = _runs_hit(
-                    pending,
-                    flags,
-                    assign,
-                    graph.slot_src,
-                    graph.nbr_idx,
-                    cache.key_mult,
-                    hit_set.table,
-                    hit_set.bits,
-                )
+                colliding = cache.verify(*new)
+                hit = np.zeros(len(pending), dtype=bool)
+                if colliding.size:
+                    hit_set = _KeySet()
+                    hit_set.add(colliding)
+                    hit = _runs_hit(
+                        pending,
+                        flags,
+                        assign,
+                        graph.slot_src,
+                        graph.nbr_idx,
+                        ik.cls,
+                        hit_set.table,
+                        hit_set.bits,
+                    )
+                final = pending[~hit]
+                if final.size:
+                    bound = min(bound, float(obj[final].min()))
                 pending = pending[hit]
         i = int(np.argmin(obj))
         if obj[i] < best.objective:

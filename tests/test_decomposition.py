@@ -480,6 +480,39 @@ def test_twin_groups_dedupe_checks_without_changing_result():
     assert with_twins.stats["blocked_pairs"] > 0
 
 
+def test_segment_class_keys_identify_segments_up_to_a_common_2pi_shift():
+    """Segments that are the same motion shifted by a common 2π vector (either direction) share
+    a class key, and only those: the cache checks one per class."""
+    from hap_gym.decomposition import _build_ik, _pair_key
+
+    base = np.array([[0.1, -0.2, 0.3], [0.4, 0.5, -0.6]])  # two nodes, one solution group each
+    shifts = [np.array(k) for k in np.ndindex(2, 1, 2)]  # twins in joints 0 and 2
+    sols, groups = [], []
+    for i, q in enumerate(base):
+        for k in shifts:
+            sols.append(q - TWO_PI * k)
+            groups.append(i)
+    ik, _ = _build_ik(IKSet(np.array(sols), np.array([0, 4, 8]), np.array(groups)), 2)
+    gc, ng, span = ik.cls
+    ext_of = {tuple(np.round(ik.sols[i], 9)): i for i in range(len(ik.sols))}
+
+    def key(qa, qb):
+        a, b = ext_of[tuple(np.round(qa, 9))], ext_of[tuple(np.round(qb, 9))]
+        return _pair_key(a, b, gc, ng, span)
+
+    a, b = base
+    k1 = np.array([1.0, 0.0, 0.0])
+    assert key(a, b) == key(b, a) == key(a - TWO_PI * k1, b - TWO_PI * k1)
+    assert key(a, b) != key(a, b - TWO_PI * k1)
+    k2 = np.array([1.0, 0.0, 1.0])
+    assert key(a - TWO_PI * k2, b - TWO_PI * k2) == key(a, b)
+    k3 = np.array([0.0, 0.0, 1.0])
+    assert key(a - TWO_PI * k1, b) == key(b - TWO_PI * k3, a - TWO_PI * k2)
+    assert key(a - TWO_PI * k2, b) != key(a, b - TWO_PI * k2)
+    keys = {key(sols[i], sols[j]) for i in range(4) for j in range(4, 8)}
+    assert len(keys) == 9  # shift differences in {-1, 0, 1}² between the two groups
+
+
 # ---------------------------------------------------------------------------------------------
 # Mobile base, stopping rules, home
 # ---------------------------------------------------------------------------------------------
