@@ -218,7 +218,13 @@ class _IKSolver:
 
 class _URAnalyticIK(_IKSolver):
     """Analytic UR IK plus 2π twins. ur-analytic-ik works in the DH base frame (base_link rotated
-    by π about z) and on the flange (tool0); both offsets are taken from the URDF."""
+    by π about z) and on the flange (tool0); both offsets are taken from the URDF.
+
+    Full solution sets (`twins=True`) come from ur-analytic-ik, whose solution order the
+    decomposition's tie-breaks (and its cached results) depend on. Reachability queries
+    (`twins=False`: one configuration per physical arm pose, order irrelevant) use the compiled
+    closed form of `hap_gym.ik_ur` on the DH lengths identified from this URDF, batched: the same
+    solution sets (tested against ur-analytic-ik), without a Python call per pose."""
 
     def __init__(self, robot: Robot, spec: IKSpec) -> None:
         import ur_analytic_ik
@@ -235,6 +241,13 @@ class _URAnalyticIK(_IKSolver):
         T_base_tip = data.oMf[robot.tool_id].homogeneous
         self._T_flange_tip_inv = np.linalg.inv(np.linalg.inv(T_base_flange) @ T_base_tip)
         self._T_dh_base = np.diag([-1.0, -1.0, 1.0, 1.0])
+        from hap_gym.ik_ur import dh_from_model
+
+        def flange_dh(q: np.ndarray) -> np.ndarray:
+            pin.framesForwardKinematics(model, data, q)
+            return self._T_dh_base @ data.oMf[fid].homogeneous
+
+        self._dh = dh_from_model(flange_dh)
         self.lower, self.upper = robot.lower, robot.upper
         # Joints whose range spans more than 2π get a twin q - 2π·sign(q).
         self._twinnable = (self.upper - self.lower) > TWO_PI + 1e-9
@@ -243,6 +256,8 @@ class _URAnalyticIK(_IKSolver):
 
     def solve(self, poses_base: np.ndarray, twins: bool = True) -> IKSolutions:
         flange_dh = self._T_dh_base @ poses_base @ self._T_flange_tip_inv
+        if not twins:
+            return self._solve_compiled(flange_dh)
         raw, owner = [], []
         ik = self._solver.inverse_kinematics
         for i, T in enumerate(flange_dh):
@@ -261,10 +276,6 @@ class _URAnalyticIK(_IKSolver):
         base, owner = base[finite], owner[finite]
         base = (base + np.pi) % TWO_PI - np.pi  # canonical in [-π, π)
         base, owner = _dedupe_exact(base, owner)
-        if not twins:
-            offsets = np.zeros(N + 1, dtype=np.int64)
-            np.cumsum(np.bincount(owner, minlength=N), out=offsets[1:])
-            return IKSolutions(base, offsets, np.arange(len(base), dtype=np.int64))
         # twins: every subset of twinnable joints shifted by -2π·sign(q)
         shift = np.zeros((len(self._pattern), dof))
         shift[:, self._twinnable] = self._pattern
@@ -280,6 +291,20 @@ class _URAnalyticIK(_IKSolver):
         offsets = np.zeros(N + 1, dtype=np.int64)
         np.cumsum(np.bincount(own, minlength=N), out=offsets[1:])
         return IKSolutions(Q, offsets, group)
+
+    def _solve_compiled(self, flange_dh: np.ndarray) -> IKSolutions:
+        """One row per physical arm pose (joints in [-π, π), deduplicated as `_dedupe_exact`
+        does), from `hap_gym.ik_ur.ur_ik`."""
+        from hap_gym.ik_ur import ur_ik
+
+        N, dof = len(flange_dh), len(self.lower)
+        out = np.empty((N, 8, dof))
+        count = np.zeros(N, dtype=np.int64)
+        ur_ik(np.ascontiguousarray(flange_dh), self._dh, out, count)
+        base = out[np.arange(8)[None, :] < count[:, None]]
+        offsets = np.zeros(N + 1, dtype=np.int64)
+        np.cumsum(count, out=offsets[1:])
+        return IKSolutions(base, offsets, np.arange(len(base), dtype=np.int64))
 
 
 def _dedupe_exact(

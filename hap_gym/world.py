@@ -9,6 +9,7 @@ distances with their joint gradients for the trajectory optimiser.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -641,15 +642,36 @@ def valid_ik(world: World, poses: np.ndarray) -> IKSolutions:
     return sols.select(ok_group[inverse])
 
 
-def any_valid_ik(world: World, poses: np.ndarray) -> np.ndarray:
-    """Does each pose have at least one collision-free IK solution? Stops at the first one found
-    per pose (one check per physical arm pose, in the solver's order)."""
+#: poses whose every IK solution `any_valid_ik` checks first, to rank the solver's branches
+ANY_VALID_PROBE = 256
+
+
+def any_valid_ik(
+    world: World, poses: np.ndarray, valid: Callable[[np.ndarray], np.ndarray] | None = None
+) -> np.ndarray:
+    """Does each pose have at least one IK solution that `valid` accepts (default
+    `world.are_valid`; a batched `(M, dof) -> bool (M,)` checker)? One configuration per physical
+    arm pose. All solutions of the first `ANY_VALID_PROBE` poses are checked to rank the solution
+    positions (the solver's branches) by how often they are valid; then, best rank first, the
+    solution at that position of every pose still without a valid one, one batched call per
+    position. The answer does not depend on the order; the number of checks does."""
+    valid = world.are_valid if valid is None else valid
     sols = world.robot.ik_batch(poses, twins=False)
     out = np.zeros(len(poses), dtype=bool)
+    if len(sols.configs) == 0:
+        return out
     owner = sols.pose_index()
-    _, first = np.unique(sols.group, return_index=True)
-    first = first[np.argsort(owner[first], kind="stable")]
-    for i in first:
-        if not out[owner[i]] and world.is_valid(sols.configs[i]):
-            out[owner[i]] = True
+    rank = np.arange(len(owner)) - sols.offsets[owner]
+    n_rank = int(rank.max()) + 1
+    probe = np.flatnonzero(owner < ANY_VALID_PROBE)
+    ok = np.asarray(valid(sols.configs[probe]), dtype=bool)
+    out[owner[probe[ok]]] = True
+    hits = np.bincount(rank[probe], weights=ok, minlength=n_rank)
+    tries = np.maximum(np.bincount(rank[probe], minlength=n_rank), 1)
+    rest = owner >= ANY_VALID_PROBE
+    for r in np.argsort(-hits / tries, kind="stable"):
+        rows = np.flatnonzero(rest & (rank == r))
+        rows = rows[~out[owner[rows]]]
+        if rows.size:
+            out[owner[rows[np.asarray(valid(sols.configs[rows]), dtype=bool)]]] = True
     return out

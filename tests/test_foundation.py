@@ -14,7 +14,7 @@ from hap_gym.paths import assets_dir, envs_dir
 from hap_gym.robot import rotation_angle
 from hap_gym.spec import SpecError, load_env_spec
 from hap_gym.taskspace import grid_poses
-from hap_gym.world import World, shelf_boxes, valid_ik
+from hap_gym.world import World, any_valid_ik, shelf_boxes, valid_ik
 
 
 def _random_q(robot, n, seed=0):
@@ -68,6 +68,31 @@ def test_ur5_ik_roundtrip_and_twins(ur5_world):
     assert np.all(d[:, 2] == 0.0)
 
 
+def test_compiled_ur_ik_matches_ur_analytic_ik(ur5_world):
+    """Reachability queries (`twins=False`) use the compiled closed form of hap_gym.ik_ur: the
+    same solution set as ur-analytic-ik (one row per physical arm pose, joints in [-π, π))."""
+    robot = ur5_world.robot
+    Q = _random_q(robot, 400, seed=11)
+    poses = robot.fk_batch(Q)
+    poses = np.concatenate([poses, poses[:50] + np.diag([0, 0, 0, 0])])  # repeats stay repeats
+    poses[-10:, :3, 3] += [3.0, 0.0, 0.0]  # out of reach: no solution
+    fast = robot.ik_batch(poses, twins=False)
+    flange = robot._ik._T_dh_base @ robot._T_base_world @ poses @ robot._ik._T_flange_tip_inv
+    for i in range(len(poses)):
+        ref = np.array(ur_analytic_ik.ur5.inverse_kinematics(np.ascontiguousarray(flange[i])))
+        ref = (ref.reshape(-1, 6) + np.pi) % (2 * np.pi) - np.pi
+        ref = np.unique(np.round(ref, 8), axis=0)
+        got = fast.of(i)
+        assert len(got) == len(ref), i
+        if len(ref):
+            gap = np.abs((got[:, None] - ref[None] + np.pi) % (2 * np.pi) - np.pi).max(axis=2)
+            assert gap.min(axis=1).max() < 1e-7 and gap.min(axis=0).max() < 1e-7
+    assert np.all(fast.counts()[-10:] == 0)
+    assert np.all(fast.configs >= -np.pi) and np.all(fast.configs < np.pi)
+    T = robot.fk_batch(fast.configs)
+    assert np.abs(T - poses[fast.pose_index()]).max() < 1e-6
+
+
 def test_sawyer_ik_roundtrip_many_distinct(sawyer_world):
     robot = sawyer_world.robot
     Q = _random_q(robot, 500, seed=2)
@@ -116,6 +141,25 @@ def test_segment_check_and_joint_limits(ur5_world):
     assert not world.is_valid(bad)
     folded = np.array([0.0, -1.57, 3.1, 0.0, 0.0, 0.0])
     assert not world.segment_valid(home, folded, 0.05)
+
+
+def test_any_valid_ik_equals_the_per_solution_loop(ur5_world, sawyer_world):
+    """The batched, branch-ranked `any_valid_ik` answers as the loop it replaced: one
+    `is_valid` per solution, in the solver's order, until one is valid."""
+    for world in (ur5_world, sawyer_world):
+        rng = np.random.default_rng(12)
+        P = grid_poses(world.spec)
+        P = P[rng.choice(len(P), 300, replace=False)]
+        P[::3, :3, 3] += rng.normal(0, 0.08, size=(len(P[::3]), 3))
+        sols = world.robot.ik_batch(P, twins=False)
+        ref = np.zeros(len(P), dtype=bool)
+        for i in range(len(P)):
+            ref[i] = any(world.is_valid(q) for q in sols.of(i))
+        assert 0.2 < ref.mean() < 1.0
+        np.testing.assert_array_equal(any_valid_ik(world, P), ref)
+        geo = world.geometry
+        ref_geo = np.array([geo.are_valid(sols.of(i)).any() for i in range(len(P))])
+        np.testing.assert_array_equal(any_valid_ik(world, P, geo.are_valid), ref_geo)
 
 
 def test_grid_reachability_targets(ur5_world, sawyer_world):
