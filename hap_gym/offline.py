@@ -4,6 +4,23 @@ This adapts the PyBullet world to the array core in `hap_gym.decomposition`: IK 
 2π-twin groups), edge feasibility by IK at interpolated poses, and a batched C-space segment
 checker. Results are cached as npz (no pickle) under `$HAP_GYM_CACHE` (default
 `~/.cache/hap-gym`), keyed by the spec, robot file, poses, parameters and format version.
+
+Validity models. The task nodes' IK solutions are the world's (`World.are_valid`: free in
+PyBullet *and* in the compiled geometry): they become task goals. The checks that only shape
+the graph and the roadmap, the interior poses of task edges (`feasible_edges`) and the C-space
+segments between solutions (`OfflineProblem.segment_checkers`), use the compiled geometry model
+alone (`World.geometry`, the model the motion planners already plan on):
+
+* it holds the same primitives as the PyBullet scene and is the conservative one of the two
+  (tests/test_geometry.py: it never accepts a configuration PyBullet rejects), so "free in both"
+  equals "free in the compiled model" wherever that holds, and dropping PyBullet does not loosen
+  the checks; PyBullet from Python costs ~100 µs a configuration against a few µs compiled, and
+  these checks are most of the offline stage's configurations;
+* nothing here is executed unchecked: a roadmap path is only a seed for the motion pipeline,
+  whose returned trajectory is validated densely (full mode: `World.are_valid`, PyBullet
+  included).
+
+tests/test_offline.py checks every roadmap edge of a decomposition densely in PyBullet.
 """
 
 from __future__ import annotations
@@ -26,7 +43,6 @@ from hap_gym.decomposition import (
     IKSet,
     ProgressInfo,
     decompose,
-    interpolated_segment_checker,
     radius_edges,
 )
 from hap_gym.paths import agents_dir
@@ -36,6 +52,10 @@ from hap_gym.taskspace import grid_poses
 from hap_gym.world import COLLISION_MODEL_VERSION, World, any_valid_ik, valid_ik
 
 EDGE_CHECK_STEP = 0.03  # m between the interior poses of an edge that must have a valid IK
+
+#: bumped when the validity model of the offline stage's edge and segment checks changes
+#: (2: compiled geometry alone, see the module docstring); part of the decomposition cache key
+OFFLINE_CHECKS_VERSION = 2
 
 
 def cache_dir() -> Path:
@@ -110,12 +130,18 @@ def _slerp_points(Ta: np.ndarray, Tb: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 
 def feasible_edges(world: World, poses: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Keep edges whose interpolated interior poses all have a valid IK solution."""
+    """Keep edges whose interpolated interior poses all have an IK solution (at some base pose)
+    that is within the limits and free in the compiled geometry model (see the module
+    docstring)."""
     if len(edges) == 0:
         return edges
     length = np.linalg.norm(poses[edges[:, 0], :3, 3] - poses[edges[:, 1], :3, 3], axis=1)
     n_mid = np.maximum(1, np.ceil(length / EDGE_CHECK_STEP).astype(int) - 1)
     keep = np.ones(len(edges), dtype=bool)
+
+    def valid(Q: np.ndarray) -> np.ndarray:
+        return world.fast_checker.are_valid(Q, parallel=True)
+
     for m in np.unique(n_mid):  # edges of equal interior point count in one batch
         sel = np.flatnonzero(n_mid == m)
         s = np.arange(1, m + 1) / (m + 1)
@@ -124,7 +150,7 @@ def feasible_edges(world: World, poses: np.ndarray, edges: np.ndarray) -> np.nda
         for b in range(len(world.spec.base.poses)):
             world.set_base(b)
             todo = ~ok
-            ok[todo] = any_valid_ik(world, mids[todo])
+            ok[todo] = any_valid_ik(world, mids[todo], valid)
         keep[sel] = ok.reshape(len(sel), m).all(axis=1)
     world.set_base(world.spec.base.home_index)
     return edges[keep]
@@ -153,17 +179,20 @@ class OfflineProblem:
         self.edges = feasible_edges(world, poses, cand)
 
     def segment_checkers(self) -> list[Callable[[np.ndarray, np.ndarray], np.ndarray]]:
-        """One batched C-space segment checker per base pose."""
+        """One batched C-space segment checker per base pose: the interior of each segment, at
+        `cspace_resolution`, in the compiled geometry model (`GeometryModel.segments_free`; the
+        ends are IK solutions the world accepted). See the module docstring for why the
+        compiled model alone."""
         world = self.world
         res = self.params.cspace_resolution
 
         def for_base(b: int):
-            def config_free(Q: np.ndarray) -> np.ndarray:
+            def segments_free(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
                 if world.base_index != b:
                     world.set_base(b)
-                return world.are_valid(Q)
+                return world.fast_checker.segments_free(qa, qb, res, parallel=True)
 
-            return interpolated_segment_checker(config_free, res)
+            return segments_free
 
         return [for_base(b) for b in range(len(self.iksets))]
 
@@ -209,6 +238,7 @@ def decomposition_key(spec: EnvSpec, poses: np.ndarray, params: HAPParams, empty
         params.to_json(),
         f"v{FORMAT_VERSION}",
         f"collision={COLLISION_MODEL_VERSION}",
+        f"checks={OFFLINE_CHECKS_VERSION}",
         f"reach={REACHABILITY_SAMPLES}",
         f"empty={empty}",
     )

@@ -46,6 +46,23 @@ def test_every_edge_is_within_epsilon_and_collision_free(small):
                 assert world.segment_valid(qa, qb, params.cspace_resolution)
 
 
+def test_roadmap_edges_pass_a_dense_pybullet_check(small):
+    """The decomposition checks its segments in the compiled geometry model alone; every
+    roadmap edge it keeps is also free in PyBullet, checked at a fifth of the resolution."""
+    spec, params, _, dec, _, _ = small
+    with World(spec) as world:
+        n_edges = 0
+        for k in range(dec.n_subspaces):
+            world.set_base(int(dec.base_index[k]))
+            for u, v in dec.subspace_edges(k):
+                pts = world.segment_points(
+                    dec.configs[k, u], dec.configs[k, v], params.cspace_resolution / 5
+                )
+                assert world.are_valid_bullet(pts).all()
+                n_edges += 1
+        assert n_edges > 50
+
+
 def test_mapped_configurations_reach_their_poses(small):
     spec, _, poses, dec, _, _ = small
     with World(spec) as world:
