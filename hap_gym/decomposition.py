@@ -55,7 +55,6 @@ import math
 import threading
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -64,6 +63,7 @@ import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
+from hap_gym._threads import pool as _pool
 from hap_gym.roadmap import Decomposition
 
 __all__ = [
@@ -965,9 +965,9 @@ def _build_ik(ik_sets: Any, n: int) -> tuple[_IK, bool]:
     block = sol_base * n + sol_node
     spread = np.zeros(dof)
     if len(ext_sols):
+        c = np.maximum(np.bincount(block, minlength=n * len(sets)), 1)
         for j in range(dof):
             m = np.bincount(block, ext_sols[:, j], minlength=n * len(sets))
-            c = np.maximum(np.bincount(block, minlength=n * len(sets)), 1)
             spread[j] = np.abs(ext_sols[:, j] - (m / c)[block]).mean()
     sort_joint = int(np.argmax(spread))
     ext = np.lexsort((np.arange(len(ext_sols)), ext_sols[:, sort_joint], block)).astype(np.int64)
@@ -997,6 +997,31 @@ def _build_ik(ik_sets: Any, n: int) -> tuple[_IK, bool]:
         **_twin_tables(all_sols, twins, sol_node, sol_base, n, len(sets)),
     )
     return ik, mobile
+
+
+@njit(cache=True)
+def _fill_twin_tables(sols, group, rep, rank, gstride, gval, gtab):
+    """Fill `_twin_tables`' gval (padding: the group representative's value) and gtab; False if
+    two members of a group share a shift but not a value, or share a cell."""
+    dof = sols.shape[1]
+    for g in range(gval.shape[0]):
+        for j in range(dof):
+            for c in range(gval.shape[2]):
+                gval[g, j, c] = sols[rep[g], j]
+    for i in range(sols.shape[0]):
+        g = group[i]
+        cell = 0
+        for j in range(dof):
+            gval[g, j, rank[i, j]] = sols[i, j]
+            cell += rank[i, j] * gstride[j]
+        if gtab[g, cell] >= 0:
+            return False
+        gtab[g, cell] = i
+    for i in range(sols.shape[0]):
+        for j in range(dof):
+            if gval[group[i], j, rank[i, j]] != sols[i, j]:
+                return False
+    return True
 
 
 def _twin_tables(
@@ -1031,16 +1056,10 @@ def _twin_tables(
     if P > _TWIN_TABLE_MAX or not np.array_equal(np.prod(counts, axis=1), np.diff(gptr)):
         return none
     gval = np.empty((G, dof, int(gcnt.max())))
-    gval[:, :, :] = sols[gmem[gptr[:-1]]][:, :, None]  # padding: a member's own value
-    gval[group[:, None], np.arange(dof)[None, :], rank] = sols
-    if not np.array_equal(gval[group[:, None], np.arange(dof)[None, :], rank], sols):
-        return none  # members of equal shift differ in value: the tables would not be exact
     gstride = np.concatenate([[1], np.cumprod(gcnt[:-1])]).astype(np.int64)
-    slot = rank @ gstride
     gtab = np.full((G, P), -1, dtype=np.int64)
-    gtab[group, slot] = np.arange(len(sols))
-    if np.count_nonzero(gtab >= 0) != len(sols):  # a repeated member: no product
-        return none
+    if not _fill_twin_tables(sols, group, gmem[gptr[:-1]], rank, gstride, gval, gtab):
+        return none  # members of equal shift differ in value, or a repeated member
     rep = gmem[gptr[:-1]]
     gkey = sol_base[rep] * n + sol_node[rep]  # ascending: groups are numbered per base, node
     grp_ptr = np.stack([np.searchsorted(gkey, b * n + np.arange(n + 1)) for b in range(n_bases)])
@@ -1137,7 +1156,6 @@ class _Best:
     rounds: int = 0
 
 
-_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (workers, pool), made on first use
 _LOCAL = threading.local()
 
 
@@ -1152,13 +1170,6 @@ def _scratch(n: int, slots: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         )
         _LOCAL.scratch = sc
     return sc
-
-
-def _pool(n_threads: int) -> ThreadPoolExecutor:
-    global _POOL
-    if _POOL is None or _POOL[0] != n_threads:
-        _POOL = (n_threads, ThreadPoolExecutor(max_workers=n_threads, thread_name_prefix="hap"))
-    return _POOL[1]
 
 
 def _run_maps(pending: np.ndarray, n: int, slots: int, args: tuple) -> None:

@@ -21,15 +21,14 @@ validity: every trajectory the motion pipeline returns is still checked by `Worl
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-import numba
 import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from hap_gym._threads import in_threads
 from hap_gym.ik_numeric import _mm3, _rodrigues
 
 SPHERE, CYLINDER, BOX = 0, 1, 2
@@ -37,8 +36,6 @@ _KINDS = {"sphere": SPHERE, "cylinder": CYLINDER, "box": BOX}
 _MAX_ITER = 64
 _GJK_REL = 1e-6
 _TOUCH = 1e-6
-_ROWS_PER_TASK = 256  # configurations or segments per task of a threaded batch (`_in_threads`)
-_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (workers, pool), made on first use
 
 
 # --- primitives -----------------------------------------------------------------------------------
@@ -566,21 +563,6 @@ def _path_free(path, G, resolution):
     return True
 
 
-def _in_threads(n: int, run, parallel: bool) -> None:
-    """run(slice) over [0, n): inline, or (`parallel` and n large) as tasks of `_ROWS_PER_TASK`
-    rows on `numba.get_num_threads()` threads; the kernels release the GIL and write disjoint
-    rows, so the result does not depend on the split."""
-    global _POOL
-    workers = numba.get_num_threads()
-    if not parallel or workers <= 1 or n < 2 * _ROWS_PER_TASK:
-        run(slice(0, n))
-        return
-    if _POOL is None or _POOL[0] != workers:
-        _POOL = (workers, ThreadPoolExecutor(max_workers=workers, thread_name_prefix="geometry"))
-    starts = range(0, n, _ROWS_PER_TASK)
-    list(_POOL[1].map(lambda a: run(slice(a, min(a + _ROWS_PER_TASK, n))), starts))
-
-
 # --- model ----------------------------------------------------------------------------------------
 
 
@@ -770,7 +752,7 @@ class GeometryModel:
         def run(sl: slice) -> None:
             _collision_free(Q[sl], G, c, out[sl])
 
-        _in_threads(len(Q), run, parallel)
+        in_threads(len(Q), run, parallel)
         return out
 
     def are_valid(self, Q: np.ndarray, parallel: bool = False) -> np.ndarray:
@@ -807,7 +789,7 @@ class GeometryModel:
         def run(sl: slice) -> None:
             _segments_free(A[sl], B[sl], G, res, free[sl])
 
-        _in_threads(len(idx), run, parallel)
+        in_threads(len(idx), run, parallel)
         ok[idx] = free
         return ok
 
