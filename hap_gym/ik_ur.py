@@ -98,7 +98,7 @@ def ur_ik(T, dh, out, count):
         psi = math.atan2(wy, wx)
         phi = math.asin(min(1.0, d4 / r))
         for i1 in range(2):
-            q1 = psi + phi if i1 == 0 else psi + np.pi - phi
+            q1 = psi + np.pi - phi if i1 == 0 else psi + phi  # ur-analytic-ik's branch order
             s1, c1 = math.sin(q1), math.cos(q1)
             t5 = math.acos(min(1.0, max(-1.0, ax * s1 - ay * c1)))
             for i5 in range(2):

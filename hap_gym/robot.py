@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from hap_gym.spec import EnvSpec, IKSpec
 
@@ -279,12 +280,11 @@ class _URAnalyticIK(_IKSolver):
         # twins: every subset of twinnable joints shifted by -2π·sign(q)
         shift = np.zeros((len(self._pattern), dof))
         shift[:, self._twinnable] = self._pattern
-        step = -TWO_PI * np.where(base >= 0, 1.0, -1.0)
-        Q = base[:, None, :] + shift[None] * step[:, None, :]
+        Q = np.empty((len(base) * len(shift), dof))
+        ok = np.empty(len(Q), dtype=np.bool_)
+        _twin_rows(base, shift, self.lower - 1e-12, self.upper + 1e-12, Q, ok)
         group = np.repeat(np.arange(len(base)), len(self._pattern))
-        Q = Q.reshape(-1, dof)
         own = np.repeat(owner, len(self._pattern))
-        ok = np.all((Q >= self.lower - 1e-12) & (Q <= self.upper + 1e-12), axis=1)
         if not ok.all():
             Q, own, group = Q[ok], own[ok], group[ok]
         # rows are already grouped by pose: `base` is in pose order and twins follow their row
@@ -295,16 +295,40 @@ class _URAnalyticIK(_IKSolver):
     def _solve_compiled(self, flange_dh: np.ndarray) -> IKSolutions:
         """One row per physical arm pose (joints in [-π, π), deduplicated as `_dedupe_exact`
         does), from `hap_gym.ik_ur.ur_ik`."""
+        from hap_gym._threads import in_threads
         from hap_gym.ik_ur import ur_ik
 
         N, dof = len(flange_dh), len(self.lower)
+        T = np.ascontiguousarray(flange_dh)
         out = np.empty((N, 8, dof))
         count = np.zeros(N, dtype=np.int64)
-        ur_ik(np.ascontiguousarray(flange_dh), self._dh, out, count)
+
+        def run(sl: slice) -> None:
+            ur_ik(T[sl], self._dh, out[sl], count[sl])
+
+        in_threads(N, run, parallel=True, rows=2048)
         base = out[np.arange(8)[None, :] < count[:, None]]
         offsets = np.zeros(N + 1, dtype=np.int64)
         np.cumsum(count, out=offsets[1:])
         return IKSolutions(base, offsets, np.arange(len(base), dtype=np.int64))
+
+
+@njit(cache=True)
+def _twin_rows(base, shift, lo, hi, Q, ok):
+    """Q[i·P + k] = base[i] + shift[k] · (−2π·sign(base[i])) (sign 0 counts as +), ok = within
+    [lo, hi]: the numpy expression it replaced, element by element."""
+    P, dof = shift.shape
+    for i in range(base.shape[0]):
+        for k in range(P):
+            r = i * P + k
+            inside = True
+            for j in range(dof):
+                step = -TWO_PI * (1.0 if base[i, j] >= 0 else -1.0)
+                v = base[i, j] + shift[k, j] * step
+                Q[r, j] = v
+                inside = inside and lo[j] <= v <= hi[j]
+            ok[r] = inside
+    return Q
 
 
 def _dedupe_exact(
