@@ -112,8 +112,9 @@ def load_user_poses(path: Path) -> np.ndarray:
     return P.astype(float)
 
 
-def _slerp_points(Ta: np.ndarray, Tb: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Poses at fractions s along each edge: position lerp, orientation slerp. (E, S, 4, 4)."""
+def _slerp_points(Ta: np.ndarray, Tb: np.ndarray, s: np.ndarray, Ra=None, Rb=None) -> np.ndarray:
+    """Poses at fractions s along each edge: position lerp, orientation slerp. (E, S, 4, 4).
+    `Ra`/`Rb`: the ends' orientations as scipy Rotations, if the caller has them already."""
     from scipy.spatial.transform import Rotation
 
     E, S = len(Ta), len(s)
@@ -122,7 +123,8 @@ def _slerp_points(Ta: np.ndarray, Tb: np.ndarray, s: np.ndarray) -> np.ndarray:
     out[..., :3, 3] = Ta[:, None, :3, 3] + s[None, :, None] * (
         Tb[:, None, :3, 3] - Ta[:, None, :3, 3]
     )
-    Ra, Rb = Rotation.from_matrix(Ta[:, :3, :3]), Rotation.from_matrix(Tb[:, :3, :3])
+    Ra = Rotation.from_matrix(Ta[:, :3, :3]) if Ra is None else Ra
+    Rb = Rotation.from_matrix(Tb[:, :3, :3]) if Rb is None else Rb
     rel = (Ra.inv() * Rb).as_rotvec()
     for j, sj in enumerate(s):
         out[:, j, :3, :3] = (Ra * Rotation.from_rotvec(sj * rel)).as_matrix()
@@ -142,10 +144,14 @@ def feasible_edges(world: World, poses: np.ndarray, edges: np.ndarray) -> np.nda
     def valid(Q: np.ndarray) -> np.ndarray:
         return world.fast_checker.are_valid(Q, parallel=True)
 
+    from scipy.spatial.transform import Rotation
+
+    rot = Rotation.from_matrix(poses[:, :3, :3])  # once per pose, not per edge end
     for m in np.unique(n_mid):  # edges of equal interior point count in one batch
         sel = np.flatnonzero(n_mid == m)
         s = np.arange(1, m + 1) / (m + 1)
-        mids = _slerp_points(poses[edges[sel, 0]], poses[edges[sel, 1]], s).reshape(-1, 4, 4)
+        a, b = edges[sel, 0], edges[sel, 1]
+        mids = _slerp_points(poses[a], poses[b], s, rot[a], rot[b]).reshape(-1, 4, 4)
         ok = np.zeros(len(mids), dtype=bool)
         for b in range(len(world.spec.base.poses)):
             world.set_base(b)

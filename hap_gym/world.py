@@ -444,16 +444,17 @@ class World:
         see `are_valid`."""
         return bool(self.are_valid(np.asarray(q, dtype=float)[None])[0])
 
-    def are_valid(self, Q: np.ndarray) -> np.ndarray:
+    def are_valid(self, Q: np.ndarray, parallel: bool = False) -> np.ndarray:
         """(B,) bool: within limits and collision-free in PyBullet *and* in the compiled geometry
         model (the same shapes; it is the conservative one within half a millimetre of contact).
         Requiring both keeps every configuration the world accepts (task candidates, home,
         validated trajectories) one the planners, which work on the compiled model, can start
-        from."""
+        from. `parallel`: the compiled check of a large batch on numba's threads (PyBullet's
+        stays serial)."""
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         ok = self.robot.within_limits(Q)
         if self.geometry is not None and ok.any():
-            ok[ok] = self.geometry.collision_free(Q[ok])
+            ok[ok] = self.geometry.collision_free(Q[ok], parallel=parallel)
         return self._bullet_free(Q, ok)
 
     def are_valid_bullet(self, Q: np.ndarray) -> np.ndarray:
@@ -466,9 +467,9 @@ class World:
         """ok[i] &= PyBullet finds no contact at Q[i] (only rows still ok are queried)."""
         reset = p.resetJointStatesMultiDof
         body, joints, cid = self.body, self.joint_indices, self.client._client
-        rows = Q[:, :, None].tolist()
-        for i in np.flatnonzero(ok):
-            reset(body, joints, rows[i], physicsClientId=cid)
+        idx = np.flatnonzero(ok)
+        for i, row in zip(idx.tolist(), Q[idx, :, None].tolist(), strict=True):
+            reset(body, joints, row, physicsClientId=cid)
             ok[i] = not self._in_collision()
         return ok
 
@@ -638,7 +639,7 @@ def valid_ik(world: World, poses: np.ndarray) -> IKSolutions:
     if len(sols.configs) == 0:
         return sols
     groups, first, inverse = np.unique(sols.group, return_index=True, return_inverse=True)
-    ok_group = world.are_valid(sols.configs[first])
+    ok_group = world.are_valid(sols.configs[first], parallel=True)
     return sols.select(ok_group[inverse])
 
 
