@@ -37,11 +37,16 @@ Lazy collision checking (why it is exact) is explained in :func:`generate_map`.
 
 Speed: all Alg. 2 runs of an iteration (every admissible solution of every sampled root, of every
 candidate base pose) run in parallel in one numba kernel over CSR adjacency and CSR IK solutions
-with a binary heap; within each node the solutions are kept sorted by the joint that varies most
-between a node's solutions, so an unmapped neighbour's candidates are narrowed by bisection
-before d_C is computed (with an early exit). Segment verdicts live in numba hash sets shared by
-all runs, roots and subspaces; a pilot stage (all runs of the first root) verifies the pairs most
-runs share before the others start. Use ``numba.set_num_threads`` to limit the threads.
+with a binary heap. An unmapped neighbour's candidates: with twin groups that are full products
+of per-joint values (2π twins in a joint-limit box), one member per group, the one nearest θ(t)
+in every joint (no other can be within ε + d_T < π); otherwise the node's solutions, kept sorted
+by the joint that varies most between a node's solutions, are narrowed by bisection before d_C
+is computed (with an early exit). Segment verdicts live in numba hash sets keyed by segment class
+(twins shifted by a common 2π vector share one), shared by all runs, roots and subspaces. Runs
+go in stages (the first run of every root, then of every twin group, then the rest); each
+stage's pairs are verified before the next, and a run whose J provably exceeds that of the
+best finished run stops early (see :func:`_solve_runs`). Use ``numba.set_num_threads`` to limit
+the threads.
 For a mobile base with one callable ``segments_free`` the same checker is used for every base
 pose; pass one callable per base pose when collisions depend on the base.
 """
@@ -88,7 +93,7 @@ _METRICS = {"linf": 0, "l2": 1}
 _INT_FIELDS = ("num_roots", "max_subspaces", "min_subspace_size", "seed")
 _TWO_PI = 2.0 * math.pi
 _CHUNK_BYTES = 96 * 1024 * 1024  # per chunk of runs: flags (2E bytes) + assign/g rows
-_PARALLEL_MIN_WORK = 2_000_000  # runs × directed slots below which runs stay in the caller
+_PARALLEL_MIN_WORK = 200_000  # runs × directed slots below which runs stay in the caller
 _TWIN_CUTOFF = 3.0  # rad: below it (< π minus twin round-off) the twin tables replace the scan
 _TWIN_TABLE_MAX = 4096  # members per twin group the tables allow (product of per-joint values)
 

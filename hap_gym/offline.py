@@ -279,7 +279,7 @@ def run_decomposition(
         except CacheError as e:
             warnings.warn(f"{path}: unusable cache ({e}); recomputing", stacklevel=2)
     t0 = time.perf_counter()
-    with World(spec, with_shelf=not empty_scene) as world:
+    with World(spec, with_shelf=not empty_scene, warm_planner_kernels=False) as world:
         prob = OfflineProblem(world, poses, params)
         t_prep = time.perf_counter() - t0
         dec = decompose(

@@ -94,8 +94,16 @@ _SELF_COLLISION_CACHE: dict[tuple, tuple] = {}
 class World:
     """A PyBullet DIRECT world for one robot in one bookshelf scene."""
 
-    def __init__(self, spec: EnvSpec, robot: Robot | None = None, with_shelf: bool = True) -> None:
-        """`with_shelf=False` builds an empty scene (robot, pedestal and floor only)."""
+    def __init__(
+        self,
+        spec: EnvSpec,
+        robot: Robot | None = None,
+        with_shelf: bool = True,
+        warm_planner_kernels: bool = True,
+    ) -> None:
+        """`with_shelf=False` builds an empty scene (robot, pedestal and floor only).
+        `warm_planner_kernels=False` skips loading the optimiser's distance kernel now (the
+        offline stage never uses it)."""
         self.spec = spec
         self.robot = robot if robot is not None else Robot.from_spec(spec)
         self.dof = self.robot.dof
@@ -144,7 +152,8 @@ class World:
         self._sync_objects()
         self.home_solutions = self._solve_home()
         # load (or compile) the geometry kernels now, not inside the first planned segment
-        self.geometry.distance_terms(self.home_solutions[:1], 0.01)
+        if warm_planner_kernels:
+            self.geometry.distance_terms(self.home_solutions[:1], 0.01)
         self.geometry.are_valid(self.home_solutions[:1])
 
     @property
