@@ -984,11 +984,10 @@ def _build_ik(ik_sets: Any, n: int) -> tuple[_IK, bool]:
         gptr = np.zeros(gid_offset + 1, dtype=np.int64)
         np.cumsum(np.bincount(group, minlength=gid_offset), out=gptr[1:])
         rep = order[gptr[:-1]]
-        k = (all_sols - all_sols[rep[group]]) / _TWO_PI
-        shift = np.rint(k)
-        if np.any(np.abs(k - shift) > 1e-6):
+        shift = np.empty(all_sols.shape, dtype=np.int64)
+        if not _twin_shifts(all_sols, group, rep, shift):
             raise ValueError("twin_group: solutions sharing a group must differ by multiples of 2π")
-        twins = (group, gptr, order.astype(np.int64), shift.astype(np.int64))
+        twins = (group, gptr, order.astype(np.int64), shift)
     ik = _IK(
         sols=all_sols,
         sol_ptr=np.stack(ptr_l),
@@ -1002,6 +1001,39 @@ def _build_ik(ik_sets: Any, n: int) -> tuple[_IK, bool]:
         **_twin_tables(all_sols, twins, sol_node, sol_base, n, len(sets)),
     )
     return ik, mobile
+
+
+@njit(cache=True)
+def _twin_shifts(sols, group, rep, shift):
+    """shift = rint((sols − sols[rep of group]) / 2π) per joint; False if some difference is off a
+    multiple of 2π by more than 1e-6 turns (the numpy expression it replaces, element-wise)."""
+    for i in range(sols.shape[0]):
+        r = rep[group[i]]
+        for j in range(sols.shape[1]):
+            k = (sols[i, j] - sols[r, j]) / _TWO_PI
+            shift[i, j] = np.int64(np.rint(k))
+            if abs(k - np.rint(k)) > 1e-6:
+                return False
+    return True
+
+
+@njit(cache=True)
+def _shift_ranks(shift, group, n_groups, rank, counts):
+    """rank = shift − the group's lowest shift, counts = highest − lowest + 1, per joint."""
+    dof = shift.shape[1]
+    lo = np.full((n_groups, dof), np.iinfo(np.int64).max)
+    hi = np.full((n_groups, dof), np.iinfo(np.int64).min)
+    for i in range(shift.shape[0]):
+        g = group[i]
+        for j in range(dof):
+            lo[g, j] = min(lo[g, j], shift[i, j])
+            hi[g, j] = max(hi[g, j], shift[i, j])
+    for i in range(shift.shape[0]):
+        for j in range(dof):
+            rank[i, j] = shift[i, j] - lo[group[i], j]
+    for g in range(n_groups):
+        for j in range(dof):
+            counts[g, j] = hi[g, j] - lo[g, j] + 1
 
 
 @njit(cache=True)
@@ -1052,10 +1084,9 @@ def _twin_tables(
     group, gptr, gmem, shift = twins
     G = len(gptr) - 1
     # a member's value in joint j is told apart by its 2π shift: rank it among its group's shifts
-    by_group = shift[gmem]
-    lo = np.minimum.reduceat(by_group, gptr[:-1], axis=0)
-    rank = shift - lo[group]
-    counts = np.maximum.reduceat(by_group, gptr[:-1], axis=0) - lo + 1
+    rank = np.empty_like(shift)
+    counts = np.empty((G, dof), dtype=np.int64)
+    _shift_ranks(shift, group, G, rank, counts)
     gcnt = counts.max(axis=0)
     P = int(np.prod(gcnt))
     if P > _TWIN_TABLE_MAX or not np.array_equal(np.prod(counts, axis=1), np.diff(gptr)):
