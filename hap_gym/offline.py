@@ -112,9 +112,15 @@ def load_user_poses(path: Path) -> np.ndarray:
     return P.astype(float)
 
 
-def _slerp_points(Ta: np.ndarray, Tb: np.ndarray, s: np.ndarray, Ra=None, Rb=None) -> np.ndarray:
+def _slerp_points(
+    Ta: np.ndarray, Tb: np.ndarray, s: np.ndarray, Ra=None, Rb=None, still=None
+) -> np.ndarray:
     """Poses at fractions s along each edge: position lerp, orientation slerp. (E, S, 4, 4).
-    `Ra`/`Rb`: the ends' orientations as scipy Rotations, if the caller has them already."""
+    `Ra`/`Rb`: the ends' orientations as scipy Rotations, if the caller has them already.
+    `still` (E, 3, 3): for edges whose ends have equal rotation matrices, the slerp's result at
+    every fraction, `(Ra * Rotation.from_rotvec(0)).as_matrix()`: their relative rotation is
+    then exactly the identity (its vector part cancels term by term), so it is taken as given
+    instead of slerped per fraction."""
     from scipy.spatial.transform import Rotation
 
     E, S = len(Ta), len(s)
@@ -123,11 +129,17 @@ def _slerp_points(Ta: np.ndarray, Tb: np.ndarray, s: np.ndarray, Ra=None, Rb=Non
     out[..., :3, 3] = Ta[:, None, :3, 3] + s[None, :, None] * (
         Tb[:, None, :3, 3] - Ta[:, None, :3, 3]
     )
-    Ra = Rotation.from_matrix(Ta[:, :3, :3]) if Ra is None else Ra
-    Rb = Rotation.from_matrix(Tb[:, :3, :3]) if Rb is None else Rb
+    turn = np.ones(E, dtype=bool)
+    if still is not None:
+        turn = ~np.all(Ta[:, :3, :3] == Tb[:, :3, :3], axis=(1, 2))
+        out[~turn, :, :3, :3] = still[~turn][:, None]
+    if not turn.any():
+        return out
+    Ra = Rotation.from_matrix(Ta[turn, :3, :3]) if Ra is None else Ra[np.flatnonzero(turn)]
+    Rb = Rotation.from_matrix(Tb[turn, :3, :3]) if Rb is None else Rb[np.flatnonzero(turn)]
     rel = (Ra.inv() * Rb).as_rotvec()
     for j, sj in enumerate(s):
-        out[:, j, :3, :3] = (Ra * Rotation.from_rotvec(sj * rel)).as_matrix()
+        out[turn, j, :3, :3] = (Ra * Rotation.from_rotvec(sj * rel)).as_matrix()
     return out
 
 
@@ -135,6 +147,8 @@ def feasible_edges(world: World, poses: np.ndarray, edges: np.ndarray) -> np.nda
     """Keep edges whose interpolated interior poses all have an IK solution (at some base pose)
     that is within the limits and free in the compiled geometry model (see the module
     docstring)."""
+    from scipy.spatial.transform import Rotation
+
     if len(edges) == 0:
         return edges
     length = np.linalg.norm(poses[edges[:, 0], :3, 3] - poses[edges[:, 1], :3, 3], axis=1)
@@ -144,14 +158,14 @@ def feasible_edges(world: World, poses: np.ndarray, edges: np.ndarray) -> np.nda
     def valid(Q: np.ndarray) -> np.ndarray:
         return world.fast_checker.are_valid(Q, parallel=True)
 
-    from scipy.spatial.transform import Rotation
-
     rot = Rotation.from_matrix(poses[:, :3, :3])  # once per pose, not per edge end
+    still = (rot * Rotation.from_rotvec(np.zeros((len(poses), 3)))).as_matrix()
     for m in np.unique(n_mid):  # edges of equal interior point count in one batch
         sel = np.flatnonzero(n_mid == m)
         s = np.arange(1, m + 1) / (m + 1)
-        a, b = edges[sel, 0], edges[sel, 1]
-        mids = _slerp_points(poses[a], poses[b], s, rot[a], rot[b]).reshape(-1, 4, 4)
+        ea, eb = edges[sel, 0], edges[sel, 1]
+        mids = _slerp_points(poses[ea], poses[eb], s, rot[ea], rot[eb], still[ea])
+        mids = mids.reshape(-1, 4, 4)
         ok = np.zeros(len(mids), dtype=bool)
         for b in range(len(world.spec.base.poses)):
             world.set_base(b)

@@ -130,3 +130,26 @@ def test_subspace_reachability_is_recorded_and_used():
     seq = HAPSequencer(dec, HAPOnlineSettings())
     assert set(seq.subspaces) == {k for k in range(dec.n_subspaces) if reach[k]}
     assert seq.unreachable == [k for k in range(dec.n_subspaces) if not reach[k]]
+
+
+def test_edge_interpolation_shortcut_is_exact():
+    """Edges whose ends have equal rotation matrices take the end's orientation instead of a
+    slerp per fraction: bit-identical to the slerp (their relative rotation is exactly 0)."""
+    from scipy.spatial.transform import Rotation
+
+    from hap_gym.decomposition import radius_edges
+    from hap_gym.offline import _slerp_points
+
+    rng = np.random.default_rng(3)
+    P = grid_poses(load_env_spec("bookshelf-ur5"))
+    turned = rng.random(len(P)) < 0.3
+    P[turned, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.3, (turned.sum(), 3))).as_matrix()
+    e = radius_edges(P[:, :3, 3], 0.09)
+    rot = Rotation.from_matrix(P[:, :3, :3])
+    still = (rot * Rotation.from_rotvec(np.zeros((len(P), 3)))).as_matrix()
+    same = np.all(P[e[:, 0], :3, :3] == P[e[:, 1], :3, :3], axis=(1, 2))
+    assert 0.2 < same.mean() < 0.9
+    for s in (np.array([0.5]), np.array([1 / 3, 2 / 3])):
+        ref = _slerp_points(P[e[:, 0]], P[e[:, 1]], s)
+        fast = _slerp_points(P[e[:, 0]], P[e[:, 1]], s, rot[e[:, 0]], rot[e[:, 1]], still[e[:, 0]])
+        assert np.array_equal(ref, fast)
