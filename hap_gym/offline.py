@@ -12,10 +12,11 @@ segments between solutions (`OfflineProblem.segment_checkers`), use the compiled
 alone (`World.geometry`, the model the motion planners already plan on):
 
 * it holds the same primitives as the PyBullet scene and is the conservative one of the two
-  (tests/test_geometry.py: it never accepts a configuration PyBullet rejects), so "free in both"
-  equals "free in the compiled model" wherever that holds, and dropping PyBullet does not loosen
-  the checks; PyBullet from Python costs ~100 µs a configuration against a few µs compiled, and
-  these checks are most of the offline stage's configurations;
+  (tests/test_geometry.py: on random configurations it never accepts one PyBullet rejects), so
+  "free in both" equals "free in the compiled model" wherever that holds, and dropping PyBullet
+  does not loosen the checks; PyBullet from Python costs tens of µs a configuration against a
+  few µs compiled (threaded), and these checks are most of the offline stage's configurations
+  (1.8k user poses: ~40k interior poses, ~40k segments);
 * nothing here is executed unchecked: a roadmap path is only a seed for the motion pipeline,
   whose returned trajectory is validated densely (full mode: `World.are_valid`, PyBullet
   included).
