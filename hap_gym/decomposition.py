@@ -488,6 +488,37 @@ def _heap_pop(hc, hn, size):
 
 
 @njit(cache=True, nogil=True)
+def _root_lower_bounds(root_sol, sol_ptr, sols, metric, c_max, tw_on, gval, gcnt, grp_ptr, lb):
+    """lb[v] = min(c_max, min over v's solutions of d_C(sols[root_sol], ·)): per twin group the
+    member nearest in every joint when twin tables exist, else every solution."""
+    n = sol_ptr.shape[0] - 1
+    dof = sols.shape[1]
+    for v in range(n):
+        best = c_max
+        if tw_on:
+            for gi in range(grp_ptr[v], grp_ptr[v + 1]):
+                m = 0.0
+                for j in range(dof):
+                    x = sols[root_sol, j]
+                    dj = abs(x - gval[gi, j, 0])
+                    for c in range(1, gcnt[j]):
+                        dj = min(dj, abs(x - gval[gi, j, c]))
+                    if metric == 0:
+                        m = max(m, dj)
+                        if m >= best:
+                            break
+                    else:
+                        m += dj * dj
+                if metric != 0:
+                    m = math.sqrt(m)
+                best = min(best, m)
+        else:
+            for p in range(sol_ptr[v], sol_ptr[v + 1]):
+                best = min(best, _dist(sols, root_sol, p, metric, best))
+        lb[v] = best
+
+
+@njit(cache=True, nogil=True)
 def _generate_map_kernel(
     root,
     root_sol,
@@ -522,18 +553,25 @@ def _generate_map_kernel(
     done,
     hc,
     hn,
+    lb,
+    suf,
 ):
     """Alg. 2 for one (root, root solution); writes assign/g/flags rows, returns J.
 
-    ``done`` (N,) and the heap buffers ``hc``/``hn`` (2E + 1,) are caller-provided scratch (one
-    set per thread: allocating them per run costs page faults and TLB shootdowns in threads).
+    ``done`` (N,), the heap buffers ``hc``/``hn`` (2E + 1,) and ``lb`` (N,), ``suf`` (N + 1,) are
+    caller-provided scratch (one set per thread: allocating them per run costs page faults and
+    TLB shootdowns in threads).
 
     ``flags[s] = 1`` marks directed slot s (t → nbr_idx[s]) as an improving relaxation, i.e. an
     edge of E; its configuration pair is (assign[t], assign[u]) since assignments never change.
 
-    Returns inf as soon as J must exceed ``bound`` (the J of a finished run): when node t
-    settles, every unsettled node's final cost is ≥ g[t] (costs are non-negative), so
-    J ≥ Σ settled g + (N − settled) · g[t]. The rows then hold the run so far.
+    Returns inf as soon as J must exceed ``bound`` (the J of a finished run). Bound on J: every
+    node's final cost is ≥ lb[v] = min(c_max, d_C from the root solution to v's nearest
+    solution) (edge costs are d_C plus non-negative penalties, and d_C is a metric), and when
+    node t settles every unsettled node's is also ≥ g[t] (Dijkstra order); settled nodes have
+    g ≤ g[t]. So J ≥ Σ settled g + Σ unsettled max(g[t], lb) = Σ settled g +
+    Σ all max(g[t], lb) − settled · g[t], kept with lb sorted. A run can stop before its first
+    step (then its rows hold no pair); otherwise the rows hold the run so far.
     """
     n = nbr_ptr.shape[0] - 1
     for i in range(n):
@@ -545,6 +583,14 @@ def _generate_map_kernel(
     assign[root] = root_sol
     size = _heap_push(hc, hn, 0, 0.0, root)
     limit = bound * (1.0 + 1e-9) + 1e-9  # margin: the bound's rounding must not prune a tie
+    bounded = limit < np.inf
+    if bounded:
+        _root_lower_bounds(root_sol, sol_ptr, sols, metric, c_max, tw_on, gval, gcnt, grp_ptr, lb)
+        lb.sort()
+        suf[n] = 0.0
+        for i in range(n - 1, -1, -1):
+            suf[i] = suf[i + 1] + lb[i]
+    k = 0  # lb[:k] <= g[t]
     settled = 0
     settled_sum = 0.0
     while size > 0:
@@ -552,8 +598,11 @@ def _generate_map_kernel(
         if done[t]:
             continue
         gt = g[t]
-        if settled_sum + (n - settled) * gt > limit:
-            return np.inf
+        if bounded:
+            while k < n and lb[k] <= gt:
+                k += 1
+            if settled_sum + (gt * k + suf[k]) - settled * gt > limit:
+                return np.inf
         done[t] = True
         settled += 1
         settled_sum += gt
@@ -708,6 +757,8 @@ def _generate_maps(
     done,
     hc,
     hn,
+    lb,
+    suf,
 ):
     """Run the kernel for runs ``idx`` (rows of assign/g/flags indexed by run) with one set of
     scratch buffers; releases the GIL so :func:`_run_maps` can run several of these in threads."""
@@ -747,6 +798,8 @@ def _generate_maps(
             done,
             hc,
             hn,
+            lb,
+            suf,
         )
 
 
@@ -1195,7 +1248,7 @@ class _Best:
 _LOCAL = threading.local()
 
 
-def _scratch(n: int, slots: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _scratch(n: int, slots: int) -> tuple[np.ndarray, ...]:
     """This thread's kernel scratch (reused: fresh buffers per run cost page faults)."""
     sc = getattr(_LOCAL, "scratch", None)
     if sc is None or sc[0].shape[0] != n or sc[1].shape[0] != slots + 1:
@@ -1203,6 +1256,8 @@ def _scratch(n: int, slots: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             np.empty(n, dtype=np.bool_),
             np.empty(slots + 1, dtype=np.float64),
             np.empty(slots + 1, dtype=np.int64),
+            np.empty(n, dtype=np.float64),
+            np.empty(n + 1, dtype=np.float64),
         )
         _LOCAL.scratch = sc
     return sc

@@ -513,6 +513,30 @@ def test_segment_class_keys_identify_segments_up_to_a_common_2pi_shift():
     assert len(keys) == 9  # shift differences in {-1, 0, 1}² between the two groups
 
 
+def test_early_stop_bound_is_below_every_final_cost():
+    """Runs stop once J provably exceeds the best finished J; the per-node bound they use (d_C
+    from the root solution to the node's nearest solution, capped at c_max) is below the node's
+    final cost in every run, with twin tables (twins) and without (plain)."""
+    from hap_gym.decomposition import _build_ik, _root_lower_bounds
+
+    p = grid_positions()
+    e = radius_edges(p, TOY.edge_radius)
+    for twins in (True, False):
+        ik = two_link_ik(p, twins=twins)
+        iks, _ = _build_ik(ik, len(p))
+        assert iks.tw[0] == twins
+        for root in (0, 101, 250, len(p) - 1):
+            for s in range(ik.offsets[root], ik.offsets[root + 1]):
+                res = generate_map(p, ik, e, wall_free, TOY, root, s)
+                lb = np.empty(len(p))
+                _root_lower_bounds(
+                    iks.inv[s], iks.sol_ptr[0], iks.sols, 0, TOY.c_max, *iks.tw[:3],
+                    iks.grp_ptr[0], lb,
+                )  # fmt: skip
+                assert np.all(lb <= res.cost + 1e-12)
+                assert lb[root] == 0.0 and np.all(lb <= TOY.c_max)
+
+
 # ---------------------------------------------------------------------------------------------
 # Mobile base, stopping rules, home
 # ---------------------------------------------------------------------------------------------
