@@ -586,6 +586,11 @@ def _generate_map_kernel(
     bounded = limit < np.inf
     if bounded:
         _root_lower_bounds(root_sol, sol_ptr, sols, metric, c_max, tw_on, gval, gcnt, grp_ptr, lb)
+        total = 0.0
+        for i in range(n):
+            total += lb[i]
+        if total > limit:  # the bound before the first step (g[root] = 0): no need to sort
+            return np.inf
         lb.sort()
         suf[n] = 0.0
         for i in range(n - 1, -1, -1):
@@ -1263,6 +1268,42 @@ def _scratch(n: int, slots: int) -> tuple[np.ndarray, ...]:
     return sc
 
 
+@njit(cache=True, nogil=True)
+def _sum_lower_bounds(
+    idx, run_sol, run_base, sol_ptrs, sols, metric, c_max, tw_on, gval, gcnt, grp_ptrs, out
+):
+    """out[i] = Σ_v lb[v] of run idx[i] (see `_root_lower_bounds`): a bound on its J."""
+    lb = np.empty(sol_ptrs.shape[1] - 1)
+    for i in range(idx.shape[0]):
+        r = idx[i]
+        b = run_base[r]
+        _root_lower_bounds(
+            run_sol[r], sol_ptrs[b], sols, metric, c_max, tw_on, gval, gcnt, grp_ptrs[b], lb
+        )
+        out[i] = lb.sum()
+
+
+def _start_bounds(
+    pending: np.ndarray, run_sol: np.ndarray, run_base: np.ndarray, ik: _IK, params: HAPParams
+) -> np.ndarray:
+    """Σ_v lb[v] of each pending run, on the threads."""
+    out = np.empty(len(pending))
+    args = (
+        run_sol, run_base, ik.sol_ptr, ik.sols, _METRICS[params.metric_c], float(params.c_max),
+        *ik.tw[:3], ik.grp_ptr,
+    )  # fmt: skip
+    n_threads = numba.get_num_threads()
+    parts = np.array_split(np.arange(len(pending)), max(1, min(len(pending) // 16, n_threads)))
+
+    def run(part: np.ndarray) -> None:
+        res = np.empty(len(part))
+        _sum_lower_bounds(pending[part], *args, res)
+        out[part] = res
+
+    list(_pool(n_threads).map(run, parts))
+    return out
+
+
 def _run_maps(pending: np.ndarray, n: int, slots: int, args: tuple) -> None:
     """Run the kernels of runs ``pending`` on ``numba.get_num_threads()`` threads (the kernels
     release the GIL; tasks are small so the threads stay balanced), or inline when small."""
@@ -1315,6 +1356,14 @@ def _solve_runs(
         bound = best.objective
         for k in range(3):
             pending = np.flatnonzero(stage == k)
+            if pending.size and bound < math.inf:
+                # runs whose J is above the bound before their first step are not run at all
+                # (no pairs, nothing to verify): the same test the kernel makes at its start
+                sol, base = runs.sol[start:stop], runs.base[start:stop]
+                lbs = _start_bounds(pending, sol, base, ik, params)
+                stopped = pending[lbs > bound * (1.0 + 1e-9) + 1e-9]
+                obj[stopped] = math.inf
+                pending = np.setdiff1d(pending, stopped)
             while pending.size:
                 _run_maps(
                     pending,
