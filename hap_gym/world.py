@@ -647,7 +647,13 @@ def valid_ik(world: World, poses: np.ndarray) -> IKSolutions:
     sols = world.robot.ik_batch(poses)
     if len(sols.configs) == 0:
         return sols
-    groups, first, inverse = np.unique(sols.group, return_index=True, return_inverse=True)
+    g = sols.group
+    if np.all(g[1:] >= g[:-1]):  # the solvers emit groups in order: no sort needed
+        new = np.ones(len(g), dtype=bool)
+        new[1:] = g[1:] != g[:-1]
+        first, inverse = np.flatnonzero(new), np.cumsum(new) - 1
+    else:
+        _, first, inverse = np.unique(g, return_index=True, return_inverse=True)
     ok_group = world.are_valid(sols.configs[first], parallel=True)
     return sols.select(ok_group[inverse])
 
