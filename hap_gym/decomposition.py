@@ -493,25 +493,31 @@ def _root_lower_bounds(root_sol, sol_ptr, sols, metric, c_max, tw_on, gval, gcnt
     member nearest in every joint when twin tables exist, else every solution."""
     n = sol_ptr.shape[0] - 1
     dof = sols.shape[1]
+    x = sols[root_sol]
+    two = tw_on and gval.shape[2] == 2  # every joint has at most two values: unrolled
     for v in range(n):
         best = c_max
         if tw_on:
             for gi in range(grp_ptr[v], grp_ptr[v + 1]):
                 m = 0.0
                 for j in range(dof):
-                    x = sols[root_sol, j]
-                    dj = abs(x - gval[gi, j, 0])
-                    for c in range(1, gcnt[j]):
-                        dj = min(dj, abs(x - gval[gi, j, c]))
+                    if two:
+                        dj = min(abs(x[j] - gval[gi, j, 0]), abs(x[j] - gval[gi, j, 1]))
+                    else:
+                        dj = abs(x[j] - gval[gi, j, 0])
+                        for c in range(1, gcnt[j]):
+                            dj = min(dj, abs(x[j] - gval[gi, j, c]))
                     if metric == 0:
-                        m = max(m, dj)
-                        if m >= best:
-                            break
+                        if dj > m:
+                            m = dj
+                            if m >= best:
+                                break
                     else:
                         m += dj * dj
                 if metric != 0:
                     m = math.sqrt(m)
-                best = min(best, m)
+                if m < best:
+                    best = m
         else:
             for p in range(sol_ptr[v], sol_ptr[v + 1]):
                 best = min(best, _dist(sols, root_sol, p, metric, best))
@@ -1284,7 +1290,11 @@ def _sum_lower_bounds(
 
 
 def _start_bounds(
-    pending: np.ndarray, run_sol: np.ndarray, run_base: np.ndarray, ik: _IK, params: HAPParams
+    pending: np.ndarray,
+    run_sol: np.ndarray,
+    run_base: np.ndarray,
+    ik: _IK,
+    params: HAPParams,
 ) -> np.ndarray:
     """Σ_v lb[v] of each pending run, on the threads."""
     out = np.empty(len(pending))
@@ -1360,8 +1370,8 @@ def _solve_runs(
                 # runs whose J is above the bound before their first step are not run at all
                 # (no pairs, nothing to verify): the same test the kernel makes at its start
                 sol, base = runs.sol[start:stop], runs.base[start:stop]
-                lbs = _start_bounds(pending, sol, base, ik, params)
-                stopped = pending[lbs > bound * (1.0 + 1e-9) + 1e-9]
+                limit = bound * (1.0 + 1e-9) + 1e-9  # as in the kernel
+                stopped = pending[_start_bounds(pending, sol, base, ik, params) > limit]
                 obj[stopped] = math.inf
                 pending = np.setdiff1d(pending, stopped)
             while pending.size:
