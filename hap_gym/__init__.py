@@ -6,7 +6,11 @@
 
 from __future__ import annotations
 
+from hap_gym._numba_cache import configure as _configure_numba_cache
+
 __version__ = "0.1.0"
+
+_configure_numba_cache()  # before any module with compiled kernels is imported
 
 
 def _register_envs() -> None:

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import sys
 import time
 import warnings
@@ -46,7 +45,7 @@ from hap_gym.decomposition import (
     decompose,
     radius_edges,
 )
-from hap_gym.paths import agents_dir
+from hap_gym.paths import agents_dir, cache_root
 from hap_gym.roadmap import FORMAT_VERSION, CacheError, Decomposition
 from hap_gym.spec import EnvSpec
 from hap_gym.taskspace import grid_poses
@@ -60,7 +59,7 @@ OFFLINE_CHECKS_VERSION = 2
 
 
 def cache_dir() -> Path:
-    return Path(os.environ.get("HAP_GYM_CACHE", Path.home() / ".cache" / "hap-gym"))
+    return cache_root()
 
 
 def robot_key(spec: EnvSpec) -> str:

@@ -6,6 +6,7 @@ are shipped inside the package as `hap_gym/_data/`.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 _PKG = Path(__file__).resolve().parent
@@ -29,3 +30,9 @@ def agents_dir() -> Path:
 
 def assets_dir() -> Path:
     return data_root() / "assets"
+
+
+def cache_root() -> Path:
+    """Where hap-gym keeps what it computes once (decompositions, numba kernels, self-collision
+    pairs): `$HAP_GYM_CACHE`, default `~/.cache/hap-gym`."""
+    return Path(os.environ.get("HAP_GYM_CACHE", Path.home() / ".cache" / "hap-gym"))

@@ -9,6 +9,9 @@ distances with their joint gradients for the trajectory optimiser.
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -22,6 +25,7 @@ with c_stdout_to_stderr():
     from pybullet_utils.bullet_client import BulletClient
 
 from hap_gym.geometry import GeometryModel, Primitive
+from hap_gym.paths import cache_root
 from hap_gym.robot import IKSolutions, Robot, base_transform
 from hap_gym.spec import EnvSpec, ShelfSpec
 
@@ -386,7 +390,7 @@ class World:
         c = self.client
         key = (str(self.robot.urdf), self.robot.urdf.stat().st_mtime_ns, samples)
         if key not in _SELF_COLLISION_CACHE:
-            _SELF_COLLISION_CACHE[key] = self._self_collision_pairs(samples)
+            _SELF_COLLISION_CACHE[key] = self._cached_self_collision_pairs(samples)
         self.disabled_pairs, self._self_pairs_excluded, self._self_pairs = _SELF_COLLISION_CACHE[
             key
         ]
@@ -399,6 +403,29 @@ class World:
             np.array([row[a] for a, _ in self._self_pairs], dtype=int),
             np.array([row[b] for _, b in self._self_pairs], dtype=int),
         )
+
+    def _cached_self_collision_pairs(self, samples: int):
+        """`_self_collision_pairs`, kept on disk as JSON keyed by the URDF's bytes, the sample
+        count and PyBullet's API version (the analysis costs about 0.2 s per process)."""
+        h = hashlib.sha256(self.robot.urdf.read_bytes())
+        h.update(f"samples={samples};api={p.getAPIVersion()};v=1".encode())
+        path = cache_root() / "self-collision" / f"{self.robot.urdf.stem}-{h.hexdigest()[:16]}.json"
+        try:
+            raw = json.loads(path.read_text())
+            sets = [{tuple(pr) for pr in raw[k]} for k in ("disabled", "excluded")]
+            return sets[0], sets[1], [tuple(pr) for pr in raw["checked"]]
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # missing or unreadable: compute it
+        disabled, excluded, checked = self._self_collision_pairs(samples)
+        out = {"disabled": sorted(disabled), "excluded": sorted(excluded), "checked": checked}
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(out))
+            tmp.replace(path)
+        except OSError:
+            pass  # a read-only cache: recompute next time
+        return disabled, excluded, checked
 
     def _self_collision_pairs(self, samples: int):
         c = self.client

@@ -4,25 +4,43 @@ Written against the `CollisionModel` protocol (joint limits, batched validity, s
 with joint gradients), which `hap_gym.world.World` satisfies.
 """
 
-from hap_gym.motion.fallback import FallbackResult, plan_bitstar
-from hap_gym.motion.pipeline import (
-    MotionSettings,
-    SegmentResult,
-    check_path,
-    dense_checkpoints,
-    plan_segment,
-    warm_up,
-)
-from hap_gym.motion.timing import DEFAULT_RATE_HZ, max_jerk, retime_simple, retime_toppra
-from hap_gym.motion.trajopt import (
-    CollisionModel,
-    TrajOptResult,
-    TrajOptSettings,
-    densify,
-    optimize,
-    path_length,
-    resample_path,
-)
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+# name -> submodule; imported on first use, so that e.g. `hap_gym.motion.rrt` alone does not
+# pull in the optimiser, OSQP and toppra (about 0.1 s at every offline start)
+_WHERE = {
+    "FallbackResult": "fallback",
+    "plan_bitstar": "fallback",
+    "MotionSettings": "pipeline",
+    "SegmentResult": "pipeline",
+    "check_path": "pipeline",
+    "dense_checkpoints": "pipeline",
+    "plan_segment": "pipeline",
+    "warm_up": "pipeline",
+    "DEFAULT_RATE_HZ": "timing",
+    "max_jerk": "timing",
+    "retime_simple": "timing",
+    "retime_toppra": "timing",
+    "CollisionModel": "trajopt",
+    "TrajOptResult": "trajopt",
+    "TrajOptSettings": "trajopt",
+    "densify": "trajopt",
+    "optimize": "trajopt",
+    "path_length": "trajopt",
+    "resample_path": "trajopt",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _WHERE:
+        raise AttributeError(f"module 'hap_gym.motion' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"hap_gym.motion.{_WHERE[name]}"), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "DEFAULT_RATE_HZ",
