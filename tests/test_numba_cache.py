@@ -48,13 +48,17 @@ def test_configure_keys_the_directory_and_prunes_old_versions(tmp_path, monkeypa
     assert nc.configure() is None  # the user's choice wins
 
 
-def test_self_collision_pairs_are_kept_on_disk_and_match_a_fresh_analysis(ur5_world, monkeypatch):
+def test_self_collision_pairs_are_kept_on_disk_and_match_a_fresh_analysis(
+    ur5_world, tmp_path, monkeypatch
+):
     from hap_gym import world as world_module
-    from hap_gym.paths import cache_root
 
-    assert list((cache_root() / "self-collision").glob("ur5-*.json"))
+    monkeypatch.setenv("HAP_GYM_CACHE", str(tmp_path))
+    monkeypatch.setattr(world_module, "_SELF_COLLISION_CACHE", {})
+    with world_module.World(ur5_world.spec) as w:  # analyses and writes the file
+        first = (w.disabled_pairs, w._self_pairs_excluded, w._self_pairs)
+    assert len(list((tmp_path / "self-collision").glob("ur5-*.json"))) == 1
     monkeypatch.setattr(world_module, "_SELF_COLLISION_CACHE", {})  # so the file is read
     with world_module.World(ur5_world.spec) as w:
-        disabled, excluded, checked = w._self_collision_pairs(2000)
-        assert w.disabled_pairs == disabled and w._self_pairs_excluded == excluded
-        assert w._self_pairs == checked and len(checked) > 0
+        loaded = (w.disabled_pairs, w._self_pairs_excluded, w._self_pairs)
+        assert loaded == first == w._self_collision_pairs(2000) and len(loaded[2]) > 0
