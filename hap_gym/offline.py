@@ -251,10 +251,15 @@ def subspace_reachability(
     return out
 
 
+#: spec fields the offline stage never reads (online sampling, motion, the gym id): changing them
+#: keeps cached decompositions
+NOT_IN_DECOMPOSITION = ("gym_id", "tasks", "objects", "motion")
+
+
 def decomposition_key(spec: EnvSpec, poses: np.ndarray, params: HAPParams, empty: bool) -> str:
     h = hashlib.sha256()
     parts = (
-        spec.digest(),
+        spec.digest(exclude=NOT_IN_DECOMPOSITION),
         params.to_json(),
         f"v{FORMAT_VERSION}",
         f"collision={COLLISION_MODEL_VERSION}",

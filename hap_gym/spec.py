@@ -156,9 +156,11 @@ class EnvSpec(_Strict):
     def mobile(self) -> bool:
         return len(self.base.poses) > 1
 
-    def digest(self) -> str:
-        """Hash of the spec's content and its robot file: keys caches."""
-        h = hashlib.sha256(json.dumps(self.model_dump(mode="json"), sort_keys=True).encode())
+    def digest(self, exclude: tuple[str, ...] = ()) -> str:
+        """Hash of the spec's content (without the top-level fields `exclude`) and its robot
+        file: keys caches."""
+        content = self.model_dump(mode="json", exclude=set(exclude))
+        h = hashlib.sha256(json.dumps(content, sort_keys=True).encode())
         h.update(self.robot.urdf_path().read_bytes())
         return h.hexdigest()[:16]
 

@@ -153,3 +153,19 @@ def test_edge_interpolation_shortcut_is_exact():
         ref = _slerp_points(P[e[:, 0]], P[e[:, 1]], s)
         fast = _slerp_points(P[e[:, 0]], P[e[:, 1]], s, rot[e[:, 0]], rot[e[:, 1]], still[e[:, 0]])
         assert np.array_equal(ref, fast)
+
+
+def test_cache_key_ignores_online_settings_and_follows_the_scene():
+    from hap_gym.offline import decomposition_key
+
+    spec = load_env_spec("bookshelf-ur5")
+    params = load_hap_params(spec)
+    poses = grid_poses(spec)
+    key = decomposition_key(spec, poses, params, False)
+    online = spec.model_copy(
+        update={"motion": {**spec.motion, "n_waypoints": 7}, "gym_id": "x/Other-v0"}
+    )
+    assert decomposition_key(online, poses, params, False) == key
+    moved = spec.model_copy(update={"shelf": spec.shelf.model_copy(update={"front_x": 0.45})})
+    assert decomposition_key(moved, poses, params, False) != key
+    assert decomposition_key(spec, poses, params, True) != key
