@@ -394,6 +394,21 @@ def _hs_contains(table, bits, key):
         i = (i + 1) & mask
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _offer(
+    p, dc, dt, eps, best, bp, st, sol_bias, ext, blocked, blocked_bits, cls_gc, cls_ng, cls_span
+):
+    """(best, bp) after offering solution p, at C-space distance dc from θ(t), to the node:
+    admissible iff |d_C − d_T| < ε, cheaper (ties: lower ext), and the pair is not blocked."""
+    if not abs(dc - dt) < eps:
+        return best, bp
+    cost = dc + sol_bias[p]
+    if cost < best or (cost == best and ext[p] < ext[bp]):
+        if not _hs_contains(blocked, blocked_bits, _pair_key(st, p, cls_gc, cls_ng, cls_span)):
+            return cost, p
+    return best, bp
+
+
 @njit(cache=True, nogil=True)
 def _hs_insert(table, bits, key):
     mask = table.shape[0] - 1
@@ -658,19 +673,10 @@ def _generate_map_kernel(
                         if p < 0:
                             continue
                         dc = m if metric == 0 else _dist(sols, st, p, metric, cutoff)
-                        # the same test as the scan's below
-                        if not abs(dc - dt) < eps:
-                            continue
-                        cost = dc + sol_bias[p]
-                        if cost < best or (cost == best and ext[p] < ext[bp]):
-                            if _hs_contains(
-                                blocked,
-                                blocked_bits,
-                                _pair_key(st, p, cls_gc, cls_ng, cls_span),
-                            ):
-                                continue
-                            best = cost
-                            bp = p
+                        best, bp = _offer(
+                            p, dc, dt, eps, best, bp, st, sol_bias, ext, blocked, blocked_bits,
+                            cls_gc, cls_ng, cls_span,
+                        )  # fmt: skip
                 else:
                     # Candidates are sorted by key0; those with |key0 − θ(t)_j| ≥ cutoff cannot
                     # pass.
@@ -688,18 +694,10 @@ def _generate_map_kernel(
                         if key0[p] >= hi_val:
                             break
                         dc = _dist(sols, st, p, metric, cutoff)
-                        if not abs(dc - dt) < eps:
-                            continue
-                        cost = dc + sol_bias[p]
-                        if cost < best or (cost == best and ext[p] < ext[bp]):
-                            if _hs_contains(
-                                blocked,
-                                blocked_bits,
-                                _pair_key(st, p, cls_gc, cls_ng, cls_span),
-                            ):
-                                continue
-                            best = cost
-                            bp = p
+                        best, bp = _offer(
+                            p, dc, dt, eps, best, bp, st, sol_bias, ext, blocked, blocked_bits,
+                            cls_gc, cls_ng, cls_span,
+                        )  # fmt: skip
                 if bp < 0:
                     continue
                 cand = gt + best + node_pen[u]
