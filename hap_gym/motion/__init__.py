@@ -42,24 +42,4 @@ def __getattr__(name: str) -> Any:
     return value
 
 
-__all__ = [
-    "DEFAULT_RATE_HZ",
-    "CollisionModel",
-    "FallbackResult",
-    "MotionSettings",
-    "SegmentResult",
-    "TrajOptResult",
-    "TrajOptSettings",
-    "check_path",
-    "dense_checkpoints",
-    "densify",
-    "max_jerk",
-    "optimize",
-    "path_length",
-    "plan_bitstar",
-    "plan_segment",
-    "resample_path",
-    "retime_simple",
-    "retime_toppra",
-    "warm_up",
-]
+__all__ = sorted(_WHERE)
