@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from hap_gym._numba_cache import configure as _configure_numba_cache
+from hap_gym.util.numba_cache import configure as _configure_numba_cache
 
 __version__ = "0.1.0"
 
@@ -17,7 +17,7 @@ def _register_envs() -> None:
     import gymnasium as gym
     import yaml
 
-    from hap_gym.paths import envs_dir
+    from hap_gym.util.paths import envs_dir
 
     for path in sorted(envs_dir().glob("*.yaml")):
         raw = yaml.safe_load(path.read_text()) or {}
@@ -27,7 +27,7 @@ def _register_envs() -> None:
         # step outcomes depend on wall-clock budgets (planning times in info, BIT*'s time limit)
         gym.register(
             id=gym_id,
-            entry_point="hap_gym.env:BookshelfEnv",
+            entry_point="hap_gym.envs.bookshelf:BookshelfEnv",
             kwargs={"env": path.stem},
             nondeterministic=True,
         )

@@ -6,10 +6,10 @@ import time
 
 import numpy as np
 
-from hap_gym.robot import rotation_angle
-from hap_gym.spec import load_env_spec
-from hap_gym.taskspace import grid_poses
-from hap_gym.world import World, valid_ik
+from hap_gym.config.spec import load_env_spec
+from hap_gym.kinematics.robot import rotation_angle
+from hap_gym.scene.taskspace import grid_poses
+from hap_gym.scene.world import World, valid_ik
 
 
 def machine_reference(repeats: int = 3) -> float:
@@ -82,10 +82,10 @@ def bench_sequence(
 ) -> dict:
     """Sequencing time (online IK included) and seed-path tour cost of each method on random task
     sets with unknown objects. With several task counts, `by_tasks` shows how time grows."""
-    from hap_gym.agents import make_sequencer
-    from hap_gym.offline import run_decomposition
-    from hap_gym.sequencing import Problem
-    from hap_gym.taskspace import sample_objects, sample_tasks, task_candidates
+    from hap_gym.agents.planners import make_sequencer
+    from hap_gym.hap.offline import run_decomposition
+    from hap_gym.scene.taskspace import sample_objects, sample_tasks, task_candidates
+    from hap_gym.sequencing.problem import Problem
 
     spec = load_env_spec(env)
     dec, _ = run_decomposition(spec)
@@ -173,11 +173,12 @@ def bench_motion(
     is skipped; both are counted in the output. `goals="any"` plans to every valid IK solution
     chosen as above, reachable or not.
     """
+    from hap_gym.hap.offline import REACHABILITY_SAMPLES, run_decomposition
+    from hap_gym.hap.sequencer import HAPOnlineSettings, HAPSequencer
     from hap_gym.motion.pipeline import MotionSettings, plan_segment, warm_up
     from hap_gym.motion.rrt import plan_rrt_connect
-    from hap_gym.offline import REACHABILITY_SAMPLES, run_decomposition
-    from hap_gym.sequencing import HAPOnlineSettings, HAPSequencer, Problem
-    from hap_gym.taskspace import sample_objects, sample_tasks, task_candidates
+    from hap_gym.scene.taskspace import sample_objects, sample_tasks, task_candidates
+    from hap_gym.sequencing.problem import Problem
 
     if seed_kind not in ("straight", "roadmap"):
         raise ValueError(f"--seed-kind must be straight or roadmap, got {seed_kind!r}")
@@ -294,9 +295,9 @@ def bench_step(
     import gymnasium as gym
 
     import hap_gym  # noqa: F401
-    from hap_gym.agents import make as make_agent
+    from hap_gym.agents.planners import make as make_agent
     from hap_gym.motion.pipeline import warm_up
-    from hap_gym.runner import gym_id
+    from hap_gym.rollout import gym_id
 
     warm_up()
     out: dict = {

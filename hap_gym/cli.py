@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from hap_gym.spec import SpecError, load_env_spec
+from hap_gym.config.spec import SpecError, load_env_spec
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -41,7 +41,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _cmd_poses(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from hap_gym.taskspace import lattice_poses
+    from hap_gym.scene.taskspace import lattice_poses
 
     spec = load_env_spec(args.env)
     try:
@@ -57,7 +57,7 @@ def _cmd_poses(args: argparse.Namespace) -> int:
 def _cmd_decompose(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from hap_gym.offline import (
+    from hap_gym.hap.offline import (
         load_hap_params,
         load_user_poses,
         parse_overrides,
@@ -83,7 +83,7 @@ def _cmd_decompose(args: argparse.Namespace) -> int:
     if args.out:
         dec.save_npz(args.out)
     if args.plot:
-        from hap_gym.plot import plot_decomposition
+        from hap_gym.viz.plot import plot_decomposition
 
         plot_decomposition(spec, dec, args.plot)
     valid = dec.valid
@@ -118,12 +118,12 @@ def _cmd_decompose(args: argparse.Namespace) -> int:
 def _compare(
     env: str, agents: list[str], episodes: int, tasks: int, seed: int, motion: str, rrd: Path | None
 ) -> dict:
-    from hap_gym.runner import rollout, summarize
+    from hap_gym.rollout import rollout, summarize
 
     spec = load_env_spec(env)
     per_agent: dict[str, list[dict]] = {}
     if rrd is not None:
-        from hap_gym.tracing import record_comparison
+        from hap_gym.rollout import record_comparison
 
         def progress(agent: str, ep: int) -> None:
             print(f"  {agent}: episode {ep + 1}/{episodes} done", file=sys.stderr, flush=True)

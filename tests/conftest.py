@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from hap_gym.spec import load_env_spec
-from hap_gym.world import World
+from hap_gym.config.spec import load_env_spec
+from hap_gym.scene.world import World
 
 
 @pytest.fixture(scope="session")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from hap_gym.baselines import (
+from hap_gym.sequencing.baselines import (
     CLUSTER_RTSP_WEIGHTS_6DOF,
     _spherical_bic,
     best_fit_selection,

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from hap_gym.cli import main
-from hap_gym.spec import load_env_spec
-from hap_gym.taskspace import grid_poses
+from hap_gym.config.spec import load_env_spec
+from hap_gym.scene.taskspace import grid_poses
 
 
 def _json(capsys, argv: list[str]) -> dict:
@@ -68,7 +68,7 @@ def test_bench_sequence_json(capsys):
 
 
 def test_poses_lattice_round_trips_into_decompose_input(tmp_path, capsys):
-    from hap_gym.offline import load_user_poses
+    from hap_gym.hap.offline import load_user_poses
 
     out = tmp_path / "lattice.npy"
     assert main(["poses", "bookshelf-ur5", "--out", str(out)]) == 0

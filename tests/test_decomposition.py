@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from hap_gym.decomposition import (
+from hap_gym.hap.decomposition import (
     HAPParams,
     IKSet,
     ProgressInfo,
@@ -22,7 +22,7 @@ from hap_gym.decomposition import (
     radius_edges,
     task_distances,
 )
-from hap_gym.roadmap import CacheCorrupt, CacheMismatch, Decomposition
+from hap_gym.hap.roadmap import CacheCorrupt, CacheMismatch, Decomposition
 
 L1, L2 = 1.0, 0.8
 TWO_PI = 2.0 * math.pi
@@ -483,7 +483,7 @@ def test_twin_groups_dedupe_checks_without_changing_result():
 def test_segment_class_keys_identify_segments_up_to_a_common_2pi_shift():
     """Segments that are the same motion shifted by a common 2π vector (either direction) share
     a class key, and only those: the cache checks one per class."""
-    from hap_gym.decomposition import _build_ik, _pair_key
+    from hap_gym.hap.decomposition import _build_ik, _pair_key
 
     base = np.array([[0.1, -0.2, 0.3], [0.4, 0.5, -0.6]])  # two nodes, one solution group each
     shifts = [np.array(k) for k in np.ndindex(2, 1, 2)]  # twins in joints 0 and 2
@@ -517,7 +517,7 @@ def test_early_stop_bound_is_below_every_final_cost():
     """Runs stop once J provably exceeds the best finished J; the per-node bound they use (d_C
     from the root solution to the node's nearest solution, capped at c_max) is below the node's
     final cost in every run, with twin tables (twins) and without (plain)."""
-    from hap_gym.decomposition import _build_ik, _root_lower_bounds
+    from hap_gym.hap.decomposition import _build_ik, _root_lower_bounds
 
     p = grid_positions()
     e = radius_edges(p, TOY.edge_radius)

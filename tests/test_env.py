@@ -10,8 +10,8 @@ from gymnasium.utils.env_checker import check_env
 
 import hap_gym  # noqa: F401  (registers the envs)
 from hap_gym.agents import make as make_agent
-from hap_gym.env import DONE, PENDING
-from hap_gym.wrappers import DiscreteActions
+from hap_gym.envs.bookshelf import DONE, PENDING
+from hap_gym.envs.wrappers import DiscreteActions
 
 ENV_IDS = [
     "hap_gym/Bookshelf-UR5-v0",

@@ -10,11 +10,11 @@ import pytest
 import ur_analytic_ik
 import yaml
 
-from hap_gym.paths import assets_dir, envs_dir
-from hap_gym.robot import rotation_angle
-from hap_gym.spec import SpecError, load_env_spec
-from hap_gym.taskspace import grid_poses
-from hap_gym.world import World, any_valid_ik, shelf_boxes, valid_ik
+from hap_gym.config.spec import SpecError, load_env_spec
+from hap_gym.kinematics.robot import rotation_angle
+from hap_gym.scene.taskspace import grid_poses
+from hap_gym.scene.world import World, any_valid_ik, shelf_boxes, valid_ik
+from hap_gym.util.paths import assets_dir, envs_dir
 
 
 def _random_q(robot, n, seed=0):
@@ -69,8 +69,9 @@ def test_ur5_ik_roundtrip_and_twins(ur5_world):
 
 
 def test_compiled_ur_ik_matches_ur_analytic_ik(ur5_world):
-    """Reachability queries (`twins=False`) use the compiled closed form of hap_gym.ik_ur: the
-    same solution set as ur-analytic-ik (one row per physical arm pose, joints in [-π, π))."""
+    """Reachability queries (`twins=False`) use the compiled closed form of
+    hap_gym.kinematics.ik_ur: the same solution set as ur-analytic-ik (one row per physical arm
+    pose, joints in [-π, π))."""
     robot = ur5_world.robot
     Q = _random_q(robot, 400, seed=11)
     poses = robot.fk_batch(Q)
@@ -246,7 +247,7 @@ def test_unknown_env_name():
 def test_distance_terms_match_brute_force_queries(ur5_world):
     """The PyBullet reference's AABB prefilters drop only pairs farther than the margin: same
     rows as asking PyBullet about every checked pair and every obstacle."""
-    from hap_gym.taskspace import sample_objects
+    from hap_gym.scene.taskspace import sample_objects
 
     world = ur5_world
     cid = world.client._client

@@ -199,9 +199,9 @@ def test_settings_from_dict() -> None:
 
 def _ur5_pairs(world, n_tasks: int = 8, seed: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
     """Consecutive moves between random shelf tasks (closest valid IK to the previous goal)."""
-    from hap_gym.robot import pose_from_xyz_rpy
-    from hap_gym.taskspace import sample_tasks
-    from hap_gym.world import valid_ik
+    from hap_gym.kinematics.robot import pose_from_xyz_rpy
+    from hap_gym.scene.taskspace import sample_tasks
+    from hap_gym.scene.world import valid_ik
 
     spec = world.spec
     home = pose_from_xyz_rpy(spec.home.position, spec.home.rpy)[None]

@@ -9,7 +9,7 @@ import numba
 import pytest
 
 import hap_gym  # noqa: F401  (configures the cache on import)
-from hap_gym import _numba_cache as nc
+from hap_gym.util import numba_cache as nc
 
 
 def test_importing_hap_gym_points_numba_at_the_current_sources():
@@ -51,7 +51,7 @@ def test_configure_keys_the_directory_and_prunes_old_versions(tmp_path, monkeypa
 def test_self_collision_pairs_are_kept_on_disk_and_match_a_fresh_analysis(
     ur5_world, tmp_path, monkeypatch
 ):
-    from hap_gym import world as world_module
+    from hap_gym.scene import world as world_module
 
     monkeypatch.setenv("HAP_GYM_CACHE", str(tmp_path))
     monkeypatch.setattr(world_module, "_SELF_COLLISION_CACHE", {})

@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from hap_gym.offline import load_hap_params, load_user_poses, run_decomposition
-from hap_gym.roadmap import Decomposition
-from hap_gym.spec import load_env_spec
-from hap_gym.taskspace import grid_poses
-from hap_gym.world import World
+from hap_gym.config.spec import load_env_spec
+from hap_gym.hap.offline import load_hap_params, load_user_poses, run_decomposition
+from hap_gym.hap.roadmap import Decomposition
+from hap_gym.scene.taskspace import grid_poses
+from hap_gym.scene.world import World
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +121,7 @@ def test_unknown_parameter_is_named():
 
 def test_subspace_reachability_is_recorded_and_used():
     """Every subspace is checked for a motion from home; HAP never enters one that failed."""
-    from hap_gym.sequencing import HAPOnlineSettings, HAPSequencer
+    from hap_gym.hap.sequencer import HAPOnlineSettings, HAPSequencer
 
     spec = load_env_spec("bookshelf-ur5")
     dec, _ = run_decomposition(spec)
@@ -137,8 +137,8 @@ def test_edge_interpolation_shortcut_is_exact():
     slerp per fraction: bit-identical to the slerp (their relative rotation is exactly 0)."""
     from scipy.spatial.transform import Rotation
 
-    from hap_gym.decomposition import radius_edges
-    from hap_gym.offline import _slerp_points
+    from hap_gym.hap.decomposition import radius_edges
+    from hap_gym.hap.offline import _slerp_points
 
     rng = np.random.default_rng(3)
     P = grid_poses(load_env_spec("bookshelf-ur5"))
@@ -156,7 +156,7 @@ def test_edge_interpolation_shortcut_is_exact():
 
 
 def test_cache_key_ignores_online_settings_and_follows_the_scene():
-    from hap_gym.offline import decomposition_key
+    from hap_gym.hap.offline import decomposition_key
 
     spec = load_env_spec("bookshelf-ur5")
     params = load_hap_params(spec)

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hap_gym.agents import make_sequencer
-from hap_gym.offline import run_decomposition
-from hap_gym.sequencing import HOME, Problem
-from hap_gym.spec import load_env_spec
-from hap_gym.taskspace import sample_objects, sample_tasks, task_candidates
-from hap_gym.world import World
+from hap_gym.agents.planners import make_sequencer
+from hap_gym.config.spec import load_env_spec
+from hap_gym.hap.offline import run_decomposition
+from hap_gym.scene.taskspace import sample_objects, sample_tasks, task_candidates
+from hap_gym.scene.world import World
+from hap_gym.sequencing.problem import HOME, Problem
 
 METHODS = ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy", "random"]
 

@@ -12,15 +12,14 @@ from scipy.spatial.transform import Rotation
 
 import hap_gym  # noqa: F401  (registers the envs)
 from hap_gym.agents import make as make_agent
-from hap_gym.tracing import (
+from hap_gym.rollout import record_comparison
+from hap_gym.viz.trace import (
     PLOTTED_METRICS,
     STEP_METRICS,
     LinkFrames,
     Shape,
     TraceWrapper,
-    hap_task_subspaces,
     link_geometry,
-    record_comparison,
     shape_archetypes,
 )
 
@@ -190,7 +189,7 @@ def test_wrapper_is_transparent(env, tmp_path):
 
 def test_task_subspaces(env):
     env.reset(seed=1)
-    sub = hap_task_subspaces(env)
+    sub = env.unwrapped.task_subspaces()
     assert sub.shape == (3,) and sub.dtype.kind == "i"
     assert (sub >= -1).all() and (sub < env.unwrapped.decomposition.n_subspaces).all()
 

@@ -1,4 +1,4 @@
-"""Tests for hap_gym.tsp: OR-Tools wrapper, Held-Karp and first-improvement 2-opt."""
+"""Tests for hap_gym.sequencing.tsp: OR-Tools wrapper, Held-Karp and first-improvement 2-opt."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from hap_gym.tsp import route_cost, solve_tsp, solve_tsp_exact, two_opt
+from hap_gym.sequencing.tsp import route_cost, solve_tsp, solve_tsp_exact, two_opt
 
 
 def brute_force(cost: np.ndarray, start: int, end: int | None) -> float:

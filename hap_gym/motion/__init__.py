@@ -1,7 +1,7 @@
 """Motion pipeline: seeded trajectory optimisation, BIT* fallback, dense validation, retiming.
 
 Written against the `CollisionModel` protocol (joint limits, batched validity, signed distances
-with joint gradients), which `hap_gym.world.World` satisfies.
+with joint gradients), which `hap_gym.scene.world.World` satisfies.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ _WHERE = {
     "plan_segment": "pipeline",
     "warm_up": "pipeline",
     "DEFAULT_RATE_HZ": "timing",
+    "dedupe_path": "timing",
     "max_jerk": "timing",
     "retime_simple": "timing",
     "retime_toppra": "timing",

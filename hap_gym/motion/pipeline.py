@@ -14,7 +14,6 @@ from typing import Any
 
 import numpy as np
 
-from hap_gym.geometry import GeometryModel
 from hap_gym.motion.fallback import plan_bitstar
 from hap_gym.motion.rrt import plan_rrt_connect
 from hap_gym.motion.timing import max_jerk, retime_simple, retime_toppra
@@ -25,6 +24,7 @@ from hap_gym.motion.trajopt import (
     optimize,
     path_length,
 )
+from hap_gym.scene.geometry import GeometryModel
 
 MODES = ("full", "fast")
 _NULLABLE = ("velocity_limit", "acceleration_limit", "fallback_box_margin", "time_limit")

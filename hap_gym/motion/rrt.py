@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from hap_gym.geometry import GeometryModel, _edge_free, _workspace
+from hap_gym.scene.geometry import GeometryModel, edge_free, workspace
 
 
 @dataclass
@@ -82,9 +82,9 @@ def _rrt_connect(q_start, q_goal, lo, hi, G, resolution, step, max_samples, max_
     qr = np.empty(dof)
     qn = np.empty(dof)
     qc = np.empty(dof)
-    W = _workspace(dof, len(G[3]))
+    W = workspace(dof, len(G[3]))
     a = 0  # the tree being extended
-    if _edge_free(q_start, q_goal, G, resolution, W):
+    if edge_free(q_start, q_goal, G, resolution, W):
         out = np.empty((2, dof))
         out[0], out[1] = q_start, q_goal
         return out, 0, 0, 2
@@ -95,7 +95,7 @@ def _rrt_connect(q_start, q_goal, lo, hi, G, resolution, step, max_samples, max_
             qr[j] = lo[j] + rng.random() * (hi[j] - lo[j])
         i = _nearest(T[a], n[a], qr)
         _steer(T[a, i], qr, step, qn)
-        if _edge_free(T[a, i], qn, G, resolution, W):
+        if edge_free(T[a, i], qn, G, resolution, W):
             T[a, n[a]], P[a, n[a]] = qn, i
             ia = n[a]
             n[a] += 1
@@ -103,7 +103,7 @@ def _rrt_connect(q_start, q_goal, lo, hi, G, resolution, step, max_samples, max_
             while n[b] + 1 < max_nodes:
                 jb = _nearest(T[b], n[b], qn)
                 reached = _steer(T[b, jb], qn, step, qc)
-                if not _edge_free(T[b, jb], qc, G, resolution, W):
+                if not edge_free(T[b, jb], qc, G, resolution, W):
                     break
                 T[b, n[b]], P[b, n[b]] = qc, jb
                 n[b] += 1
@@ -126,11 +126,11 @@ def _shortcut(path, G, resolution):
     straight edge (deterministic; O(K²) edge checks for K vertices)."""
     keep = path.copy()
     m = len(keep)
-    W = _workspace(path.shape[1], len(G[3]))
+    W = workspace(path.shape[1], len(G[3]))
     i = 0
     while i < m - 2:
         for j in range(m - 1, i + 1, -1):
-            if j > i + 1 and _edge_free(keep[i], keep[j], G, resolution, W):
+            if j > i + 1 and edge_free(keep[i], keep[j], G, resolution, W):
                 cut = j - i - 1
                 keep[i + 1 : m - cut] = keep[j:m].copy()
                 m -= cut

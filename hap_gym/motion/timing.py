@@ -23,7 +23,7 @@ import numpy as np
 DEFAULT_RATE_HZ = 250.0
 
 
-def _dedup(path: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+def dedupe_path(path: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     """Drop consecutive duplicate waypoints (zero-length steps break arc-length parameters)."""
     path = np.atleast_2d(np.asarray(path, float))
     if len(path) < 2:
@@ -80,7 +80,7 @@ def retime_toppra(
     import toppra.algorithm as algo
 
     logging.getLogger("toppra").setLevel(logging.WARNING)
-    path = _dedup(path)
+    path = dedupe_path(path)
     dof = path.shape[1]
     vmax, amax = _limits(vmax, dof, "velocity"), _limits(amax, dof, "acceleration")
     if len(path) < 2:
@@ -137,7 +137,7 @@ def retime_simple(
     trajectory. Each piece is traversed in minimum time with all joints synchronised, at rest at
     both ends, with |q̇| ≤ vmax and |q̈| ≤ amax exactly. Returns (times (N,), Q (N, dof)).
     """
-    path = _collinear_reduce(_dedup(path))
+    path = _collinear_reduce(dedupe_path(path))
     dof = path.shape[1]
     vmax, amax = _limits(vmax, dof, "velocity"), _limits(amax, dof, "acceleration")
     if len(path) < 2:

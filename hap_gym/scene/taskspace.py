@@ -9,9 +9,9 @@ import time
 
 import numpy as np
 
-from hap_gym.robot import pose_from_xyz_rpy
-from hap_gym.spec import EnvSpec
-from hap_gym.world import UnknownObject, World, shelf_cells, valid_ik
+from hap_gym.config.spec import EnvSpec
+from hap_gym.kinematics.robot import pose_from_xyz_rpy
+from hap_gym.scene.world import UnknownObject, World, shelf_cells, valid_ik
 
 #: Tool orientation pointing into the shelf: z along +x, y along +y.
 INTO_SHELF = pose_from_xyz_rpy((0, 0, 0), (0.0, np.pi / 2, 0.0))[:3, :3]

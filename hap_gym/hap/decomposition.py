@@ -10,7 +10,7 @@ This module is PyBullet-free. It works on arrays and one callback:
   segments qa→qb are collision-free (checked at ``params.cspace_resolution``; see
   :func:`interpolated_segment_checker` to build one from a per-configuration checker).
 
-:func:`decompose` returns a :class:`hap_gym.roadmap.Decomposition`.
+:func:`decompose` returns a :class:`hap_gym.hap.roadmap.Decomposition`.
 
 Readings chosen where the paper / hap.md are loose (all documented again where they are used):
 
@@ -68,8 +68,8 @@ import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
-from hap_gym._threads import pool as _pool
-from hap_gym.roadmap import Decomposition
+from hap_gym.hap.roadmap import Decomposition
+from hap_gym.util.threads import pool as _pool
 
 __all__ = [
     "HAPParams",

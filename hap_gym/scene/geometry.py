@@ -28,8 +28,8 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from hap_gym._threads import in_threads
-from hap_gym.ik_numeric import _mm3, _rodrigues
+from hap_gym.kinematics.linalg import mm3, rodrigues
+from hap_gym.util.threads import in_threads
 
 SPHERE, CYLINDER, BOX = 0, 1, 2
 _KINDS = {"sphere": SPHERE, "cylinder": CYLINDER, "box": BOX}
@@ -331,7 +331,7 @@ def _far(ts, hs, ot, oh, margin):
 # The model reaches the kernels as one tuple G (see `GeometryModel._kernel_args`):
 # (placements, axes, T_base, s_joint, s_T, s_type, s_par, s_bound,
 #  o_type, o_par, o_R, o_t, o_h, o_static, pairs)
-# and each batch allocates one workspace W = (Rj, pj, zj, Rs, ts, hs, witness) (`_workspace`).
+# and each batch allocates one workspace W = (Rj, pj, zj, Rs, ts, hs, witness) (`workspace`).
 
 
 @njit(cache=True)
@@ -347,12 +347,12 @@ def _frames(placements, axes, T_base, q, Rj, pj, zj):
         R = Rj[j]
         for a in range(3):
             pj[j + 1, a] = pj[j, a] + R[a, 0] * P[0, 3] + R[a, 1] * P[1, 3] + R[a, 2] * P[2, 3]
-        _mm3(R, P[:3, :3], tmp)
+        mm3(R, P[:3, :3], tmp)
         k = axes[j]
         for a in range(3):
             zj[j, a] = tmp[a, 0] * k[0] + tmp[a, 1] * k[1] + tmp[a, 2] * k[2]
-        _rodrigues(k, q[j], K)
-        _mm3(tmp, K, Rj[j + 1])
+        rodrigues(k, q[j], K)
+        mm3(tmp, K, Rj[j + 1])
 
 
 @njit(cache=True)
@@ -363,13 +363,13 @@ def _shape_poses(Rj, pj, s_joint, s_T, s_type, s_par, Rs, ts, hs):
         R, L = Rj[j], s_T[s]
         for a in range(3):
             ts[s, a] = pj[j, a] + R[a, 0] * L[0, 3] + R[a, 1] * L[1, 3] + R[a, 2] * L[2, 3]
-        _mm3(R, L[:3, :3], Rs[s])
+        mm3(R, L[:3, :3], Rs[s])
         for a in range(3):
             hs[s, a] = _half_extent(s_type[s], s_par[s], Rs[s], a)
 
 
 @njit(cache=True)
-def _workspace(dof, S):
+def workspace(dof, S):
     return (
         np.empty((dof + 1, 3, 3)), np.empty((dof + 1, 3)), np.empty((dof, 3)),
         np.empty((S, 3, 3)), np.empty((S, 3)), np.empty((S, 3)), np.empty(9),
@@ -428,7 +428,7 @@ def _distance_rows(Q, G, margin, out_d, out_g, out_n):
     B, dof = Q.shape
     S, O = len(s_joint), len(o_type)
     block = out_d.shape[0] // B
-    W = _workspace(dof, S)
+    W = workspace(dof, S)
     _, pj, zj, Rs, ts, hs, w = W
     for b in range(B):
         _pose_shapes(Q[b], G, W)
@@ -468,7 +468,7 @@ def _distance_rows(Q, G, margin, out_d, out_g, out_n):
 @njit(cache=True)
 def _free_one(q, G, clearance, W):
     """Is configuration q collision-free (no robot shape within `clearance` of an obstacle or of
-    a checked robot shape)? W: a workspace from `_workspace`."""
+    a checked robot shape)? W: a workspace from `workspace`."""
     (_, _, _, s_joint, _, s_type, s_par, s_bound,
      o_type, o_par, o_R, o_t, o_h, o_static, pairs) = G  # fmt: skip
     _, _, _, Rs, ts, hs, w = W
@@ -494,7 +494,7 @@ def _free_one(q, G, clearance, W):
 @njit(cache=True, nogil=True)
 def _collision_free(Q, G, clearance, out):
     """out[b] = `_free_one(Q[b])`."""
-    W = _workspace(Q.shape[1], len(G[3]))
+    W = workspace(Q.shape[1], len(G[3]))
     for b in range(len(Q)):
         out[b] = _free_one(Q[b], G, clearance, W)
 
@@ -535,7 +535,7 @@ def _segment_steps(a, b, resolution):
 
 
 @njit(cache=True)
-def _edge_free(a, b, G, resolution, W):
+def edge_free(a, b, G, resolution, W):
     """Are all points of the segment a→b (no joint gap above `resolution`) collision-free?
     The end b included, a assumed checked; coarse to fine (`_steps_free`)."""
     n = _segment_steps(a, b, resolution)
@@ -546,7 +546,7 @@ def _edge_free(a, b, G, resolution, W):
 def _segments_free(QA, QB, G, resolution, out):
     """out[i] = are the interior points of the segment QA[i]→QB[i] collision-free (the ends
     are not checked)? Releases the GIL: `GeometryModel.segments_free` runs chunks in threads."""
-    W = _workspace(QA.shape[1], len(G[3]))
+    W = workspace(QA.shape[1], len(G[3]))
     for i in range(len(QA)):
         n = _segment_steps(QA[i], QB[i], resolution)
         out[i] = _steps_free(QA[i], QB[i], n, n - 1, G, W)
@@ -554,11 +554,11 @@ def _segments_free(QA, QB, G, resolution, out):
 
 @njit(cache=True)
 def _path_free(path, G, resolution):
-    W = _workspace(path.shape[1], len(G[3]))
+    W = workspace(path.shape[1], len(G[3]))
     if not _free_one(path[0], G, 0.0, W):
         return False
     for i in range(len(path) - 1):
-        if not _edge_free(path[i], path[i + 1], G, resolution, W):
+        if not edge_free(path[i], path[i + 1], G, resolution, W):
             return False
     return True
 

@@ -38,18 +38,18 @@ from typing import Any
 import numpy as np
 import yaml
 
-from hap_gym.decomposition import (
+from hap_gym.config.spec import EnvSpec
+from hap_gym.hap.decomposition import (
     HAPParams,
     IKSet,
     ProgressInfo,
     decompose,
     radius_edges,
 )
-from hap_gym.paths import agents_dir, cache_root
-from hap_gym.roadmap import FORMAT_VERSION, CacheError, Decomposition
-from hap_gym.spec import EnvSpec
-from hap_gym.taskspace import grid_poses
-from hap_gym.world import COLLISION_MODEL_VERSION, World, any_valid_ik, valid_ik
+from hap_gym.hap.roadmap import FORMAT_VERSION, CacheError, Decomposition
+from hap_gym.scene.taskspace import grid_poses
+from hap_gym.scene.world import COLLISION_MODEL_VERSION, World, any_valid_ik, valid_ik
+from hap_gym.util.paths import agents_dir, cache_root
 
 EDGE_CHECK_STEP = 0.03  # m between the interior poses of an edge that must have a valid IK
 

@@ -13,7 +13,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from hap_gym.paths import data_root, envs_dir
+from hap_gym.util.paths import data_root, envs_dir
 
 Vec3 = tuple[float, float, float]
 

@@ -15,21 +15,16 @@ from typing import Any
 import numpy as np
 import yaml
 
-from hap_gym.env import PENDING, BookshelfEnv
-from hap_gym.paths import agents_dir
-from hap_gym.sequencing import (
-    HOME,
+from hap_gym.envs.bookshelf import BookshelfEnv
+from hap_gym.hap.sequencer import HAPOnlineSettings, HAPSequencer
+from hap_gym.sequencing.problem import HOME, PENDING, Plan, Problem, Sequencer, Step
+from hap_gym.sequencing.sequencers import (
     ClusterRTSPSequencer,
     GreedySequencer,
-    HAPOnlineSettings,
-    HAPSequencer,
-    Plan,
-    Problem,
     RandomSequencer,
     RoboTSPSequencer,
-    Sequencer,
-    Step,
 )
+from hap_gym.util.paths import agents_dir
 
 KINDS = ("hap", "robotsp", "cluster-rtsp", "greedy", "random")
 
@@ -89,21 +84,8 @@ class SequencerAgent:
 
     def problem(self) -> Problem:
         """The env's current state as a sequencing problem over its pending tasks."""
-        env = self.env
-        ep = env._require_episode()
-        pending = np.flatnonzero(ep.status[: env.n_tasks] == PENDING)
-        self._task_ids = pending
-        return Problem(
-            poses=ep.poses[pending],
-            candidates=[[c[t] for t in pending] for c in ep.candidates],
-            q_home=env.q_home.copy(),
-            q_start=ep.q.copy(),
-            base_start=ep.base,
-            home_base=env.spec_data.base.home_index,
-            ik_time_s=ep.ik_time_s,
-            vmax=env.robot.vmax,
-            home_position=env.home_position,
-        )
+        problem, self._task_ids = self.env.problem()
+        return problem
 
     def reset(self, obs=None, info=None) -> None:
         self.plan = self.sequencer.plan(self.problem())

@@ -1,4 +1,4 @@
-"""Rerun traces of `BookshelfEnv` episodes, and comparison recordings of several agents.
+"""Rerun traces of `BookshelfEnv` episodes and the blueprint of a comparison recording.
 
 `TraceWrapper` logs what an episode does under one entity root (`/<root>`):
 
@@ -16,16 +16,15 @@ Two timelines: `step` (sequence; the reset of an episode gets its own value, so 
 the first episode is 1) and `traj_time` (duration, seconds of cumulative execution time, on which
 the robot's motion plays back). Both keep counting over the episodes of one wrapper.
 
-`record_comparison` runs several agents on the same seeds into one `.rrd`, each agent under its
-own root, with a blueprint of one 3D view per agent side by side and time series that overlay
-the agents' metrics. Open it with `rerun FILE.rrd`.
+`hap_gym.rollout.record_comparison` runs several agents on the same seeds into one `.rrd`, each
+agent under its own root, with a blueprint of one 3D view per agent side by side and time series
+that overlay the agents' metrics. Open it with `rerun FILE.rrd`.
 """
 
 from __future__ import annotations
 
 import re
 import time
-import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,12 +37,9 @@ import rerun as rr
 import rerun.blueprint as rrb
 from scipy.spatial.transform import Rotation
 
-from hap_gym.agents import SequencerAgent
-from hap_gym.agents import make as make_agent
-from hap_gym.env import DONE, FAILED, PENDING, BookshelfEnv
-from hap_gym.geometry import Primitive, urdf_collision_shapes
-from hap_gym.sequencing import HAPOnlineSettings, HAPSequencer
-from hap_gym.world import World, shelf_boxes
+from hap_gym.scene.geometry import Primitive, urdf_collision_shapes
+from hap_gym.scene.world import World, shelf_boxes
+from hap_gym.sequencing.problem import DONE, FAILED, PENDING
 
 STATUS_COLORS = {
     PENDING: (255, 190, 0),
@@ -199,19 +195,9 @@ def shape_archetypes(shapes: list[Shape]) -> dict[str, Any]:
 
 
 # --- task subspaces -----------------------------------------------------------------------------
-def hap_task_subspaces(env: gym.Env) -> np.ndarray:
-    """HAP's subspace of each task of the current episode (-1: none, or not pending)."""
-    u: BookshelfEnv = env.unwrapped
-    n = u.n_tasks
-    out = np.full(n, -1, dtype=np.int64)
-    pending = np.flatnonzero(u.ep.status[:n] == PENDING)
-    if len(pending) == 0 or u.decomposition.n_subspaces == 0:
-        return out
-    seq = HAPSequencer(u.decomposition, HAPOnlineSettings())
-    problem = SequencerAgent(u, seq, "hap").problem()
-    sub, _, _ = seq.match(problem)
-    out[pending] = sub
-    return out
+def env_task_subspaces(env: gym.Env) -> np.ndarray:
+    """Each task's HAP subspace as the env reports it (-1: none, or not pending)."""
+    return np.asarray(env.unwrapped.task_subspaces(), dtype=np.int64)
 
 
 def _yaw(yaw: float) -> rr.RotationAxisAngle:
@@ -238,15 +224,15 @@ class EpisodeLogger:
 
     def __init__(
         self,
-        env: BookshelfEnv,
+        env: gym.Env,
         recording: rr.RecordingStream,
         root: str = "agent",
         samples_per_segment: int = 25,
-        task_subspace: Callable[[gym.Env], np.ndarray] | None = hap_task_subspaces,
+        task_subspace: Callable[[gym.Env], np.ndarray] | None = env_task_subspaces,
         color: Sequence[int] | None = None,
     ) -> None:
-        if not isinstance(env, BookshelfEnv):
-            raise TypeError(f"EpisodeLogger needs a BookshelfEnv, got {type(env)}")
+        if not hasattr(env, "task_subspaces"):
+            raise TypeError(f"EpisodeLogger needs a hap-gym BookshelfEnv, got {type(env)}")
         if samples_per_segment < 2:
             raise ValueError(f"samples_per_segment must be >= 2, got {samples_per_segment}")
         self.u = env
@@ -320,7 +306,7 @@ class EpisodeLogger:
 
     # --- logging --------------------------------------------------------------------------------
     def _log_static(self) -> None:
-        u: BookshelfEnv = self.u
+        u = self.u
         rec = self.rec
         boxes = shelf_boxes(u.spec_data.shelf)
         rec.log(
@@ -350,7 +336,7 @@ class EpisodeLogger:
             rec.log(self._path("metrics", name), style(**kw), static=True)
 
     def _log_episode_start(self) -> None:
-        u: BookshelfEnv = self.u
+        u = self.u
         ep = u.ep
         rec = self.rec
         self._at(self.step_index, self.traj_time)
@@ -389,7 +375,7 @@ class EpisodeLogger:
             rr.TextLog(f"episode start: {n} tasks, {len(u.world.objects)} objects", level="INFO"),
         )
 
-    def _log_objects(self, u: BookshelfEnv) -> None:
+    def _log_objects(self, u: gym.Env) -> None:
         objs = u.world.objects
         boxes = [o for o in objs if o.kind == "box"]
         cyls = [o for o in objs if o.kind == "cylinder"]
@@ -416,7 +402,7 @@ class EpisodeLogger:
             ),
         )
 
-    def _log_pedestal(self, u: BookshelfEnv, base: int) -> None:
+    def _log_pedestal(self, u: gym.Env, base: int) -> None:
         if base == self._base:
             return
         self._base = base
@@ -438,7 +424,7 @@ class EpisodeLogger:
     def _status_colors(self, status: np.ndarray) -> np.ndarray:
         return np.array([STATUS_COLORS.get(int(s), NO_SUBSPACE_COLOR) for s in status], np.uint8)
 
-    def _log_robot(self, u: BookshelfEnv, Q: np.ndarray, times: np.ndarray) -> None:
+    def _log_robot(self, u: gym.Env, Q: np.ndarray, times: np.ndarray) -> None:
         """Link poses at configurations Q, at `traj_time` times and the current step."""
         names, T = self._frames.names, self._frames(Q)
         quats = Rotation.from_matrix(T[..., :3, :3].reshape(-1, 3, 3)).as_quat()
@@ -454,12 +440,12 @@ class EpisodeLogger:
                 columns=rr.Transform3D.columns(translation=T[:, j, :3, 3], quaternion=quats[:, j]),
             )
 
-    def _tool_path(self, u: BookshelfEnv, Q: np.ndarray, max_points: int = 200) -> np.ndarray:
+    def _tool_path(self, u: gym.Env, Q: np.ndarray, max_points: int = 200) -> np.ndarray:
         if len(Q) > max_points:
             Q = Q[np.round(np.linspace(0, len(Q) - 1, max_points)).astype(int)]
         return u.robot.fk_batch(Q)[:, :3, 3]
 
-    def _goal_of(self, u: BookshelfEnv, action: dict[str, Any]) -> np.ndarray:
+    def _goal_of(self, u: gym.Env, action: dict[str, Any]) -> np.ndarray:
         task = int(np.asarray(action["task"]))
         if task >= u.max_tasks:
             return u.q_home
@@ -468,7 +454,7 @@ class EpisodeLogger:
     def _log_step(
         self, action: dict[str, Any], q_before: np.ndarray, reward: float, info: dict[str, Any]
     ) -> None:
-        u: BookshelfEnv = self.u
+        u = self.u
         rec = self.rec
         seg = info["segment"]
         traj = info["trajectory"]
@@ -570,7 +556,6 @@ class EpisodeLogger:
 
 
 # --- recordings ---------------------------------------------------------------------------------
-EnvSource = str | Callable[[], gym.Env] | gym.Env
 
 
 class TraceWrapper(EpisodeLogger, gym.Wrapper):
@@ -584,12 +569,12 @@ class TraceWrapper(EpisodeLogger, gym.Wrapper):
         recording: rr.RecordingStream,
         root: str = "agent",
         samples_per_segment: int = 25,
-        task_subspace: Callable[[gym.Env], np.ndarray] | None = hap_task_subspaces,
+        task_subspace: Callable[[gym.Env], np.ndarray] | None = env_task_subspaces,
         color: Sequence[int] | None = None,
     ) -> None:
         gym.Wrapper.__init__(self, env)
-        if not isinstance(env.unwrapped, BookshelfEnv):
-            raise TypeError(f"TraceWrapper needs a BookshelfEnv, got {type(env.unwrapped)}")
+        if not hasattr(env.unwrapped, "task_subspaces"):
+            raise TypeError(f"TraceWrapper needs a hap-gym BookshelfEnv, got {type(env.unwrapped)}")
         EpisodeLogger.__init__(
             self, env.unwrapped, recording, root, samples_per_segment, task_subspace, color
         )
@@ -600,7 +585,7 @@ class TraceWrapper(EpisodeLogger, gym.Wrapper):
         return obs, info
 
     def step(self, action: dict[str, Any]):
-        u: BookshelfEnv = self.env.unwrapped
+        u = self.env.unwrapped
         q_before = u.ep.q.copy() if u.ep is not None else None
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.after_step(action, q_before, float(reward), terminated, truncated, info)
@@ -632,114 +617,3 @@ def comparison_blueprint(roots: Sequence[str]) -> rrb.Blueprint:
         rrb.TimePanel(timeline="traj_time"),
         collapse_panels=False,
     )
-
-
-def run_episode(
-    env: gym.Env, agent: Any, seed: int, options: dict[str, Any] | None = None
-) -> dict[str, Any]:
-    """One episode of `agent` on `env` from `reset(seed)`; its metrics plus seed, return, steps,
-    truncated and the agent's `sequencing_time_s`."""
-    obs, info = env.reset(seed=seed, options=options)
-    agent.reset(obs, info)
-    if isinstance(env, TraceWrapper):
-        env.log_episode_metric("sequencing_time_s", agent.sequencing_time_s)
-    total, steps = 0.0, 0
-    terminated = truncated = False
-    while not (terminated or truncated):
-        obs, reward, terminated, truncated, info = env.step(agent.act(obs, info))
-        total += float(reward)
-        steps += 1
-    return {
-        **info["episode"],
-        "seed": int(seed),
-        "return": total,
-        "steps": steps,
-        "truncated": bool(truncated),
-        "sequencing_time_s": float(agent.sequencing_time_s),
-        "subspaces_used": int(getattr(getattr(agent, "plan", None), "subspaces_used", 0)),
-    }
-
-
-def _open_env(source: EnvSource, tasks: int, env_kwargs: dict[str, Any]) -> tuple[gym.Env, bool]:
-    """(env, owned): an env id or spec name is built here (and closed by the caller)."""
-    if isinstance(source, gym.Env):
-        return source, False
-    if isinstance(source, str):
-        if source in gym.registry:
-            return gym.make(source, num_tasks=tasks, **env_kwargs), True
-        return BookshelfEnv(source, num_tasks=tasks, **env_kwargs), True
-    return source(), True
-
-
-def record_comparison(
-    env: EnvSource,
-    agents: Sequence[str],
-    episodes: int,
-    tasks: int,
-    seed: int,
-    path: str | Path,
-    *,
-    samples_per_segment: int = 25,
-    progress: Callable[[str, int], None] | None = None,
-    **env_kwargs: Any,
-) -> dict[str, list[dict[str, Any]]]:
-    """Run every agent on seeds seed .. seed + episodes - 1 into one `.rrd` at `path`.
-
-    `env`: a gym id (`hap_gym/Bookshelf-UR5-v0`) or spec name (`bookshelf-ur5`), built with
-    `num_tasks=tasks, **env_kwargs`; or a factory or env instance (an instance is not closed), to
-    which `tasks` is given as the reset option `num_tasks` (≤ its max_tasks). All agents
-    share one env, so they see identical episodes. Episodes start at the same `step` and
-    `traj_time` for every agent. Returns, per agent name, one dict per episode (see
-    `run_episode`). `progress(agent, episode)` is called after each episode."""
-    if not agents:
-        raise ValueError("record_comparison needs at least one agent")
-    roots = [entity_name(a) for a in agents]
-    if len(set(roots)) != len(roots):
-        raise ValueError(f"agents must have distinct names, got {list(agents)}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    base, owned = _open_env(env, tasks, env_kwargs)
-    options = None if isinstance(env, str) else {"num_tasks": tasks}
-    rec = rr.RecordingStream(application_id="hap-gym", recording_id=f"hap-gym-{uuid.uuid4()}")
-    rec.save(path, default_blueprint=comparison_blueprint(roots))
-    try:
-        rec.send_recording_name(f"{' vs '.join(roots)}: {episodes} x {tasks} tasks, seed {seed}")
-        wrappers = [
-            TraceWrapper(
-                base,
-                rec,
-                root=r,
-                samples_per_segment=samples_per_segment,
-                color=AGENT_COLORS[i % len(AGENT_COLORS)],
-            )
-            for i, r in enumerate(roots)
-        ]
-        policies = [make_agent(a, w) for a, w in zip(agents, wrappers, strict=True)]
-        results: dict[str, list[dict[str, Any]]] = {a: [] for a in agents}
-        for ep in range(episodes):
-            starts = [w.next_episode_start for w in wrappers]
-            step0, t0 = max(s for s, _ in starts), max(t for _, t in starts)
-            for name, w, policy in zip(agents, wrappers, policies, strict=True):
-                w.start_next_episode_at(step0, t0)
-                results[name].append(run_episode(w, policy, seed + ep, options))
-                if progress is not None:
-                    progress(name, ep)
-        return results
-    finally:
-        rec.flush()
-        rec.disconnect()
-        if owned:
-            base.close()
-
-
-def rollout_recording(
-    env: EnvSource,
-    agent: str,
-    episodes: int,
-    tasks: int,
-    seed: int,
-    path: str | Path,
-    **kwargs: Any,
-) -> list[dict[str, Any]]:
-    """One agent's episodes into an `.rrd` (a comparison of one); its per-episode metrics."""
-    return record_comparison(env, [agent], episodes, tasks, seed, path, **kwargs)[agent]

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from hap_gym.tsp import route_cost, two_opt
+from hap_gym.sequencing.tsp import route_cost, two_opt
 
 __all__ = [
     "CLUSTER_RTSP_WEIGHTS_6DOF",

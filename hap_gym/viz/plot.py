@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hap_gym.roadmap import Decomposition
-from hap_gym.spec import EnvSpec
-from hap_gym.world import shelf_boxes
+from hap_gym.config.spec import EnvSpec
+from hap_gym.hap.roadmap import Decomposition
+from hap_gym.scene.world import shelf_boxes
 
 
 def plot_decomposition(spec: EnvSpec, dec: Decomposition, out: Path) -> Path:

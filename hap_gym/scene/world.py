@@ -18,16 +18,16 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from hap_gym._quiet import c_stdout_to_stderr
+from hap_gym.util.quiet import c_stdout_to_stderr
 
 with c_stdout_to_stderr():
     import pybullet as p
     from pybullet_utils.bullet_client import BulletClient
 
-from hap_gym.geometry import GeometryModel, Primitive
-from hap_gym.paths import cache_root
-from hap_gym.robot import IKSolutions, Robot, base_transform
-from hap_gym.spec import EnvSpec, ShelfSpec
+from hap_gym.config.spec import EnvSpec, ShelfSpec
+from hap_gym.kinematics.robot import IKSolutions, Robot, base_transform
+from hap_gym.scene.geometry import GeometryModel, Primitive
+from hap_gym.util.paths import cache_root
 
 
 @dataclass(frozen=True)
@@ -300,8 +300,8 @@ class World:
 
     def _solve_home(self) -> np.ndarray:
         """Valid IK solutions of the spec's home pose (valid at every base pose)."""
-        from hap_gym.robot import pose_from_xyz_rpy
-        from hap_gym.spec import SpecError
+        from hap_gym.config.spec import SpecError
+        from hap_gym.kinematics.robot import pose_from_xyz_rpy
 
         H = pose_from_xyz_rpy(self.spec.home.position, self.spec.home.rpy)
         sols = valid_ik(self, H[None]).configs

@@ -21,7 +21,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from hap_gym.spec import EnvSpec, IKSpec
+from hap_gym.config.spec import EnvSpec, IKSpec
 
 TWO_PI = 2.0 * np.pi
 
@@ -242,7 +242,7 @@ class _URAnalyticIK(_IKSolver):
         T_base_tip = data.oMf[robot.tool_id].homogeneous
         self._T_flange_tip_inv = np.linalg.inv(np.linalg.inv(T_base_flange) @ T_base_tip)
         self._T_dh_base = np.diag([-1.0, -1.0, 1.0, 1.0])
-        from hap_gym.ik_ur import dh_from_model
+        from hap_gym.kinematics.ik_ur import dh_from_model
 
         def flange_dh(q: np.ndarray) -> np.ndarray:
             pin.framesForwardKinematics(model, data, q)
@@ -294,9 +294,9 @@ class _URAnalyticIK(_IKSolver):
 
     def _solve_compiled(self, flange_dh: np.ndarray) -> IKSolutions:
         """One row per physical arm pose (joints in [-π, π), deduplicated as `_dedupe_exact`
-        does), from `hap_gym.ik_ur.ur_ik`."""
-        from hap_gym._threads import in_threads
-        from hap_gym.ik_ur import ur_ik
+        does), from `hap_gym.kinematics.ik_ur.ur_ik`."""
+        from hap_gym.kinematics.ik_ur import ur_ik
+        from hap_gym.util.threads import in_threads
 
         N, dof = len(flange_dh), len(self.lower)
         T = np.ascontiguousarray(flange_dh)
@@ -397,7 +397,7 @@ class _NumericIK(_IKSolver):
         return IKSolutions(Q, offsets, np.arange(len(Q), dtype=np.int64))
 
     def _solve_chunk(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        from hap_gym.ik_numeric import solve_dls
+        from hap_gym.kinematics.ik_numeric import solve_dls
 
         c, sp = self.chain, self.spec
         Q, ok = solve_dls(

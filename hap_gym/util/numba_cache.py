@@ -18,9 +18,9 @@ import shutil
 import sys
 from pathlib import Path
 
-from hap_gym.paths import cache_root
+from hap_gym.util.paths import cache_root
 
-_PKG = Path(__file__).resolve().parent
+_PKG = Path(__file__).resolve().parent.parent  # the hap_gym package
 KEEP = 3  # cache versions kept (a branch switch back and forth should not recompile)
 active: Path | None = None  # the directory `configure` chose (None: not configured, or the user's)
 

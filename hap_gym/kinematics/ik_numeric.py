@@ -10,28 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-
-@njit(cache=True, inline="always")
-def _rodrigues(k, q, out):
-    s, c = np.sin(q), np.cos(q)
-    v = 1.0 - c
-    out[0, 0] = c + k[0] * k[0] * v
-    out[0, 1] = k[0] * k[1] * v - k[2] * s
-    out[0, 2] = k[0] * k[2] * v + k[1] * s
-    out[1, 0] = k[1] * k[0] * v + k[2] * s
-    out[1, 1] = c + k[1] * k[1] * v
-    out[1, 2] = k[1] * k[2] * v - k[0] * s
-    out[2, 0] = k[2] * k[0] * v - k[1] * s
-    out[2, 1] = k[2] * k[1] * v + k[0] * s
-    out[2, 2] = c + k[2] * k[2] * v
-
-
-@njit(cache=True, inline="always")
-def _mm3(A, B, out):
-    """out = A @ B for 3x3 (explicit loops: BLAS calls dominate at this size)."""
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+from hap_gym.kinematics.linalg import mm3, rodrigues
 
 
 @njit(cache=True)
@@ -50,16 +29,16 @@ def _fk_jac(placements, axes, tool, q, R, p, J, with_jac):
         P = placements[j]
         for a in range(3):
             p[a] += R[a, 0] * P[0, 3] + R[a, 1] * P[1, 3] + R[a, 2] * P[2, 3]
-        _mm3(R, P[:3, :3], tmp)
+        mm3(R, P[:3, :3], tmp)
         k = axes[j]
         for a in range(3):
             zs[j, a] = tmp[a, 0] * k[0] + tmp[a, 1] * k[1] + tmp[a, 2] * k[2]
             ps[j, a] = p[a]
-        _rodrigues(k, q[j], Rj)
-        _mm3(tmp, Rj, R)
+        rodrigues(k, q[j], Rj)
+        mm3(tmp, Rj, R)
     for a in range(3):
         p[a] += R[a, 0] * tool[0, 3] + R[a, 1] * tool[1, 3] + R[a, 2] * tool[2, 3]
-    _mm3(R, tool[:3, :3], tmp)
+    mm3(R, tool[:3, :3], tmp)
     R[:, :] = tmp
     if with_jac:
         for j in range(dof):

@@ -61,7 +61,7 @@ def _wrap(x):
 @njit(cache=True, inline="always")
 def _seen(rows, k, q):
     """Does q equal one of rows[:k] after rounding every joint to 8 decimals (the rule of
-    `hap_gym.robot._dedupe_exact`)?"""
+    `hap_gym.kinematics.robot._dedupe_exact`)?"""
     for i in range(k):
         same = True
         for j in range(q.shape[0]):

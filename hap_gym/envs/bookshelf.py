@@ -40,15 +40,15 @@ import numpy as np
 from gymnasium import spaces
 from scipy.spatial.transform import Rotation
 
+from hap_gym.config.spec import EnvSpec, load_env_spec
+from hap_gym.hap.offline import run_decomposition
+from hap_gym.hap.roadmap import Decomposition
+from hap_gym.hap.sequencer import HAPOnlineSettings, HAPSequencer
 from hap_gym.motion.pipeline import MotionSettings, SegmentResult, plan_segment
 from hap_gym.motion.rrt import warm_up as rrt_warm_up
-from hap_gym.offline import run_decomposition
-from hap_gym.roadmap import Decomposition
-from hap_gym.spec import EnvSpec, load_env_spec
-from hap_gym.taskspace import sample_objects, sample_tasks, task_candidates
-from hap_gym.world import World
-
-PADDING, PENDING, DONE, FAILED = 0, 1, 2, 3
+from hap_gym.scene.taskspace import sample_objects, sample_tasks, task_candidates
+from hap_gym.scene.world import World
+from hap_gym.sequencing.problem import DONE, FAILED, PENDING, Problem
 
 
 class MaskedDict(spaces.Dict):
@@ -156,6 +156,7 @@ class BookshelfEnv(gym.Env):
         if decomposition is None:
             decomposition, _ = run_decomposition(spec)
         self.decomposition = decomposition
+        self._matcher: HAPSequencer | None = None
         self.q_home = np.asarray(decomposition.home, dtype=float).copy()
         if not np.isfinite(self.q_home).all():
             self.q_home = self.world.home_solutions[0].copy()
@@ -312,6 +313,39 @@ class BookshelfEnv(gym.Env):
         task[: self.max_tasks] = cand.any(axis=1)
         task[self.max_tasks] = True
         return {"task": task, "candidate": cand}
+
+    def problem(self) -> tuple[Problem, np.ndarray]:
+        """The current episode as a sequencing problem over its pending tasks, and the env's
+        task index of each of the problem's tasks. This is the public view a planner (HAP, the
+        baselines) needs beyond `obs`: every task's full candidate sets per base pose."""
+        ep = self._require_episode()
+        pending = np.flatnonzero(ep.status[: self.n_tasks] == PENDING)
+        problem = Problem(
+            poses=ep.poses[pending],
+            candidates=[[c[t] for t in pending] for c in ep.candidates],
+            q_home=self.q_home.copy(),
+            q_start=ep.q.copy(),
+            base_start=ep.base,
+            home_base=self.spec_data.base.home_index,
+            ik_time_s=ep.ik_time_s,
+            vmax=self.robot.vmax,
+            home_position=self.home_position,
+        )
+        return problem, pending
+
+    def task_subspaces(self) -> np.ndarray:
+        """HAP's subspace of each task of the episode (-1: none, or not pending), by the
+        default online matching on the env's decomposition."""
+        ep = self._require_episode()
+        out = np.full(self.n_tasks, -1, dtype=np.int64)
+        if self.decomposition.n_subspaces == 0 or not (ep.status == PENDING).any():
+            return out
+        if self._matcher is None:
+            self._matcher = HAPSequencer(self.decomposition, HAPOnlineSettings())
+        problem, pending = self.problem()
+        sub, _, _ = self._matcher.match(problem)
+        out[pending] = sub
+        return out
 
     def _require_episode(self) -> Episode:
         if self.ep is None:
@@ -490,7 +524,7 @@ class BookshelfEnv(gym.Env):
 
             import rerun as rr
 
-            from hap_gym.tracing import EpisodeLogger
+            from hap_gym.viz.trace import EpisodeLogger
 
             rec = self._viewer
             if rec is None:

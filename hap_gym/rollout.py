@@ -1,0 +1,176 @@
+"""Roll agents out in the environment, record comparisons of several agents into one Rerun
+file, and summarise episodes the way the paper reports."""
+
+from __future__ import annotations
+
+import sys
+import uuid
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import rerun as rr
+
+from hap_gym.agents import make as make_agent
+from hap_gym.config.spec import load_env_spec
+from hap_gym.envs.bookshelf import BookshelfEnv
+from hap_gym.viz.trace import AGENT_COLORS, TraceWrapper, comparison_blueprint, entity_name
+
+EnvSource = gym.Env | str | Callable[[], gym.Env]
+
+
+def gym_id(env: str) -> str:
+    """Gymnasium id of an env spec name (or the id itself)."""
+    if "/" in env:
+        return env
+    return load_env_spec(env).gym_id
+
+
+def rollout(
+    env_name: str,
+    agent_name: str,
+    episodes: int,
+    tasks: int,
+    seed: int,
+    motion: str = "full",
+    progress: bool = True,
+    env: gym.Env | None = None,
+) -> list[dict]:
+    """`episodes` episodes of one agent on seeds seed, seed+1, ..."""
+    import hap_gym  # noqa: F401
+
+    own = env is None
+    if own:
+        env = gym.make(gym_id(env_name), num_tasks=tasks, motion=motion)
+    agent = make_agent(agent_name, env)
+    out = []
+    try:
+        for e in range(episodes):
+            if progress:
+                print(f"  {agent_name}: episode {e + 1}/{episodes}", file=sys.stderr, flush=True)
+            out.append(run_episode(env, agent, seed + e))
+    finally:
+        if own:
+            env.close()
+    return out
+
+
+def summarize(episodes: list[dict]) -> dict[str, Any]:
+    """The paper's metrics over episodes (jerk over all successful trajectories)."""
+    jerk = [j for e in episodes for j in e["max_jerk"]]
+    tasks = sum(e["tasks"] for e in episodes)
+    return {
+        "episodes": len(episodes),
+        "success_rate": sum(e["tasks_done"] for e in episodes) / tasks if tasks else 0.0,
+        "motion_planning_time_s": float(np.mean([e["motion_planning_time_s"] for e in episodes])),
+        "exec_time_per_task_s": float(np.mean([e["exec_time_per_task_s"] for e in episodes])),
+        "max_jerk_mean": float(np.mean(jerk)) if jerk else None,
+        "max_jerk_std": float(np.std(jerk)) if jerk else None,
+        "sequencing_time_s": float(np.mean([e["sequencing_time_s"] for e in episodes])),
+        "subspaces_used": float(np.mean([e.get("subspaces_used", 0) for e in episodes])),
+        "failed_segments": int(sum(e["failed_segments"] for e in episodes)),
+        "fallback_segments": int(sum(e["fallback_segments"] for e in episodes)),
+        "segments": int(sum(e["segments"] for e in episodes)),
+        "return_mean": float(np.mean([e["return"] for e in episodes])),
+        "truncated_episodes": int(sum(e["truncated"] for e in episodes)),
+    }
+
+
+def run_episode(
+    env: gym.Env, agent: Any, seed: int, options: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """One episode of `agent` on `env` from `reset(seed)`; its metrics plus seed, return, steps,
+    truncated and the agent's `sequencing_time_s`."""
+    obs, info = env.reset(seed=seed, options=options)
+    agent.reset(obs, info)
+    if isinstance(env, TraceWrapper):
+        env.log_episode_metric("sequencing_time_s", agent.sequencing_time_s)
+    total, steps = 0.0, 0
+    terminated = truncated = False
+    while not (terminated or truncated):
+        obs, reward, terminated, truncated, info = env.step(agent.act(obs, info))
+        total += float(reward)
+        steps += 1
+    return {
+        **info["episode"],
+        "seed": int(seed),
+        "return": total,
+        "steps": steps,
+        "truncated": bool(truncated),
+        "sequencing_time_s": float(agent.sequencing_time_s),
+        "subspaces_used": int(getattr(getattr(agent, "plan", None), "subspaces_used", 0)),
+    }
+
+
+def _open_env(source: EnvSource, tasks: int, env_kwargs: dict[str, Any]) -> tuple[gym.Env, bool]:
+    """(env, owned): an env id or spec name is built here (and closed by the caller)."""
+    if isinstance(source, gym.Env):
+        return source, False
+    if isinstance(source, str):
+        if source in gym.registry:
+            return gym.make(source, num_tasks=tasks, **env_kwargs), True
+        return BookshelfEnv(source, num_tasks=tasks, **env_kwargs), True
+    return source(), True
+
+
+def record_comparison(
+    env: EnvSource,
+    agents: Sequence[str],
+    episodes: int,
+    tasks: int,
+    seed: int,
+    path: str | Path,
+    *,
+    samples_per_segment: int = 25,
+    progress: Callable[[str, int], None] | None = None,
+    **env_kwargs: Any,
+) -> dict[str, list[dict[str, Any]]]:
+    """Run every agent on seeds seed .. seed + episodes - 1 into one `.rrd` at `path`.
+
+    `env`: a gym id (`hap_gym/Bookshelf-UR5-v0`) or spec name (`bookshelf-ur5`), built with
+    `num_tasks=tasks, **env_kwargs`; or a factory or env instance (an instance is not closed), to
+    which `tasks` is given as the reset option `num_tasks` (≤ its max_tasks). All agents
+    share one env, so they see identical episodes. Episodes start at the same `step` and
+    `traj_time` for every agent. Returns, per agent name, one dict per episode (see
+    `run_episode`). `progress(agent, episode)` is called after each episode."""
+    if not agents:
+        raise ValueError("record_comparison needs at least one agent")
+    roots = [entity_name(a) for a in agents]
+    if len(set(roots)) != len(roots):
+        raise ValueError(f"agents must have distinct names, got {list(agents)}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    base, owned = _open_env(env, tasks, env_kwargs)
+    options = None if isinstance(env, str) else {"num_tasks": tasks}
+    rec = rr.RecordingStream(application_id="hap-gym", recording_id=f"hap-gym-{uuid.uuid4()}")
+    rec.save(path, default_blueprint=comparison_blueprint(roots))
+    try:
+        rec.send_recording_name(f"{' vs '.join(roots)}: {episodes} x {tasks} tasks, seed {seed}")
+        wrappers = [
+            TraceWrapper(
+                base,
+                rec,
+                root=r,
+                samples_per_segment=samples_per_segment,
+                color=AGENT_COLORS[i % len(AGENT_COLORS)],
+            )
+            for i, r in enumerate(roots)
+        ]
+        policies = [make_agent(a, w) for a, w in zip(agents, wrappers, strict=True)]
+        results: dict[str, list[dict[str, Any]]] = {a: [] for a in agents}
+        for ep in range(episodes):
+            starts = [w.next_episode_start for w in wrappers]
+            step0, t0 = max(s for s, _ in starts), max(t for _, t in starts)
+            for name, w, policy in zip(agents, wrappers, policies, strict=True):
+                w.start_next_episode_at(step0, t0)
+                results[name].append(run_episode(w, policy, seed + ep, options))
+                if progress is not None:
+                    progress(name, ep)
+        return results
+    finally:
+        rec.flush()
+        rec.disconnect()
+        if owned:
+            base.close()
