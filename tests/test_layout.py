@@ -28,6 +28,7 @@ LAYERS = [
     "experiments",
     "bench",
     "cli",
+    "__main__",
 ]
 
 
