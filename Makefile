@@ -2,14 +2,18 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.stamp-$(shell sha1sum pyproject.toml | cut -c1-12)
+# torch pinned here, not in pyproject: a looser range resolves to a multi-GB CUDA build, and
+# 2.13.0's CPU wheel is what this machine has (library users choose their own build)
+TORCH ?= 2.13.0
+STAMP := $(VENV)/.stamp-$(shell cat pyproject.toml Makefile | sha1sum | cut -c1-12)
 
 .PHONY: demo test lint bench clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet 'torch==$(TORCH)'
+	$(BIN)/python -m pip install --quiet -e '.[dev,rl,ray]'
 	rm -f $(VENV)/.stamp-*
 	touch $(STAMP)
 

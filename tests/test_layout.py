@@ -22,8 +22,9 @@ LAYERS = [
     "hap",
     "viz",
     "envs",
+    "learning",  # policy networks, features, checkpoints (no expert, no training loop)
     "agents",
-    "learning",
+    "training",  # imitation and RL loops that need the expert agents
     "rollout",
     "experiments",
     "bench",
