@@ -83,35 +83,25 @@ def bench_sequence(
     """Sequencing time (online IK included) and seed-path tour cost of each method on random task
     sets with unknown objects. With several task counts, `by_tasks` shows how time grows."""
     from hap_gym.agents.planners import make_sequencer
+    from hap_gym.envs.bookshelf import BookshelfEnv
     from hap_gym.hap.offline import run_decomposition
-    from hap_gym.scene.taskspace import sample_objects, sample_tasks, task_candidates
-    from hap_gym.sequencing.problem import Problem
+    from hap_gym.scene.taskspace import sample_objects, sample_tasks
 
     spec = load_env_spec(env)
     dec, _ = run_decomposition(spec)
     seqs = {m: make_sequencer(m, dec) for m in methods}
     rows: dict[str, dict[int, list[dict]]] = {m: {M: [] for M in tasks} for m in methods}
-    with World(spec) as world:
-        q_home = dec.home
-        world.set_base(spec.base.home_index)
-        home_pos = world.robot.fk(q_home)[:3, 3]
+    with BookshelfEnv(spec, num_tasks=max(tasks), decomposition=dec) as bookshelf:
+        q_home = bookshelf.q_home
         for M in tasks:
             for trial in range(trials):
                 rng = np.random.default_rng([seed, M, trial])
-                world.set_objects(sample_objects(spec, rng))
+                objects = sample_objects(spec, rng)
                 poses = sample_tasks(spec, M, rng)
-                cands, ik_time, _ = task_candidates(world, poses)
-                prob = Problem(
-                    poses,
-                    cands,
-                    q_home,
-                    q_home,
-                    spec.base.home_index,
-                    spec.base.home_index,
-                    ik_time,
-                    world.robot.vmax,
-                    home_pos,
+                _, info = bookshelf.reset(
+                    options={"poses": poses, "objects": objects, "num_tasks": M}
                 )
+                prob, _ = bookshelf.problem()  # the reachable tasks, the env's online IK timed
                 for m, seq in seqs.items():
                     plan = seq.plan(prob)
                     rows[m][M].append(
@@ -120,7 +110,7 @@ def bench_sequence(
                             "planning_time_s": plan.planning_time_s,
                             "ik_time_s": plan.ik_time_s,
                             "tour_cost": plan.tour_cost(q_home),
-                            "unreachable": len(plan.unreachable),
+                            "unreachable": len(info["unreachable_tasks"]) + len(plan.unreachable),
                             "subspaces_used": plan.subspaces_used,
                         }
                     )
@@ -173,12 +163,12 @@ def bench_motion(
     is skipped; both are counted in the output. `goals="any"` plans to every valid IK solution
     chosen as above, reachable or not.
     """
+    from hap_gym.envs.bookshelf import BookshelfEnv
     from hap_gym.hap.offline import REACHABILITY_SAMPLES, run_decomposition
     from hap_gym.hap.sequencer import HAPOnlineSettings, HAPSequencer
     from hap_gym.motion.pipeline import MotionSettings, plan_segment, warm_up
     from hap_gym.motion.rrt import plan_rrt_connect
-    from hap_gym.scene.taskspace import sample_objects, sample_tasks, task_candidates
-    from hap_gym.sequencing.problem import Problem
+    from hap_gym.scene.taskspace import sample_objects, sample_tasks
 
     if seed_kind not in ("straight", "roadmap"):
         raise ValueError(f"--seed-kind must be straight or roadmap, got {seed_kind!r}")
@@ -187,7 +177,7 @@ def bench_motion(
     spec = load_env_spec(env)
     dec, _ = run_decomposition(spec)
     hap = HAPSequencer(dec, HAPOnlineSettings())
-    settings = MotionSettings.from_dict({**spec.motion, "mode": mode})
+    settings = MotionSettings.from_spec(spec.motion, mode)
     warm_up()
     rng = np.random.default_rng(seed)
     results, seeded = [], 0
@@ -219,17 +209,19 @@ def bench_motion(
         tally["skipped"] += 1
         return None, False
 
-    with World(spec) as world:
+    with BookshelfEnv(spec, num_tasks=12, decomposition=dec) as bookshelf:
+        world = bookshelf.world
         robot = world.robot
         base = spec.base.home_index
         while len(results) < pairs:
-            world.set_objects(sample_objects(spec, rng))
+            objects = sample_objects(spec, rng)
             poses = sample_tasks(spec, 12, rng)
-            cands, _, _ = task_candidates(world, poses)
-            prob = Problem(poses, cands, dec.home, dec.home, base, base)
+            bookshelf.reset(options={"poses": poses, "objects": objects})
+            prob, _ = bookshelf.problem()  # the reachable tasks, in order
+            cands = prob.candidates
             sub, node, q_star = hap.match(prob)
             prev = None
-            for t in range(len(poses)):
+            for t in range(prob.n_tasks):
                 c = cands[base][t]
                 if len(c) == 0 or (sub[t] >= 0 and int(dec.base_index[sub[t]]) != base):
                     continue
@@ -295,7 +287,7 @@ def bench_step(
     import gymnasium as gym
 
     import hap_gym  # noqa: F401
-    from hap_gym.agents.planners import make as make_agent
+    from hap_gym.agents import make as make_agent
     from hap_gym.motion.pipeline import warm_up
     from hap_gym.rollout import gym_id
 

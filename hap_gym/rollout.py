@@ -94,7 +94,7 @@ def run_episode(
         total += float(reward)
         steps += 1
     return {
-        **info["episode"],
+        **info["metrics"],
         "seed": int(seed),
         "return": total,
         "steps": steps,

@@ -49,7 +49,7 @@ def test_every_agent_finishes_an_episode(env, agent):
         if term or trunc:
             break
     assert term, "the episode ends at home with no task pending"
-    m = info["episode"]
+    m = info["metrics"]
     assert m["tasks"] == 3 and m["tasks_done"] + m["tasks_failed"] == 3
     assert 0.0 <= m["planning_success_rate"] <= 1.0
     assert env.unwrapped.at_home
@@ -211,3 +211,31 @@ def test_expert_action_is_valid_from_any_state(env):
         obs, r, term, trunc, info = env.step(a)
         if term or trunc:
             break
+
+
+def test_info_holds_scalars_and_the_trajectory_is_a_property(env):
+    obs, info = env.reset(seed=2)
+    u = env.unwrapped
+    assert u.last_trajectory is None
+    assert not {"trajectory", "seed_path", "episode", "metrics"} & set(info)
+    seen_ok = False
+    for _ in range(30):
+        obs, _, term, trunc, info = env.step(env.action_space.sample())
+        seg = info["segment"]
+        assert all(np.isscalar(v) for v in seg.values()), "segment info is scalars only"
+        traj = u.last_trajectory
+        assert set(traj) == {"times", "Q", "seed_path"}
+        if seg["success"]:
+            seen_ok = True
+            assert seg["failure"] == "" and len(traj["Q"]) == len(traj["times"]) >= 1
+            assert np.allclose(traj["Q"][-1], obs["q"])
+        else:
+            assert seg["failure"] and len(traj["Q"]) == 0
+        if traj["seed_path"] is not None:
+            assert seg["seeded"] and traj["seed_path"].shape[1] == u.dof
+        if term or trunc:
+            break
+    assert seen_ok and "metrics" in info and "episode" not in info
+    assert info["metrics"] == u.episode_metrics()
+    env.reset(seed=2)
+    assert u.last_trajectory is None

@@ -176,14 +176,14 @@ def test_wrapper_is_transparent(env, tmp_path):
     agent = make_agent("greedy", w)
     agent.reset(obs, info)
     obs, reward, term, trunc, info = w.step(agent.act(obs, info))
-    assert {"segment", "trajectory", "seed_path"} <= set(info)
+    assert "segment" in info and w.unwrapped.last_trajectory is not None
     assert w.steps_logged == 1 and w.step_index == 1
     rec.flush()
     rec.disconnect()
     chunks = _chunks(tmp_path / "one.rrd")
     rows = [s for static, t in chunks["/solo/robot/tool0"] if not static for s in t["step"]]
     # subsampled to samples_per_segment; a failed segment has no motion to log
-    n_q = len(info["trajectory"]["Q"]) if info["segment"]["success"] else 0
+    n_q = len(w.unwrapped.last_trajectory["Q"]) if info["segment"]["success"] else 0
     assert rows.count(1) == min(5, n_q)
 
 

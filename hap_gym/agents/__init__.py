@@ -1,15 +1,65 @@
-"""Agents that act in the bookshelf envs: HAP as the expert, the baselines, greedy and random.
+"""Agents that act in the bookshelf envs: HAP as the expert, the baselines, greedy, random and
+learned policies.
 
-`make(name, env)` builds the agent of `agents/<name>.yaml` (or a YAML path)."""
+`make(name, env)` builds the agent of `agents/<name>.yaml`, of a YAML path, or of `policy:DIR`
+(a trained policy's directory). Agent files are validated by `hap_gym.config.agents`."""
 
 from __future__ import annotations
 
-from hap_gym.agents.planners import (
-    SequencerAgent,
+from typing import Any
+
+from hap_gym.agents.planners import PLANNER_CONFIGS, SequencerAgent, make_sequencer
+from hap_gym.config.agents import (
+    AgentConfig,
+    AgentConfigError,
+    PolicyAgentConfig,
     available_agents,
     load_agent_config,
-    make,
-    make_sequencer,
 )
+from hap_gym.config.spec import resolve_data_path
 
-__all__ = ["SequencerAgent", "available_agents", "load_agent_config", "make", "make_sequencer"]
+POLICY_PREFIX = "policy:"
+
+
+def make(name: str, env) -> Any:
+    """The agent named `name` for `env`: `agents/<name>.yaml`, a YAML path, or `policy:DIR`."""
+    if name.startswith(POLICY_PREFIX):
+        path = name[len(POLICY_PREFIX) :]
+        if not path:
+            raise AgentConfigError(f"agent {name!r}: give the policy directory, policy:DIR")
+        return _make_policy(path, env)
+    return make_from_config(load_agent_config(name), env, name)
+
+
+def make_from_config(cfg: AgentConfig, env, name: str | None = None) -> Any:
+    """The agent of a validated agent file for `env`."""
+    name = name or cfg.kind
+    if isinstance(cfg, PolicyAgentConfig):
+        return _make_policy(str(resolve_data_path(cfg.path)), env)
+    if isinstance(cfg, PLANNER_CONFIGS):
+        decomposition = getattr(env.unwrapped, "decomposition", None)
+        return SequencerAgent(env, make_sequencer(cfg, decomposition, name=name), name)
+    raise AgentConfigError(f"{cfg.source}: kind {cfg.kind!r} has no agent")
+
+
+def _make_policy(path: str, env) -> Any:
+    try:  # learned policies need torch: imported only when one is asked for
+        from hap_gym.agents.policy import make_policy_agent
+    except ModuleNotFoundError as e:
+        if e.name != "hap_gym.agents.policy":
+            raise
+        raise AgentConfigError(
+            f"policy agent {path!r}: this hap-gym has no learned-policy support"
+        ) from None
+    return make_policy_agent(path, env)
+
+
+__all__ = [
+    "AgentConfigError",
+    "SequencerAgent",
+    "available_agents",
+    "load_agent_config",
+    "make",
+    "make_from_config",
+    "make_sequencer",
+]

@@ -20,9 +20,22 @@ Candidates of a task are its distinct valid IK solutions at every base pose (at 
 `max_candidates // n_bases` per base, the cut reported in `info`), and the list is filled up to
 `max_candidates` by repeating it cyclically, so every slot of a reachable task holds a valid
 configuration. A candidate at another base than the current one can be chosen only at home: the
-mobile base moves only there. Masks (`action_masks()`) forbid exactly the invalid choices; the
-action space's `sample()` draws from them, so random agents and `check_env` act validly. A home
-action without a seed is seeded with the validated way back (the reverse of the moves since home).
+mobile base moves only there. Masks (`action_masks()`, also `obs["candidate_mask"]`) forbid
+exactly the invalid choices; the action space (which holds no env reference, so it pickles) gets
+a copy of them after every reset and step and its `sample()` draws from it, so random agents and
+`check_env` act validly. A home action without a seed is seeded with the validated way back (the
+reverse of the moves since home).
+
+info: `base_index` and `task_status` every step; at reset also `ik_time_s`, `candidates_cut`,
+`resampled_tasks`, `unreachable_tasks`, `objects`; after a step `segment` (a dict of scalars:
+task, base, success, planning/exec times, max_jerk, fallback_used, `failure` ("" when the move
+succeeded, else its cause), ...); at the episode's end `metrics` (`episode_metrics()`, the paper's
+measures). `info["episode"]` is left to Monitor / RecordEpisodeStatistics. The executed trajectory,
+whose length varies, is not in `info` but in the property `last_trajectory`.
+
+Public attributes an agent may read: `max_tasks`, `max_candidates`, `max_seed_waypoints`, `dof`,
+`n_bases`, `q_home` (the home configuration), `num_tasks`, `n_tasks`, `at_home`, and
+`problem()` (the episode as a `sequencing.Problem`, for planners) and `task_subspaces()`.
 
 `render()` returns the camera image for "rgb_array". "human" streams every reset and step to a
 live Rerun viewer as they happen (the same entities as a trace, under `/<env name>`): a viewer is
@@ -52,21 +65,38 @@ from hap_gym.sequencing.problem import DONE, FAILED, PENDING, Problem
 
 
 class MaskedDict(spaces.Dict):
-    """The action space; `sample()` without a mask draws a valid action for the env's state."""
+    """The action space. It holds no reference to the env, so it pickles (vector envs send it
+    between processes); the env gives it a copy of its `action_masks()` after every reset and
+    step, and `sample()` draws a valid action from that copy. `sample(mask=env.action_masks())`
+    draws from the given masks instead (e.g. from a vector env's `call("action_masks")`, whose
+    batched space does not know them). Before the first reset `sample()` draws from the whole
+    space, as `spaces.Dict` does."""
 
-    def __init__(self, env: BookshelfEnv, subspaces: dict[str, spaces.Space], seed=None) -> None:
+    def __init__(self, subspaces: dict[str, spaces.Space], seed=None) -> None:
         super().__init__(subspaces, seed=seed)
-        self._env = env
+        self._masks: dict[str, np.ndarray] | None = None
+
+    @property
+    def masks(self) -> dict[str, np.ndarray] | None:
+        """The copy of the env's masks that `sample()` draws from (None before a reset)."""
+        return self._masks
+
+    def set_masks(self, masks: dict[str, np.ndarray]) -> None:
+        """The env's current `action_masks()` (copied), which `sample()` draws from."""
+        self._masks = {k: np.array(v, dtype=bool) for k, v in masks.items()}
 
     def sample(self, mask: Any = None, probability: Any = None) -> dict[str, Any]:
-        if mask is not None or probability is not None:
-            return super().sample(mask=mask, probability=probability)
-        m = self._env.action_masks()
+        if probability is not None or (mask is not None and np.ndim(mask.get("candidate")) != 2):
+            return super().sample(mask=mask, probability=probability)  # Gymnasium's per-key form
+        masks = mask if mask is not None else self._masks
+        if masks is None:
+            return super().sample()
         rng = self.np_random
-        task = int(rng.choice(np.flatnonzero(m["task"])))
-        n_tasks = self._env.max_tasks
-        cand_mask = m["candidate"][task] if task < n_tasks else np.ones(self._env.max_candidates)
-        W = self._env.max_seed_waypoints
+        task = int(rng.choice(np.flatnonzero(masks["task"])))
+        n_tasks = self["task"].n - 1
+        C = self["candidate"].n
+        cand_mask = masks["candidate"][task] if task < n_tasks else np.ones(C, dtype=bool)
+        W = self["seed_length"].n - 1
         return {
             "task": task,
             "candidate": int(rng.choice(np.flatnonzero(cand_mask))),
@@ -140,7 +170,7 @@ class BookshelfEnv(gym.Env):
         self._viewer = viewer
         self._live: Any = None  # the human mode's EpisodeLogger, made at the first reset
         self.motion_mode = motion
-        self.motion = MotionSettings.from_dict({**spec.motion, "mode": motion})
+        self.motion = MotionSettings.from_spec(spec.motion, motion)
         self.failure_penalty = float(failure_penalty)
         self.with_objects = objects
         self.world = World(spec)
@@ -165,7 +195,6 @@ class BookshelfEnv(gym.Env):
         lo, hi = self.robot.lower, self.robot.upper
         T, C, W, d = self.max_tasks, self.max_candidates, self.max_seed_waypoints, self.dof
         self.action_space = MaskedDict(
-            self,
             {
                 "task": spaces.Discrete(T + 1),
                 "candidate": spaces.Discrete(C),
@@ -193,6 +222,7 @@ class BookshelfEnv(gym.Env):
             }
         )
         self.ep: Episode | None = None
+        self._last_trajectory: dict[str, Any] | None = None
 
     # --- episode --------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -224,6 +254,7 @@ class BookshelfEnv(gym.Env):
         else:
             poses, cands, ik_time, cut, resampled = self._sample_reachable(n, rng)
         self.ep = self._build_episode(poses, cands, ik_time, cut, resampled)
+        self._last_trajectory = None
         obs, info = self._obs(), self._info(reset=True)
         if self.render_mode == "human":
             self._live_logger().after_reset()
@@ -438,12 +469,11 @@ class BookshelfEnv(gym.Env):
         ep.segments.append(seg)
         terminated = not (ep.status == PENDING).any() and self.at_home
         truncated = not terminated and ep.steps >= 3 * self.max_tasks + 5
+        self._last_trajectory = {"times": res.times, "Q": res.Q, "seed_path": seed_path}
         info = self._info()
         info["segment"] = seg
-        info["trajectory"] = {"times": res.times, "Q": res.Q}
-        info["seed_path"] = seed_path
         if terminated or truncated:
-            info["episode"] = self.episode_metrics()
+            info["metrics"] = self.episode_metrics()
         if self.render_mode == "human":
             self._live_logger().after_step(action, q_before, reward, terminated, truncated, info)
         return self._obs(), reward, terminated, truncated, info
@@ -476,8 +506,19 @@ class BookshelfEnv(gym.Env):
             "ik_time_s": ep.ik_time_s,
         }
 
+    @property
+    def last_trajectory(self) -> dict[str, np.ndarray | None] | None:
+        """The last step's executed trajectory: `times` (N,) s, `Q` (N, dof) (both empty if the
+        move failed) and `seed_path` (the seed given to the motion pipeline, start and goal
+        included; None: a straight line). None before the first step of an episode. Kept out of
+        `info` because its length varies from step to step (vector envs stack infos)."""
+        return self._last_trajectory
+
     def _obs(self) -> dict[str, np.ndarray]:
+        """The observation (and the action space's copy of the masks, which it computes)."""
         ep = self._require_episode()
+        masks = self.action_masks()
+        self.action_space.set_masks(masks)
         x, y, z, yaw = self.spec_data.base.poses[ep.base]
         return {
             "q": ep.q.copy(),
@@ -487,7 +528,7 @@ class BookshelfEnv(gym.Env):
             "task_status": ep.status.copy(),
             "pending": (ep.status == PENDING).astype(np.int8),
             "candidates": ep.slots.copy(),
-            "candidate_mask": self.action_masks()["candidate"].astype(np.int8),
+            "candidate_mask": masks["candidate"].astype(np.int8),
             "candidate_base": ep.slot_base.copy(),
             "candidate_count": ep.slot_count.copy(),
         }
@@ -569,5 +610,5 @@ def _segment_info(res: SegmentResult, task: int, base: int, seed_path) -> dict[s
         "max_jerk": float(res.max_jerk) if res.success else float("nan"),
         "path_length": float(res.path_length) if res.success else float("nan"),
         "seeded": seed_path is not None,
-        "failure_reason": res.failure_reason,
+        "failure": "" if res.success else (res.failure_reason or "failed"),
     }

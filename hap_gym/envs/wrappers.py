@@ -2,8 +2,9 @@
 
 `DiscreteActions` flattens the action to one `Discrete(max_tasks * max_candidates + 1)` index
 (`task * max_candidates + candidate`; the last index goes home), always with a straight-line seed,
-and exposes `action_masks()` as a flat boolean vector, as sb3-contrib's MaskablePPO expects. Its
-observation is the env's Dict with every array flattened to 1-D, for SB3's MultiInputPolicy.
+and exposes `action_masks()` as a flat boolean vector, as sb3-contrib's MaskablePPO (and its
+`get_action_masks(vec_env)`) expects. Its observation is the env's Dict with every array flattened
+to 1-D, for SB3's MultiInputPolicy. Its spaces pickle, so it runs in subprocess vector envs.
 """
 
 from __future__ import annotations
@@ -14,17 +15,23 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from hap_gym.envs.bookshelf import MaskedDict
+
 
 class MaskedDiscrete(spaces.Discrete):
-    """`sample()` without a mask draws among the wrapped env's currently valid actions."""
+    """The flat action space. `sample()` without a mask draws among the valid actions of the
+    env's `MaskedDict` action space's copy of the masks (a space, not the env: it pickles);
+    `sample(mask=wrapper.action_masks().astype(np.int8))` draws from the given mask."""
 
-    def __init__(self, n: int, wrapper: DiscreteActions) -> None:
+    def __init__(self, n: int, source: MaskedDict | None = None) -> None:
         super().__init__(n)
-        self._wrapper = wrapper
+        self.source = source
 
     def sample(self, mask: Any = None, probability: Any = None) -> np.int64:
-        if mask is None and probability is None:
-            mask = self._wrapper.action_masks().astype(np.int8)
+        if mask is None and probability is None and self.source is not None:
+            m = self.source.masks
+            if m is not None:
+                mask = np.concatenate([m["candidate"].reshape(-1), [True]]).astype(np.int8)
         return super().sample(mask=mask, probability=probability)
 
 
@@ -39,14 +46,17 @@ def _flat_space(sp: spaces.Space) -> spaces.Space:
     return sp
 
 
-class DiscreteActions(gym.Wrapper):
-    """Flat masked `Discrete` actions and SB3-friendly observations (see the module docstring)."""
+class DiscreteActions(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Flat masked `Discrete` actions and SB3-friendly observations (see the module docstring).
+    It records its (empty) constructor arguments, so `env.spec` can rebuild the wrapped env."""
 
     def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
         base = env.unwrapped
         self.T, self.C = base.max_tasks, base.max_candidates
-        self.action_space = MaskedDiscrete(self.T * self.C + 1, self)
+        source = base.action_space if isinstance(base.action_space, MaskedDict) else None
+        self.action_space = MaskedDiscrete(self.T * self.C + 1, source)
         self.observation_space = spaces.Dict(
             {k: _flat_space(sp) for k, sp in env.observation_space.spaces.items()}
         )
@@ -68,6 +78,14 @@ class DiscreteActions(gym.Wrapper):
         if i == self.T * self.C:
             return {"task": self.T, "candidate": 0, "seed_length": 0}
         return {"task": i // self.C, "candidate": i % self.C, "seed_length": 0}
+
+    def to_index(self, action: dict[str, Any]) -> int:
+        """The flat index of a Dict action of the env (its seed is dropped: flat actions always
+        move in a straight line)."""
+        task = int(np.asarray(action["task"]))
+        if task == self.T:
+            return self.T * self.C
+        return task * self.C + int(np.asarray(action.get("candidate", 0)))
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -29,19 +28,13 @@ EXACT_TSP_MAX = 12  # groups up to this size (home included) are solved exactly 
 
 @dataclass
 class HAPOnlineSettings:
+    """Alg. 5's settings (agent files give them validated: `config.agents.HAPOnlineSpec`)."""
+
     k_nearest: int = 10
     match_threshold: float = 0.7
     tsp_time_limit_s: float = 0.03
     drop_smallest_subspaces: int = 0
     roadmap_seeds: bool = True
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> HAPOnlineSettings:
-        names = set(cls.__dataclass_fields__)
-        for k in d:
-            if k not in names:
-                raise ValueError(f"unknown HAP online setting {k!r}; valid: {sorted(names)}")
-        return cls(**d)
 
 
 class HAPSequencer:

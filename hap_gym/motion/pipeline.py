@@ -13,7 +13,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
+from hap_gym.config.spec import MotionSpec
 from hap_gym.motion.fallback import plan_bitstar
 from hap_gym.motion.rrt import plan_rrt_connect
 from hap_gym.motion.timing import max_jerk, retime_simple, retime_toppra
@@ -27,12 +29,12 @@ from hap_gym.motion.trajopt import (
 from hap_gym.scene.geometry import GeometryModel
 
 MODES = ("full", "fast")
-_NULLABLE = ("velocity_limit", "acceleration_limit", "fallback_box_margin", "time_limit")
 
 
 @dataclass(frozen=True)
 class MotionSettings(TrajOptSettings):
-    """Settings of the motion pipeline (the env spec's `motion` section): the optimiser's own
+    """Settings of the motion pipeline (the env spec's `motion` section, validated by
+    `config.spec.MotionSpec`, which also checks these when built directly): the optimiser's own
     (`TrajOptSettings`, inherited) and those of the fallback, validation and retiming. Units:
     rad, s, and the world's distance unit (m) for the margins.
 
@@ -61,69 +63,33 @@ class MotionSettings(TrajOptSettings):
     acceleration_limit: float | None = None
 
     def __post_init__(self) -> None:
-        errors = []
         if self.mode not in MODES:
-            errors.append(f"mode must be one of {MODES}, got {self.mode!r}")
-        if self.fallback_simplify not in ("shortcut", "max", "none"):
-            errors.append(
-                f"fallback_simplify must be shortcut|max|none, got {self.fallback_simplify!r}"
+            raise ValueError(
+                f"invalid motion settings: mode: must be one of {MODES}, not {self.mode!r}"
             )
-        if self.qp_solver not in ("daqp", "osqp"):
-            errors.append(f"qp_solver must be daqp or osqp, got {self.qp_solver!r}")
-        if self.n_waypoints < 3:
-            errors.append("n_waypoints must be ≥ 3")
-        positive = (
-            "validation_resolution", "sample_rate", "fallback_time_limit",
-            "fast_fallback_time_limit", "trust_region_initial", "trust_min", "collision_substep",
-            "penalty_initial", "w_velocity", "fast_fallback_samples",
-        )  # fmt: skip
-        for name in positive:
-            if not getattr(self, name) > 0:
-                errors.append(f"{name} must be > 0, got {getattr(self, name)}")
-        if self.distance_margin < self.safety_margin:
-            errors.append("distance_margin must be ≥ safety_margin")
-        if self.penalty_increase <= 1 or self.trust_expand < 1 or not 0 < self.trust_shrink < 1:
-            errors.append("need penalty_increase > 1, trust_expand ≥ 1, 0 < trust_shrink < 1")
-        for name in _NULLABLE:
-            v = getattr(self, name)
-            if v is not None and not v > 0:
-                errors.append(f"{name} must be > 0 or None, got {v}")
-        if errors:
-            raise ValueError("invalid motion settings: " + "; ".join(errors))
+        try:  # the rules live in one place: the env spec's `motion:` model
+            MotionSpec.model_validate(
+                {k: v for k, v in dataclasses.asdict(self).items() if k != "mode"}, strict=False
+            )
+        except ValidationError as e:
+            raise ValueError("invalid motion settings: " + _messages(e)) from None
+
+    @classmethod
+    def from_spec(cls, spec: MotionSpec, mode: str = "full") -> MotionSettings:
+        """The settings of an env spec's validated `motion:` section, in `mode`."""
+        return cls(**spec.model_dump(), mode=mode)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> MotionSettings:
-        """Build from a mapping (e.g. the env spec); unknown keys or wrong types: ValueError."""
+        """Build from a mapping (a `motion:` section, plus optionally `mode`); unknown keys or
+        wrong types: ValueError naming the setting."""
         d = dict(d or {})
-        fields = {f.name: f for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - set(fields))
-        if unknown:
-            raise ValueError(
-                f"unknown motion setting(s): {', '.join(unknown)} (known: {', '.join(fields)})"
-            )
-        kwargs: dict[str, Any] = {}
-        for k, v in d.items():
-            default = fields[k].default
-            if k in _NULLABLE:
-                ok = v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
-                kwargs[k] = None if v is None else float(v)
-            elif isinstance(default, bool):
-                ok = isinstance(v, bool)
-                kwargs[k] = v
-            elif isinstance(default, int):
-                ok = isinstance(v, int) and not isinstance(v, bool)
-                kwargs[k] = v
-            elif isinstance(default, float):
-                ok = isinstance(v, (int, float)) and not isinstance(v, bool)
-                kwargs[k] = float(v) if ok else v
-            else:
-                ok = isinstance(v, str)
-                kwargs[k] = v
-            if not ok:
-                raise ValueError(
-                    f"motion setting {k}: expected {type(default).__name__}, got {v!r}"
-                )
-        return cls(**kwargs)
+        mode = d.pop("mode", "full")
+        try:
+            spec = MotionSpec.model_validate(d)
+        except ValidationError as e:
+            raise ValueError("invalid motion settings: " + _messages(e)) from None
+        return cls.from_spec(spec, mode)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -134,6 +100,12 @@ class MotionSettings(TrajOptSettings):
         return TrajOptSettings(
             **{f.name: getattr(self, f.name) for f in dataclasses.fields(TrajOptSettings)}
         )
+
+
+def _messages(err: ValidationError) -> str:
+    return "; ".join(
+        f"{'.'.join(map(str, e['loc'])) or '<root>'}: {e['msg']}" for e in err.errors()
+    )
 
 
 @dataclass

@@ -300,8 +300,8 @@ class EpisodeLogger:
         """Log the step the env has just taken from configuration `q_before`."""
         t0 = time.perf_counter()
         self._log_step(action, q_before, float(reward), info)
-        if "episode" in info:
-            self._log_episode_end(info["episode"], terminated, truncated)
+        if "metrics" in info:
+            self._log_episode_end(info["metrics"], terminated, truncated)
         self.logging_time_s += time.perf_counter() - t0
 
     # --- logging --------------------------------------------------------------------------------
@@ -457,7 +457,7 @@ class EpisodeLogger:
         u = self.u
         rec = self.rec
         seg = info["segment"]
-        traj = info["trajectory"]
+        traj = u.last_trajectory
         self.step_index += 1
         self.steps_logged += 1
         self._episode_return += reward
@@ -467,7 +467,7 @@ class EpisodeLogger:
         self._at(self.step_index, t_start)
         self._log_pedestal(u, int(seg["base"]))
         seg_path = ("segments", str(i))
-        seed_path = info.get("seed_path")
+        seed_path = traj["seed_path"]
         if seed_path is None:
             seed_c = np.vstack([q_before, self._goal_of(u, action)])
             seed_kind = "straight"
@@ -528,7 +528,7 @@ class EpisodeLogger:
             )
             level = "INFO"
         else:
-            text = f"step {self.steps_logged}: {what} FAILED ({seg['failure_reason']})"
+            text = f"step {self.steps_logged}: {what} FAILED ({seg['failure']})"
             level = "WARN"
         rec.log(self._path("events"), rr.TextLog(text, level=level))
 

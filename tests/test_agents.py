@@ -1,0 +1,240 @@
+"""Agents act from obs, info and the env's public view; agent files and motion settings are
+validated by pydantic with errors that name the file and the field."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import types
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import hap_gym  # noqa: F401  (registers the envs)
+from hap_gym.agents import AgentConfigError, SequencerAgent, make, make_sequencer
+from hap_gym.config.agents import HAPOnlineSpec, available_agents, load_agent_config
+from hap_gym.config.spec import MotionSpec, SpecError, load_env_spec
+from hap_gym.envs.wrappers import DiscreteActions
+from hap_gym.hap.sequencer import HAPOnlineSettings
+from hap_gym.motion.pipeline import MotionSettings
+from hap_gym.util.paths import data_root, envs_dir
+
+PLANNERS = ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy", "random"]
+
+
+class PublicView:
+    """Everything an agent may use of an env, and nothing else: the spaces, `problem()` and
+    the decomposition (HAP's offline stage)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        self._env = env.unwrapped
+        self.action_space = self._env.action_space
+        self.observation_space = self._env.observation_space
+        self.decomposition = self._env.decomposition
+
+    @property
+    def unwrapped(self) -> PublicView:
+        return self
+
+    def problem(self):
+        return self._env.problem()
+
+
+@pytest.fixture(
+    scope="module", params=["hap_gym/Bookshelf-UR5-v0", "hap_gym/Bookshelf-UR5Mobile-v0"]
+)
+def env(request):
+    e = gym.make(request.param, num_tasks=3, motion="fast")
+    yield e
+    e.close()
+
+
+# --- agents from observations ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+def test_agents_need_only_obs_info_and_the_public_view(env, name):
+    agent = make(name, PublicView(env))
+    assert isinstance(agent, SequencerAgent)
+    obs, info = env.reset(seed=4)
+    agent.reset(obs, info)
+    for _ in range(30):
+        obs, _, term, trunc, info = env.step(agent.act(obs, info))
+        if term or trunc:
+            break
+    assert term and info["metrics"]["tasks_done"] + info["metrics"]["tasks_failed"] == 3
+
+
+def test_expert_action_from_the_public_view(env):
+    expert = make("hap", PublicView(env))
+    obs, info = env.reset(seed=6)
+    u = env.unwrapped
+    for _ in range(30):
+        a = expert.expert_action(obs, info)
+        m = u.action_masks()
+        assert m["task"][a["task"]] and (
+            a["task"] == u.max_tasks or m["candidate"][a["task"], a["candidate"]]
+        )
+        obs, _, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+    assert term
+
+
+def test_agents_act_the_same_on_flattened_observations(env):
+    flat = DiscreteActions(env)
+
+    def episode(use_flat: bool) -> list[tuple[int, int]]:
+        agent = make("greedy", env)  # straight seeds: flat actions lose nothing
+        e = flat if use_flat else env
+        obs, info = e.reset(seed=9)
+        agent.reset(obs, info)
+        out = []
+        while True:
+            a = agent.act(obs, info)
+            out.append((int(a["task"]), int(a["candidate"])))
+            obs, _, term, trunc, info = e.step(flat.to_index(a) if use_flat else a)
+            if term or trunc:
+                return out
+
+    assert episode(True) == episode(False)
+
+
+def test_act_before_reset_is_a_clear_error(env):
+    env.reset(seed=0)
+    obs, info = env.reset(seed=0)
+    agent = make("greedy", env)
+    with pytest.raises(RuntimeError, match="reset"):
+        agent.act(obs, info)
+
+
+# --- agent files ----------------------------------------------------------------------------
+
+
+def test_every_shipped_agent_file_validates():
+    names = available_agents()
+    assert set(PLANNERS) <= set(names)
+    for n in names:
+        cfg = load_agent_config(n)
+        assert cfg.source.endswith(f"{n}.yaml")
+    assert load_agent_config("hap").seeds == "roadmap"
+    assert load_agent_config("hap-noprior").seeds == "straight"
+
+
+def test_sequencers_follow_their_files():
+    from hap_gym.hap.offline import run_decomposition
+
+    dec, _ = run_decomposition(load_env_spec("bookshelf-ur5"))
+    noprior = make_sequencer("hap-noprior", dec)
+    assert noprior.name == "hap-noprior" and noprior.s.roadmap_seeds is False
+    assert noprior.s.tsp_time_limit_s == load_agent_config("hap-noprior").online.tsp_time_limit_s
+    assert make_sequencer("hap", dec).s.roadmap_seeds is True
+    with pytest.raises(ValueError, match="decomposition"):
+        make_sequencer("hap")
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("kind: hap\nonline:\n  k_nearst: 3\n", "online.k_nearst"),
+        ("kind: hap\nonline:\n  k_nearest: 0\n", "online.k_nearest"),
+        ("kind: hap\nonline:\n  match_threshold: near\n", "online.match_threshold"),
+        ("kind: hap\nseeds: curvy\n", "seeds"),
+        ("kind: robotsp\nseeds: roadmap\n", "seeds"),  # no roadmap to seed from
+        ("kind: cluster-rtsp\nkmax_cluster: 0\n", "kmax_cluster"),
+        ("kind: greedy\nepsilon: 0.3\n", "epsilon"),
+        ("kind: teleport\n", "kind"),
+        ("seeds: straight\n", "kind"),
+        ("kind: policy\n", "path"),
+        ("- kind: hap\n", "mapping"),
+        ("kind: [hap\n", "YAML"),
+    ],
+)
+def test_agent_file_errors_name_file_and_field(tmp_path, text, field):
+    path = tmp_path / "bad-agent.yaml"
+    path.write_text(text)
+    with pytest.raises(AgentConfigError) as err:
+        load_agent_config(str(path))
+    assert str(path) in str(err.value) and field in str(err.value)
+
+
+def test_unknown_agent_names_the_known_ones():
+    with pytest.raises(AgentConfigError, match="known are .*greedy"):
+        make("no-such-agent", None)
+
+
+# --- learned policies: the hook ---------------------------------------------------------------
+
+
+def test_policy_agents_dispatch_to_the_policy_hook(env, tmp_path, monkeypatch):
+    calls = []
+    fake = types.ModuleType("hap_gym.agents.policy")
+    fake.make_policy_agent = lambda path, e: calls.append((path, e)) or "agent"
+    monkeypatch.setitem(sys.modules, "hap_gym.agents.policy", fake)
+    assert make("policy:runs/bc", env) == "agent"
+    f = tmp_path / "learned.yaml"
+    f.write_text("kind: policy\npath: assets/policies/bc-ur5\n")
+    assert make(str(f), env) == "agent"
+    assert calls == [("runs/bc", env), (str(data_root() / "assets/policies/bc-ur5"), env)]
+    with pytest.raises(AgentConfigError, match="policy:DIR"):
+        make("policy:", env)
+
+
+# --- motion settings ------------------------------------------------------------------------
+
+
+def _env_file_with(tmp_path: Path, motion: dict) -> Path:
+    raw = yaml.safe_load((envs_dir() / "bookshelf-ur5.yaml").read_text())
+    raw["motion"] = motion
+    path = tmp_path / "my-env.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("motion", "field"),
+    [
+        ({"n_waypionts": 10}, "motion.n_waypionts"),
+        ({"n_waypoints": 2}, "motion.n_waypoints"),
+        ({"n_waypoints": 16.5}, "motion.n_waypoints"),
+        ({"qp_solver": "gurobi"}, "motion.qp_solver"),
+        ({"mode": "fast"}, "motion.mode"),  # the env's motion= argument chooses it
+        ({"trust_shrink": 1.5}, "motion.trust_shrink"),
+        ({"velocity_limit": -1.0}, "motion.velocity_limit"),
+        ({"safety_margin": 0.1, "distance_margin": 0.05}, "distance_margin"),
+    ],
+)
+def test_motion_errors_name_file_and_field(tmp_path, motion, field):
+    path = _env_file_with(tmp_path, motion)
+    with pytest.raises(SpecError) as err:
+        load_env_spec(path)
+    assert str(path) in str(err.value) and field in str(err.value)
+
+
+def test_motion_settings_come_from_the_spec(tmp_path):
+    spec = load_env_spec(_env_file_with(tmp_path, {"n_waypoints": 9, "velocity_limit": None}))
+    s = MotionSettings.from_spec(spec.motion, "fast")
+    assert s.n_waypoints == 9 and s.mode == "fast" and s.velocity_limit is None
+    shipped = load_env_spec("bookshelf-ur5").motion
+    assert MotionSettings.from_spec(shipped).n_waypoints == 16
+
+
+def test_spec_defaults_are_the_settings_defaults():
+    """The typed sections and the dataclasses they build agree on every default."""
+    motion = MotionSettings().to_dict()
+    assert motion.pop("mode") == "full"
+    assert motion == MotionSpec().model_dump()
+    online = dataclasses.asdict(HAPOnlineSettings())
+    online.pop("roadmap_seeds")
+    assert online == HAPOnlineSpec().model_dump()
+
+
+def test_motion_settings_built_directly_are_checked_too():
+    with pytest.raises(ValueError, match="n_waypoints"):
+        MotionSettings(n_waypoints=1)
+    with pytest.raises(ValueError, match="mode"):
+        MotionSettings(mode="turbo")
+    assert np.isclose(MotionSettings(fallback_box_margin=None).fallback_time_limit, 2.0)
