@@ -238,3 +238,18 @@ def test_motion_settings_built_directly_are_checked_too():
     with pytest.raises(ValueError, match="mode"):
         MotionSettings(mode="turbo")
     assert np.isclose(MotionSettings(fallback_box_margin=None).fallback_time_limit, 2.0)
+
+
+def test_readme_rollout_snippet_runs(capsys):
+    """The README's Python rollout, as written but for a smaller, faster episode."""
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    section = text[text.index("### A rollout from Python") :]
+    start = section.index("```python\n") + len("```python\n")
+    code = section[start : section.index("\n```", start)]
+    fast = code.replace('num_tasks=10, motion="full"', 'num_tasks=3, motion="fast"')
+    assert fast != code, "the snippet's gym.make line changed: update this test"
+    namespace: dict = {}
+    exec(compile(fast, "README.md", "exec"), namespace)
+    m = namespace["info"]["metrics"]
+    assert m["tasks"] == 3 and "planning_success_rate" in capsys.readouterr().out
+    namespace["env"].close()
