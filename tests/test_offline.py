@@ -163,7 +163,7 @@ def test_cache_key_ignores_online_settings_and_follows_the_scene():
     poses = grid_poses(spec)
     key = decomposition_key(spec, poses, params, False)
     online = spec.model_copy(
-        update={"motion": {**spec.motion, "n_waypoints": 7}, "gym_id": "x/Other-v0"}
+        update={"motion": spec.motion.model_copy(update={"n_waypoints": 7}), "gym_id": "x/Other-v0"}
     )
     assert decomposition_key(online, poses, params, False) == key
     moved = spec.model_copy(update={"shelf": spec.shelf.model_copy(update={"front_x": 0.45})})

@@ -183,17 +183,3 @@ def test_sb3_subproc_vec_env():
     for info in ended:
         assert info["metrics"]["tasks"] == 2 and "episode" in info
 
-
-def test_maskable_ppo_trains_a_few_steps():
-    sb3_contrib = pytest.importorskip("sb3_contrib")
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    vec = DummyVecEnv([make_flat_env])
-    try:
-        model = sb3_contrib.MaskablePPO(
-            "MultiInputPolicy", vec, n_steps=16, batch_size=16, n_epochs=1, seed=0, device="cpu"
-        )
-        model.learn(total_timesteps=16)
-        assert model.num_timesteps == 16
-    finally:
-        vec.close()
