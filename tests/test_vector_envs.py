@@ -182,4 +182,3 @@ def test_sb3_subproc_vec_env():
     assert len(ended) >= 2
     for info in ended:
         assert info["metrics"]["tasks"] == 2 and "episode" in info
-
