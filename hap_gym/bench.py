@@ -30,8 +30,16 @@ def machine_reference(repeats: int = 3) -> float:
     return best
 
 
+def _at_least(name: str, value: int, low: int = 1) -> None:
+    """Benchmark arguments are counts (or seeds, low 0): a bad one fails before any work."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
 def bench_kinematics(env: str, checks: int = 20000, seed: int = 0) -> dict:
     """All-solution IK over the grid, FK cross-checks and collision-check rate."""
+    _at_least("checks", checks)
+    _at_least("seed", seed, 0)
     spec = load_env_spec(env)
     with World(spec) as world:
         robot = world.robot
@@ -87,7 +95,18 @@ def bench_sequence(
     from hap_gym.scene.taskspace import sample_objects, sample_tasks, task_candidates
     from hap_gym.sequencing.problem import Problem
 
+    _at_least("trials", trials)
+    _at_least("seed", seed, 0)
     spec = load_env_spec(env)
+    if not tasks:
+        raise ValueError("tasks must list at least one task count")
+    for M in tasks:
+        _at_least("tasks", M)
+        if M > spec.tasks.max_tasks:
+            raise ValueError(
+                f"tasks must be in 1..{spec.tasks.max_tasks} (tasks.max_tasks of {spec.source}), "
+                f"got {M}"
+            )
     dec, _ = run_decomposition(spec)
     seqs = {m: make_sequencer(m, dec) for m in methods}
     rows: dict[str, dict[int, list[dict]]] = {m: {M: [] for M in tasks} for m in methods}
@@ -184,6 +203,10 @@ def bench_motion(
         raise ValueError(f"--seed-kind must be straight or roadmap, got {seed_kind!r}")
     if goals not in ("reachable", "any"):
         raise ValueError(f"--goals must be reachable or any, got {goals!r}")
+    if mode not in ("full", "fast"):
+        raise ValueError(f"--mode must be full or fast, got {mode!r}")
+    _at_least("pairs", pairs)
+    _at_least("seed", seed, 0)
     spec = load_env_spec(env)
     dec, _ = run_decomposition(spec)
     hap = HAPSequencer(dec, HAPOnlineSettings())
@@ -292,13 +315,14 @@ def bench_step(
 ) -> dict:
     """Reset time, fast-mode steps per second and full-mode median step time, acting with
     `agent_name` (its seeds decide how often fast mode needs its fallback)."""
-    import gymnasium as gym
 
-    import hap_gym  # noqa: F401
+    import hap_gym
     from hap_gym.agents.planners import make as make_agent
     from hap_gym.motion.pipeline import warm_up
-    from hap_gym.rollout import gym_id
 
+    _at_least("episodes", episodes)
+    _at_least("tasks", tasks)
+    _at_least("seed", seed, 0)
     warm_up()
     out: dict = {
         "env": env,
@@ -308,7 +332,7 @@ def bench_step(
         "seed": seed,
     }
     for mode in ("fast", "full"):
-        e = gym.make(gym_id(env), num_tasks=tasks, motion=mode)
+        e = hap_gym.make_env(env, num_tasks=tasks, motion=mode)
         agent = make_agent(agent_name, e)
         resets, steps, ok = [], [], 0
         for ep in range(episodes):

@@ -15,7 +15,6 @@ import rerun as rr
 
 from hap_gym.agents import make as make_agent
 from hap_gym.config.spec import load_env_spec
-from hap_gym.envs.bookshelf import BookshelfEnv
 from hap_gym.viz.trace import AGENT_COLORS, TraceWrapper, comparison_blueprint, entity_name
 
 EnvSource = gym.Env | str | Callable[[], gym.Env]
@@ -39,11 +38,13 @@ def rollout(
     env: gym.Env | None = None,
 ) -> list[dict]:
     """`episodes` episodes of one agent on seeds seed, seed+1, ..."""
-    import hap_gym  # noqa: F401
+    import hap_gym
 
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
     own = env is None
     if own:
-        env = gym.make(gym_id(env_name), num_tasks=tasks, motion=motion)
+        env = hap_gym.make_env(env_name, num_tasks=tasks, motion=motion)
     agent = make_agent(agent_name, env)
     out = []
     try:
@@ -108,10 +109,10 @@ def _open_env(source: EnvSource, tasks: int, env_kwargs: dict[str, Any]) -> tupl
     """(env, owned): an env id or spec name is built here (and closed by the caller)."""
     if isinstance(source, gym.Env):
         return source, False
-    if isinstance(source, str):
-        if source in gym.registry:
-            return gym.make(source, num_tasks=tasks, **env_kwargs), True
-        return BookshelfEnv(source, num_tasks=tasks, **env_kwargs), True
+    if isinstance(source, str | Path):
+        import hap_gym
+
+        return hap_gym.make_env(source, num_tasks=tasks, **env_kwargs), True
     return source(), True
 
 
@@ -137,6 +138,8 @@ def record_comparison(
     `run_episode`). `progress(agent, episode)` is called after each episode."""
     if not agents:
         raise ValueError("record_comparison needs at least one agent")
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
     roots = [entity_name(a) for a in agents]
     if len(set(roots)) != len(roots):
         raise ValueError(f"agents must have distinct names, got {list(agents)}")

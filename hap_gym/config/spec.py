@@ -5,6 +5,7 @@ A bad spec fails with `SpecError`, whose message names the file, the field path 
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 from pathlib import Path
@@ -172,41 +173,116 @@ def resolve_data_path(rel: str) -> Path:
 
 
 def available_envs() -> list[str]:
+    """Names of the env files in `envs/` (a file there is an env; see `load_env_spec`)."""
     return sorted(p.stem for p in envs_dir().glob("*.yaml"))
 
 
 def _env_file(name_or_path: str | Path) -> Path:
-    p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") and p.exists():
-        return p
-    candidate = envs_dir() / f"{name_or_path}.yaml"
-    if candidate.exists():
+    """The YAML file of an env: a name in `envs/`, or a path to a `.yaml`/`.yml` file. Anything
+    that looks like a path (a folder separator or a YAML suffix) is taken as one."""
+    text = str(name_or_path)
+    p = Path(name_or_path).expanduser()
+    looks_like_path = isinstance(name_or_path, Path) or "/" in text or "\\" in text
+    if p.suffix in (".yaml", ".yml") or looks_like_path:
+        if p.is_file():
+            if p.suffix not in (".yaml", ".yml"):
+                raise SpecError(f"{p}: an env file must end in .yaml or .yml")
+            return p
+        what = "is a folder, not an env file" if p.is_dir() else "no such env file"
+        raise SpecError(f"{p}: {what} (or give an env name: {', '.join(available_envs())})")
+    candidate = envs_dir() / f"{text}.yaml"
+    if candidate.is_file():
         return candidate
-    raise SpecError(f"unknown environment {str(name_or_path)!r}: known are {available_envs()}")
+    raise SpecError(
+        f"unknown environment {text!r}: known are {', '.join(available_envs())}, "
+        "or give the path of an env YAML file"
+    )
 
 
-def _format_errors(path: Path, err: ValidationError) -> str:
-    lines = [f"{path}: invalid environment spec"]
+def read_env_file(path: Path) -> tuple[dict[str, Any], yaml.Node]:
+    """The top-level mapping of an env file and its YAML node tree (for line numbers).
+    A syntax error is a `SpecError` naming the file, line and column."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise SpecError(f"{path}: cannot read the env file: {e}") from None
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
+        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark is not None else str(path)
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        context, cmark = getattr(e, "context", None), getattr(e, "context_mark", None)
+        detail = problem
+        if context:
+            detail += f" ({context}" + (f" at line {cmark.line + 1})" if cmark else ")")
+        raise SpecError(f"{where}: not valid YAML: {detail}") from None
+    if not isinstance(raw, dict):
+        raise SpecError(f"{path}:1: the top level must be a mapping of fields")
+    return raw, node
+
+
+def _line_of(node: yaml.Node | None, loc: tuple) -> int:
+    """1-based line of the deepest node along `loc` (a key's line for a mapping entry)."""
+    line = 1
+    for part in loc:
+        if isinstance(node, yaml.MappingNode):
+            hit = next(((k, v) for k, v in node.value if k.value == str(part)), None)
+            if hit is None:
+                break
+            line, node = hit[0].start_mark.line + 1, hit[1]
+        elif isinstance(node, yaml.SequenceNode) and isinstance(part, int):
+            if not 0 <= part < len(node.value):
+                break
+            node = node.value[part]
+            line = node.start_mark.line + 1
+        else:
+            break
+    return line
+
+
+def _model_at(loc: tuple) -> type[BaseModel] | None:
+    """The spec model that owns the field at `loc` (for the known names of a typo)."""
+    model: Any = EnvSpec
+    for part in loc:
+        field = model.model_fields.get(str(part)) if isinstance(model, type) else None
+        if field is None:
+            return None
+        model = field.annotation
+    return model if isinstance(model, type) and issubclass(model, BaseModel) else None
+
+
+def _format_errors(path: Path, err: ValidationError, node: yaml.Node | None = None) -> str:
+    """One line per problem: `file:line: field.path: what is wrong` (unknown fields name the
+    closest known one)."""
+    lines = []
     for e in err.errors():
-        loc = ".".join(str(x) for x in e["loc"]) or "<root>"
-        lines.append(f"  {loc}: {e['msg']}")
+        loc = tuple(x for x in e["loc"] if x != "source")
+        name = ".".join(str(x) for x in loc) or "<root>"
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden" and loc:
+            owner = _model_at(loc[:-1])
+            known = [n for n in owner.model_fields if n != "source"] if owner else []
+            close = difflib.get_close_matches(str(loc[-1]), known, n=1)
+            msg = "unknown field" + (f" (did you mean {close[0]!r}?)" if close else "")
+            if known and not close:
+                msg += f" (known: {', '.join(known)})"
+        lines.append(f"{path}:{_line_of(node, loc)}: {name}: {msg}")
     return "\n".join(lines)
 
 
 def load_env_spec(name_or_path: str | Path) -> EnvSpec:
-    """Load and validate `envs/<name>.yaml` (or a YAML path)."""
+    """Load and validate `envs/<name>.yaml`, or an env file anywhere (a `.yaml`/`.yml` path).
+    Every problem is a `SpecError` naming the file, the line and the field."""
     path = _env_file(name_or_path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise SpecError(f"{path}: not valid YAML: {e}") from None
-    if not isinstance(raw, dict):
-        raise SpecError(f"{path}: top level must be a mapping of fields")
+    raw, node = read_env_file(path)
     try:
         spec = EnvSpec.model_validate({**raw, "source": str(path)})
     except ValidationError as e:
-        raise SpecError(_format_errors(path, e)) from None
+        raise SpecError(_format_errors(path, e, node)) from None
     urdf = spec.robot.urdf_path()
     if not urdf.is_file():
-        raise SpecError(f"{path}: robot.urdf: file not found: {urdf}")
+        line = _line_of(node, ("robot", "urdf"))
+        raise SpecError(f"{path}:{line}: robot.urdf: file not found: {urdf}")
     return spec

@@ -117,12 +117,17 @@ class BookshelfEnv(gym.Env):
     ) -> None:
         self.spec_data = env if isinstance(env, EnvSpec) else load_env_spec(env)
         spec = self.spec_data
-        self.num_tasks = int(num_tasks if num_tasks is not None else spec.tasks.default_tasks)
-        self.max_tasks = int(max_tasks if max_tasks is not None else self.num_tasks)
-        if not 1 <= self.num_tasks <= self.max_tasks:
+        bound, src = spec.tasks.max_tasks, spec.source or spec.name  # the spec caps the count
+        if max_tasks is not None and not 1 <= max_tasks <= bound:
             raise ValueError(
-                f"num_tasks must be in 1..max_tasks ({self.max_tasks}), got {self.num_tasks}"
+                f"max_tasks must be in 1..{bound} (tasks.max_tasks of {src}), got {max_tasks}"
             )
+        limit = bound if max_tasks is None else max_tasks
+        self.num_tasks = int(num_tasks if num_tasks is not None else spec.tasks.default_tasks)
+        if not 1 <= self.num_tasks <= limit:
+            where = "max_tasks" if max_tasks is not None else f"tasks.max_tasks of {src}"
+            raise ValueError(f"num_tasks must be in 1..{limit} ({where}), got {self.num_tasks}")
+        self.max_tasks = int(max_tasks if max_tasks is not None else self.num_tasks)
         if motion not in ("full", "fast"):
             raise ValueError(f"motion must be 'full' or 'fast', got {motion!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -50,6 +49,7 @@ from hap_gym.hap.roadmap import FORMAT_VERSION, CacheError, Decomposition
 from hap_gym.scene.taskspace import grid_poses
 from hap_gym.scene.world import COLLISION_MODEL_VERSION, World, any_valid_ik, valid_ik
 from hap_gym.util.paths import agents_dir, cache_root
+from hap_gym.util.status import status, subspace_status
 
 EDGE_CHECK_STEP = 0.03  # m between the interior poses of an edge that must have a valid IK
 
@@ -79,37 +79,6 @@ def load_hap_params(spec: EnvSpec, overrides: dict[str, Any] | None = None) -> H
         return HAPParams.from_dict(merged)
     except (TypeError, ValueError) as e:
         raise ValueError(f"{path} (with overrides {overrides or {}}): {e}") from None
-
-
-def parse_overrides(items: list[str]) -> dict[str, Any]:
-    """`key=value` strings (values parsed as YAML scalars) into a dict."""
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ValueError(f"--set {item!r}: expected key=value")
-        k, v = item.split("=", 1)
-        out[k.strip()] = yaml.safe_load(v)
-    return out
-
-
-def load_user_poses(path: Path) -> np.ndarray:
-    """An .npy of N x 4 x 4 tool-tip poses in the world frame (no pickle)."""
-    try:
-        P = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as e:
-        raise ValueError(f"{path}: cannot read poses: {e}") from None
-    if P.ndim != 3 or P.shape[1:] != (4, 4):
-        raise ValueError(f"{path}: poses must have shape (N, 4, 4), got {P.shape}")
-    if not np.isfinite(P).all():
-        raise ValueError(f"{path}: poses contain NaN or inf")
-    R = P[:, :3, :3]
-    err = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
-    if (err > 1e-6).any() or not np.allclose(P[:, 3], [0, 0, 0, 1]):
-        bad = int(np.argmax(err))
-        raise ValueError(
-            f"{path}: pose {bad} is not a rigid transform (rotation error {err[bad]:.2g})"
-        )
-    return P.astype(float)
 
 
 def _slerp_points(
@@ -297,6 +266,9 @@ def run_decomposition(
             return dec, info
         except CacheError as e:
             warnings.warn(f"{path}: unusable cache ({e}); recomputing", stacklevel=2)
+    kept = f"cached in {path.parent}" if use_cache else "not cached"
+    status(f"{spec.name}: computing the HAP decomposition of {len(poses)} poses ({kept})")
+    progress = progress or subspace_status(spec.name, params.max_subspaces)
     t0 = time.perf_counter()
     with World(spec, with_shelf=not empty_scene, warm_planner_kernels=False) as world:
         prob = OfflineProblem(world, poses, params)
@@ -324,6 +296,7 @@ def run_decomposition(
         "reachability_seconds": t_reach,
         "seconds": seconds,
     }
+    status(f"{spec.name}: decomposition done in {seconds:.1f} s: {dec.n_subspaces} subspace(s)")
     dec.stats_json = json.dumps(
         {**dec.stats, "run_info": info, "subspace_reachable": reachable.tolist()}
     )
@@ -332,18 +305,3 @@ def run_decomposition(
         dec.save_npz(path)
     info.update(cache="miss", cache_file=str(path) if use_cache else None)
     return dec, info
-
-
-def tqdm_progress(params: HAPParams) -> Callable[[ProgressInfo], None]:
-    """A progress callback drawing a bar (subspaces found) on stderr."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=params.max_subspaces, desc="subspaces", file=sys.stderr, leave=False)
-
-    def cb(p: ProgressInfo) -> None:
-        bar.update(1)
-        bar.set_postfix(size=p.size, coverage=f"{p.coverage:.2f}", base=p.base_index)
-        if p.subspace + 1 >= params.max_subspaces:
-            bar.close()
-
-    return cb

@@ -12,17 +12,25 @@ kept. A `NUMBA_CACHE_DIR` set by the user wins.
 
 from __future__ import annotations
 
+import atexit
 import hashlib
+import importlib.abc
+import importlib.util
+import json
 import os
 import shutil
 import sys
+import time
+import warnings
 from pathlib import Path
 
-from hap_gym.util.paths import cache_root
+from hap_gym.util.paths import CacheRootError, cache_root
+from hap_gym.util.status import status
 
 _PKG = Path(__file__).resolve().parent.parent  # the hap_gym package
 KEEP = 3  # cache versions kept (a branch switch back and forth should not recompile)
 active: Path | None = None  # the directory `configure` chose (None: not configured, or the user's)
+fresh = False  # `active` held no compiled kernel when configured
 
 
 def kernel_sources() -> list[Path]:
@@ -40,12 +48,19 @@ def source_hash() -> str:
 
 def configure() -> Path | None:
     """Point numba at the cache directory of the current kernel sources (before any kernel
-    module is imported); returns it, or None when the user set `NUMBA_CACHE_DIR`."""
-    global active
+    module is imported); returns it, or None when the user set `NUMBA_CACHE_DIR` (or no cache
+    folder is usable: numba then compiles without caching). A fresh directory (no compiled
+    kernel in it yet) gets a status line at the first compile (see `announce_compiles`)."""
+    global active, fresh
     if os.environ.get("NUMBA_CACHE_DIR") and os.environ["NUMBA_CACHE_DIR"] != str(active):
         active = None
         return None
-    root = cache_root() / "numba"
+    try:
+        root = cache_root() / "numba"
+    except CacheRootError as e:
+        warnings.warn(f"{e}; numba kernels are compiled on every run", stacklevel=2)
+        active = None
+        return None
     path = root / source_hash()
     os.environ["NUMBA_CACHE_DIR"] = str(path)
     active = path
@@ -57,7 +72,113 @@ def configure() -> Path | None:
         _prune(root, keep=KEEP)
     except OSError:
         pass  # a read-only home: numba then falls back to not caching, with its own warning
+    fresh = next(path.rglob("*.nbi"), None) is None
+    announce_compiles()
     return path
+
+
+#: seconds of compiling that make a run worth recording as the estimate for the next fresh cache
+_RECORD_MIN_S = 5.0
+_compile = {"depth": 0, "t0": 0.0, "total": 0.0, "announced": False, "listening": False}
+
+
+def _estimate_file() -> Path | None:
+    return None if active is None else active.parent / "last-compile.json"
+
+
+def _estimate() -> str:
+    f = _estimate_file()
+    try:
+        s = float(json.loads(f.read_text())["seconds"]) if f is not None else None
+    except (OSError, ValueError, KeyError, TypeError):
+        s = None
+    return f"about {s:.0f} s last time" if s else "about 30-60 s on 2 cores"
+
+
+def _on_compile(start: bool) -> None:
+    c = _compile
+    if start:
+        c["depth"] += 1
+        if c["depth"] == 1:
+            c["t0"] = time.perf_counter()
+        if not c["announced"]:
+            c["announced"] = True
+            status(
+                f"compiling numba kernels for this version of the source ({_estimate()}, once; "
+                f"cached in {active})"
+            )
+    else:
+        c["depth"] = max(0, c["depth"] - 1)
+        if c["depth"] == 0:
+            c["total"] += time.perf_counter() - c["t0"]
+
+
+def _record_compile_time() -> None:
+    f = _estimate_file()
+    if f is None or _compile["total"] < _RECORD_MIN_S:
+        return
+    try:
+        f.write_text(json.dumps({"seconds": round(_compile["total"], 1)}))
+    except OSError:
+        pass  # only an estimate for next time
+
+
+def _listen() -> None:
+    """Register the compile listener with numba (which is imported by now)."""
+    from numba.core import event
+
+    class Listener(event.Listener):
+        def on_start(self, ev: event.Event) -> None:
+            _on_compile(True)
+
+        def on_end(self, ev: event.Event) -> None:
+            _on_compile(False)
+
+    event.register("numba:compile", Listener())
+    atexit.register(_record_compile_time)
+
+
+class _AfterNumbaImport(importlib.abc.MetaPathFinder):
+    """Runs `_listen` right after `import numba` finishes (hap_gym does not import numba
+    itself: `--help` stays fast). It finds numba's spec as usual and wraps its loader."""
+
+    def find_spec(self, fullname, path, target=None):  # noqa: ANN001  (the finder protocol)
+        if fullname != "numba":
+            return None
+        sys.meta_path[:] = [f for f in sys.meta_path if f is not self]
+        spec = importlib.util.find_spec("numba")
+        if spec is None or spec.loader is None:
+            return spec
+        spec.loader = _ThenListen(spec.loader)
+        return spec
+
+
+class _ThenListen(importlib.abc.Loader):
+    def __init__(self, inner: importlib.abc.Loader) -> None:
+        self._inner = inner
+
+    def create_module(self, spec):  # noqa: ANN001
+        return self._inner.create_module(spec)
+
+    def exec_module(self, module) -> None:  # noqa: ANN001
+        self._inner.exec_module(module)
+        _listen()
+
+    def __getattr__(self, name: str):
+        return getattr(self._inner, name)
+
+
+def announce_compiles() -> None:
+    """For a fresh cache directory: one status line at the first kernel compile (numba's
+    `numba:compile` event fires only on a cache miss), with an estimate (the last fresh
+    compile's total, recorded at exit), so a cold first run does not sit silent."""
+    if not fresh or _compile["listening"]:
+        return
+    _compile["listening"] = True
+    if "numba" in sys.modules:
+        _listen()
+    else:
+        sys.meta_path.insert(0, _AfterNumbaImport())
 
 
 def _prune(root: Path, keep: int) -> None:
