@@ -1,23 +1,56 @@
-"""The `hap-gym` command line."""
+"""The `hap-gym` command line.
+
+Every argument is checked before any work starts (`hap_gym.inputs`): a bad one exits with status
+2 and one line naming it and what it accepts. An env is a name in `envs/`, the path of an env
+YAML file, or a registered gym id, in every command.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+import warnings
 from pathlib import Path
+from typing import Any
 
-from hap_gym.config.spec import SpecError, load_env_spec
+from hap_gym import __version__
+from hap_gym.config.spec import SpecError, available_envs
+from hap_gym.inputs import (
+    UsageError,
+    agent_names,
+    count,
+    counts,
+    float_above,
+    load_user_poses,
+    output_path,
+    parse_overrides,
+    resolve_agents,
+    resolve_env,
+    seed,
+    task_count,
+    viewer_command,
+)
+from hap_gym.util.paths import CacheRootError
+
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+DESCRIPTION = (
+    "Robot task sequencing on a PyBullet bookshelf: HAP and the baselines as Gymnasium agents.\n"
+    "An env is given by name, by the path of an env YAML file, or by gym id, in every command."
+)
 
 
+# --- commands ---------------------------------------------------------------------------------
 def _cmd_bench(args: argparse.Namespace) -> int:
     from hap_gym import bench
 
+    env = args.spec.source
     if args.what == "kinematics":
-        result = bench.bench_kinematics(args.env, checks=args.checks, seed=args.seed)
+        result = bench.bench_kinematics(env, checks=args.checks, seed=args.seed)
     elif args.what == "motion":
         result = bench.bench_motion(
-            args.env,
+            env,
             args.pairs,
             seed=args.seed,
             seed_kind=args.seed_kind,
@@ -26,13 +59,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         )
     elif args.what == "step":
         result = bench.bench_step(
-            args.env, episodes=args.episodes, seed=args.seed, agent_name=args.agent
+            env, episodes=args.episodes, tasks=args.tasks, seed=args.seed, agent_name=args.agent
         )
-    elif args.what == "sequence":
-        tasks = [int(x) for x in str(args.tasks).split(",")]
-        result = bench.bench_sequence(args.env, tasks, args.trials, seed=args.seed)
     else:
-        raise SystemExit(f"unknown benchmark {args.what!r}")
+        result = bench.bench_sequence(env, args.tasks, args.trials, seed=args.seed)
     result["machine_reference_s"] = bench.machine_reference()
     _emit(result, args.json)
     return 0
@@ -43,12 +73,9 @@ def _cmd_poses(args: argparse.Namespace) -> int:
 
     from hap_gym.scene.taskspace import lattice_poses
 
-    spec = load_env_spec(args.env)
-    try:
-        poses = lattice_poses(spec, args.spacing, args.margin)
-    except ValueError as e:
-        print(f"error: --spacing/--margin: {e}", file=sys.stderr)
-        return 2
+    poses = lattice_poses(args.spec, args.spacing, args.margin)
+    if len(poses) == 0:
+        raise UsageError("--spacing", f"no lattice point fits the shelf with {args.spacing} m")
     np.save(args.out, poses, allow_pickle=False)
     print(f"{len(poses)} poses -> {args.out}", file=sys.stderr)
     return 0
@@ -57,36 +84,41 @@ def _cmd_poses(args: argparse.Namespace) -> int:
 def _cmd_decompose(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from hap_gym.hap.offline import (
-        load_hap_params,
-        load_user_poses,
-        parse_overrides,
-        run_decomposition,
-        tqdm_progress,
-    )
+    from hap_gym.hap.offline import run_decomposition
+    from hap_gym.inputs import decomposition_bar
 
-    spec = load_env_spec(args.env)
-    try:
-        params = load_hap_params(spec, parse_overrides(args.set))
-        poses = load_user_poses(args.poses) if args.poses else None
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    dec, info = run_decomposition(
-        spec,
-        params=params,
-        poses=poses,
-        empty_scene=args.empty_scene,
-        use_cache=not args.no_cache,
-        progress=tqdm_progress(params),
-    )
+    spec, params, poses = args.spec, args.params, args.user_poses
+    with decomposition_bar(params.max_subspaces) as bar:
+        dec, info = run_decomposition(
+            spec,
+            params=params,
+            poses=poses,
+            empty_scene=args.empty_scene,
+            use_cache=not args.no_cache,
+            progress=bar,
+        )
+    valid = dec.valid
+    if poses is not None:
+        n, n_valid = len(valid), int(valid.sum())
+        scene = "with no shelf (--empty-scene)" if args.empty_scene else "in the scene"
+        if n_valid == 0:
+            raise UsageError(
+                "--poses",
+                f"none of the {n} poses in {args.poses} has a collision-free IK solution {scene}"
+                " at any base pose: nothing to decompose",
+            )
+        if n_valid < n:
+            warnings.warn(
+                f"--poses: {n - n_valid} of the {n} poses have no collision-free IK solution "
+                f"{scene}; the decomposition covers the other {n_valid}",
+                stacklevel=1,
+            )
     if args.out:
         dec.save_npz(args.out)
     if args.plot:
         from hap_gym.viz.plot import plot_decomposition
 
         plot_decomposition(spec, dec, args.plot)
-    valid = dec.valid
     covered = np.zeros(len(valid), dtype=bool)
     for k in range(dec.n_subspaces):
         covered[dec.mapped(k)] = True
@@ -116,11 +148,19 @@ def _cmd_decompose(args: argparse.Namespace) -> int:
 
 
 def _compare(
-    env: str, agents: list[str], episodes: int, tasks: int, seed: int, motion: str, rrd: Path | None
+    spec: Any,
+    agents: list[str],
+    episodes: int,
+    tasks: int,
+    seed: int,
+    motion: str,
+    rrd: Path | None,
 ) -> dict:
+    from hap_gym.agents import load_agent_config
     from hap_gym.rollout import rollout, summarize
 
-    spec = load_env_spec(env)
+    for name in agents:  # every agent file read before the first episode
+        load_agent_config(name)
     per_agent: dict[str, list[dict]] = {}
     if rrd is not None:
         from hap_gym.rollout import record_comparison
@@ -129,11 +169,11 @@ def _compare(
             print(f"  {agent}: episode {ep + 1}/{episodes} done", file=sys.stderr, flush=True)
 
         per_agent = record_comparison(
-            spec.gym_id, agents, episodes, tasks, seed, rrd, progress=progress, motion=motion
+            spec.source, agents, episodes, tasks, seed, rrd, progress=progress, motion=motion
         )
     else:
         for name in agents:
-            per_agent[name] = rollout(env, name, episodes, tasks, seed, motion=motion)
+            per_agent[name] = rollout(spec.source, name, episodes, tasks, seed, motion=motion)
     return {
         "env": spec.name,
         "episodes": episodes,
@@ -169,19 +209,19 @@ def _print_comparison(result: dict) -> None:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    agents = [a.strip() for a in args.agents.split(",") if a.strip()]
-    result = _compare(args.env, agents, args.episodes, args.tasks, args.seed, args.motion, args.rrd)
+    result = _compare(
+        args.spec, args.agent_list, args.episodes, args.tasks, args.seed, args.motion, args.rrd
+    )
     if args.json:
-        print(json.dumps(result, indent=2))
+        _emit(result, True)
     else:
         _print_comparison(result)
         if args.rrd:
-            print(f"trace: {args.rrd}  (open it with: rerun {args.rrd})")
+            print(f"trace: {args.rrd}  (open it with: {viewer_command(args.rrd)})")
     return 0
 
 
 def _cmd_rollout(args: argparse.Namespace) -> int:
-    args.agents = args.agent
     return _cmd_compare(args)
 
 
@@ -189,23 +229,36 @@ DEMO_AGENTS = ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy"]
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    rrd = Path("runs/demo.rrd")
-    rrd.parent.mkdir(parents=True, exist_ok=True)
+    rrd = output_path(Path("runs/demo.rrd"), "demo")
     print(
         "hap-gym demo: HAP vs the baselines on bookshelf-ur5, 3 episodes of 10 tasks",
         file=sys.stderr,
     )
-    result = _compare("bookshelf-ur5", DEMO_AGENTS, 3, 10, 0, "full", rrd)
+    result = _compare(resolve_env("bookshelf-ur5"), DEMO_AGENTS, 3, 10, 0, "full", rrd)
     _print_comparison(result)
-    print(f"\ntrace of every episode: {rrd}\nopen it with: .venv/bin/rerun {rrd}")
+    print(f"\ntrace of every episode: {rrd}\nopen it with: {viewer_command(rrd)}")
     return 0
+
+
+# --- output -----------------------------------------------------------------------------------
+def _finite(value: Any) -> Any:
+    """JSON-safe: NaN and infinities become null (JSON has neither), numpy scalars Python."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if hasattr(value, "item") and getattr(value, "ndim", None) == 0:
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def _table(rows: list[dict], cols: list[str]) -> None:
     def fmt(v):
-        return f"{v:.3g}" if isinstance(v, float) else str(v)
+        return f"{v:.3g}" if isinstance(v, float) else ("-" if v is None else str(v))
 
-    cells = [[fmt(r[c]) for c in cols] for r in rows]
+    cells = [[fmt(_finite(r.get(c))) for c in cols] for r in rows]
     widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(cols)]
     print("  ".join(c.ljust(w) for c, w in zip(cols, widths, strict=True)))
     for row in cells:
@@ -213,48 +266,166 @@ def _table(rows: list[dict], cols: list[str]) -> None:
 
 
 def _emit(result: dict, as_json: bool) -> None:
+    result = _finite(result)
     if as_json:
-        print(json.dumps(result, indent=2))
+        print(json.dumps(result, indent=2, allow_nan=False))
     else:
         for k, v in result.items():
             print(f"{k}: {v}")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="hap-gym", description=__doc__)
-    sub = ap.add_subparsers(dest="command", required=True)
-    b = sub.add_parser("bench", help="benchmarks, printed as JSON with --json")
-    b.add_argument("what", choices=["kinematics", "motion", "sequence", "step"])
-    b.add_argument("env")
-    b.add_argument("--json", action="store_true")
-    b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--checks", type=int, default=20000, help="collision checks to time")
-    b.add_argument("--tasks", default="30", help="sequence: task count, or a list like 5,10,30")
-    b.add_argument("--trials", type=int, default=10, help="sequence: task sets per count")
-    b.add_argument("--pairs", type=int, default=50, help="motion: segments to plan")
-    b.add_argument("--episodes", type=int, default=3, help="step: episodes per mode")
-    b.add_argument("--agent", default="hap", help="step: the agent that acts")
-    b.add_argument("--seed-kind", default="straight", choices=["straight", "roadmap"])
-    b.add_argument("--mode", default="full", choices=["full", "fast"], help="motion: pipeline")
-    b.add_argument(
+# --- argument checks (run after parsing, before the command) -----------------------------------
+def _check_env(args: argparse.Namespace) -> None:
+    args.spec = resolve_env(args.env)
+
+
+def _check_bench(args: argparse.Namespace) -> None:
+    _check_env(args)
+    if args.what == "sequence":
+        for n in args.tasks:
+            task_count(args.spec, n)
+    elif args.what == "step":
+        task_count(args.spec, args.tasks)
+        resolve_agents(args.agent, "--agent")
+
+
+def _check_poses(args: argparse.Namespace) -> None:
+    _check_env(args)
+    output_path(args.out, "--out", (".npy",))
+
+
+def _check_decompose(args: argparse.Namespace) -> None:
+    _check_env(args)
+    overrides = parse_overrides(args.set)
+    try:
+        args.user_poses = load_user_poses(args.poses) if args.poses else None
+    except ValueError as e:
+        raise UsageError("--poses", str(e)) from None
+    if args.out:
+        output_path(args.out, "--out", (".npz",))
+    if args.plot:
+        output_path(args.plot, "--plot", PLOT_SUFFIXES)
+    from hap_gym.hap.offline import load_hap_params  # imports PyBullet: after the cheap checks
+
+    try:
+        args.params = load_hap_params(args.spec, overrides)
+    except ValueError as e:
+        raise UsageError("--set", str(e)) from None
+
+
+def _check_compare(args: argparse.Namespace) -> None:
+    _check_env(args)
+    if args.command == "rollout":
+        args.agent_list = resolve_agents(args.agent, "--agent")
+        if len(args.agent_list) != 1:
+            raise UsageError("--agent", "rollout runs one agent; use compare for several")
+    else:
+        args.agent_list = resolve_agents(args.agents)
+    task_count(args.spec, args.tasks)
+    if args.rrd:
+        output_path(args.rrd, "--rrd", (".rrd",))
+
+
+# --- the parser -------------------------------------------------------------------------------
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Shows each option's default (not for flags and options without one); keeps the
+    epilog's line breaks."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        d = action.default
+        if d is None or d is False or d == [] or d is argparse.SUPPRESS or action.required:
+            return action.help
+        return super()._get_help_string(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (no usage block) and whose subparsers show
+    defaults too."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _known() -> str:
+    return (
+        f"environments: {', '.join(available_envs())}\n"
+        "  (or the path of an env YAML file, or a gym id such as hap_gym/Bookshelf-UR5-v0)\n"
+        f"agents: {', '.join(agent_names())}\n"
+        "  (or the path of an agent YAML file)"
+    )
+
+
+def _env_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("env", help=f"env name ({', '.join(available_envs())}) or env YAML path")
+
+
+def _bench_parsers(sub: Any) -> None:
+    b = sub.add_parser("bench", help="benchmarks, printed as JSON with --json", epilog=_known())
+    which = b.add_subparsers(dest="what", required=True, metavar="BENCHMARK")
+    kin = which.add_parser(
+        "kinematics", epilog=_known(), help="IK rate and accuracy, collision-check rate"
+    )
+    mot = which.add_parser("motion", epilog=_known(), help="plan segments between random tasks")
+    seq = which.add_parser(
+        "sequence", epilog=_known(), help="sequencing time of HAP and the baselines"
+    )
+    stp = which.add_parser("step", epilog=_known(), help="env reset and step times with an agent")
+    for p in (kin, mot, seq, stp):
+        _env_arg(p)
+        p.add_argument("--json", action="store_true", help="print the result as JSON")
+        p.add_argument("--seed", type=seed, default=0, help="seed of every random draw")
+        p.set_defaults(func=_cmd_bench, check=_check_bench)
+    kin.add_argument("--checks", type=count, default=20000, help="collision checks to time")
+    mot.add_argument("--pairs", type=count, default=50, help="segments to plan")
+    mot.add_argument(
+        "--seed-kind", default="straight", choices=["straight", "roadmap"], help="seed paths"
+    )
+    mot.add_argument("--mode", default="full", choices=["full", "fast"], help="motion pipeline")
+    mot.add_argument(
         "--goals",
         default="reachable",
         choices=["reachable", "any"],
-        help="motion: only goals an RRT-Connect reaches from home (solvable pairs), or any",
+        help="only goals an RRT-Connect reaches from home (solvable pairs), or any",
     )
-    b.set_defaults(func=_cmd_bench)
+    seq.add_argument(
+        "--tasks", type=counts, default="30", help="task count, or a list like 5,10,30"
+    )
+    seq.add_argument("--trials", type=count, default=10, help="task sets per count")
+    stp.add_argument("--episodes", type=count, default=3, help="episodes per motion mode")
+    stp.add_argument(
+        "--tasks", type=count, default=10, help="tasks per episode, up to the env's max_tasks"
+    )
+    stp.add_argument("--agent", default="hap", help="the agent that acts")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="hap-gym", description=DESCRIPTION, epilog=_known())
+    p.add_argument("--version", action="version", version=f"hap-gym {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _bench_parsers(sub)
+
     ps = sub.add_parser(
         "poses", help="write a lattice of tool poses over the shelf (an .npy for --poses)"
     )
-    ps.add_argument("env")
-    ps.add_argument("--spacing", type=float, default=0.05, help="lattice step, m")
-    ps.add_argument("--margin", type=float, default=0.05, help="inset from the outer faces, m")
-    ps.add_argument("--out", type=Path, required=True)
-    ps.set_defaults(func=_cmd_poses)
+    _env_arg(ps)
+    ps.add_argument("--spacing", type=float_above(0), default=0.05, help="lattice step, m")
+    ps.add_argument(
+        "--margin", type=float_above(0, True), default=0.05, help="inset from the outer faces, m"
+    )
+    ps.add_argument("--out", type=Path, required=True, help="the .npy to write")
+    ps.set_defaults(func=_cmd_poses, check=_check_poses)
 
     dc = sub.add_parser("decompose", help="HAP offline stage: ε-GHA task-space decomposition")
-    dc.add_argument("env")
-    dc.add_argument("--poses", type=Path, help="an .npy of N x 4 x 4 tool-tip poses (world)")
+    _env_arg(dc)
+    dc.add_argument(
+        "--poses",
+        help="user poses instead of the env's grid: an .npy of (N, 4, 4) tool-tip poses in the "
+        "world frame, or an .npz holding them as 'poses' (or FILE.npz:NAME)",
+    )
     dc.add_argument(
         "--empty-scene", action="store_true", help="no shelf: robot self-collision only"
     )
@@ -263,39 +434,65 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a parameter of agents/hap.yaml",
+        help="override a parameter of agents/hap.yaml (repeatable)",
     )
     dc.add_argument("--out", type=Path, help="also write the result to this .npz")
-    dc.add_argument("--plot", type=Path, help="draw the poses coloured by subspace to this PNG")
-    dc.add_argument("--no-cache", action="store_true")
-    dc.add_argument("--json", action="store_true")
-    dc.set_defaults(func=_cmd_decompose)
+    dc.add_argument(
+        "--plot", type=Path, help="draw the poses coloured by subspace (.png/.pdf/.svg)"
+    )
+    dc.add_argument("--no-cache", action="store_true", help="recompute (and do not store)")
+    dc.add_argument("--json", action="store_true", help="print the result as JSON")
+    dc.set_defaults(func=_cmd_decompose, check=_check_decompose)
+
     for name, helptext in (("rollout", "roll one agent out"), ("compare", "compare agents")):
-        r = sub.add_parser(name, help=helptext)
-        r.add_argument("env")
+        r = sub.add_parser(name, help=helptext, epilog=_known())
+        _env_arg(r)
         if name == "rollout":
-            r.add_argument("--agent", required=True)
+            r.add_argument("--agent", required=True, help="agent name or agent YAML path")
         else:
-            r.add_argument("--agents", required=True, help="comma-separated agent names")
-        r.add_argument("--episodes", type=int, default=3)
-        r.add_argument("--tasks", type=int, default=10)
-        r.add_argument("--seed", type=int, default=0)
-        r.add_argument("--motion", default="full", choices=["full", "fast"])
+            r.add_argument(
+                "--agents", required=True, help="comma-separated agent names (or YAML paths)"
+            )
+        r.add_argument("--episodes", type=count, default=3, help="episodes per agent")
+        r.add_argument(
+            "--tasks", type=count, default=10, help="tasks per episode, up to the env's max_tasks"
+        )
+        r.add_argument("--seed", type=seed, default=0, help="seed of the first episode")
+        r.add_argument("--motion", default="full", choices=["full", "fast"], help="pipeline")
         r.add_argument("--rrd", type=Path, help="write a Rerun trace of every episode here")
-        r.add_argument("--json", action="store_true")
+        r.add_argument("--json", action="store_true", help="print the result as JSON")
         r.set_defaults(func=_cmd_rollout if name == "rollout" else _cmd_compare)
+        r.set_defaults(check=_check_compare)
     d = sub.add_parser("demo", help="the main job (what `make demo` runs)")
     d.set_defaults(func=_cmd_demo)
-    return ap
+    return p
+
+
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:  # noqa: ANN001
+    return f"hap-gym: warning: {message}\n"
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    prog = f"{parser.prog} {args.command}"
+    formatwarning, warnings.formatwarning = warnings.formatwarning, _one_line_warning
     try:
+        check = getattr(args, "check", None)
+        if check is not None:
+            check(args)
         return args.func(args)
-    except (SpecError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
+    except UsageError as e:
+        print(f"{prog}: error: {e} (see {prog} --help)", file=sys.stderr)
         return 2
+    except (SpecError, CacheRootError, ValueError) as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        warnings.formatwarning = formatwarning
 
 
 if __name__ == "__main__":

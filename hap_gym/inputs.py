@@ -23,6 +23,7 @@ import yaml
 
 from hap_gym.config.spec import EnvSpec, SpecError, available_envs, load_env_spec
 from hap_gym.util.paths import agents_dir
+from hap_gym.util.status import lines_through
 
 #: the array an `.npz` given to `--poses` must hold (a decomposition's npz has it too), unless
 #: another is named as `FILE.npz:NAME`
@@ -38,16 +39,16 @@ class UsageError(ValueError):
 
 
 # --- argparse types (they run while parsing: a bad value never reaches a command) -------------
-def int_at_least(low: int, what: str = "an integer") -> Callable[[str], int]:
+def int_at_least(low: int) -> Callable[[str], int]:
     """An argparse type: an integer >= `low`."""
 
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {what} >= {low}, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}") from None
         if value < low:
-            raise argparse.ArgumentTypeError(f"must be {what} >= {low}, got {value}")
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {value}")
         return value
 
     parse.__name__ = f"integer >= {low}"  # argparse names the type in its own messages
@@ -55,7 +56,7 @@ def int_at_least(low: int, what: str = "an integer") -> Callable[[str], int]:
 
 
 count = int_at_least(1)
-seed = int_at_least(0, "a seed: an integer")
+seed = int_at_least(0)
 
 
 def float_above(low: float, inclusive: bool = False) -> Callable[[str], float]:
@@ -192,6 +193,13 @@ def load_user_poses(path: str | Path) -> np.ndarray:
         raise ValueError(f"{p}: {expected}")
     if not p.is_file():
         raise ValueError(f"{p}: no such file")
+    with open(p, "rb") as fh:
+        head = fh.read(6)
+    zipped = head.startswith(b"PK\x03\x04")
+    kind = ".npy" if head.startswith(b"\x93NUMPY") else ".npz" if zipped else None
+    if kind != p.suffix.lower():
+        found = f"an {kind} file" if kind else "not an .npy or .npz file (text, or another format)"
+        raise ValueError(f"{p}: {found}; {expected}")
     try:
         loaded = np.load(p, allow_pickle=False)
     except ValueError as e:
@@ -270,11 +278,19 @@ def decomposition_bar(total: int, desc: str = "subspaces") -> Iterator[Callable[
         bar.update(1)
         bar.set_postfix(size=p.size, coverage=f"{p.coverage:.2f}", base=p.base_index)
 
+    def write(line: str) -> None:
+        (tqdm.write if bar is not None else _stderr_line)(line, file=sys.stderr)
+
     try:
-        yield cb
+        with lines_through(write):
+            yield cb
     finally:
         if bar is not None:
             bar.close()
+
+
+def _stderr_line(line: str, file: Any) -> None:
+    print(line, file=file, flush=True)
 
 
 def viewer_command(rrd: Path) -> str:

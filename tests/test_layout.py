@@ -28,6 +28,7 @@ LAYERS = [
     "rollout",
     "experiments",
     "bench",
+    "inputs",  # checks of CLI arguments and input files, the CLI's helpers
     "cli",
     "__main__",
 ]

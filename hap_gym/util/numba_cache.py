@@ -18,6 +18,7 @@ import importlib.abc
 import importlib.util
 import json
 import os
+import re
 import shutil
 import sys
 import time
@@ -33,9 +34,12 @@ active: Path | None = None  # the directory `configure` chose (None: not configu
 fresh = False  # `active` held no compiled kernel when configured
 
 
+_KERNEL = re.compile(r"^\s*@(numba\.)?n?jit\b", re.MULTILINE)  # a decorator line, not a mention
+
+
 def kernel_sources() -> list[Path]:
     """The package's modules that define numba kernels."""
-    return sorted(p for p in _PKG.rglob("*.py") if "@njit" in p.read_text(encoding="utf-8"))
+    return sorted(p for p in _PKG.rglob("*.py") if _KERNEL.search(p.read_text(encoding="utf-8")))
 
 
 def source_hash() -> str:

@@ -7,23 +7,42 @@ They go through the `hap_gym.status` logger, which `import hap_gym` points at st
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 LOGGER = logging.getLogger("hap_gym.status")
 
 
+_writers: list[Callable[[str], None]] = []  # innermost last; none: plain stderr
+
+
 class _StderrHandler(logging.Handler):
-    """Writes to the current `sys.stderr` (not the one at import: test capture swaps it)."""
+    """Writes to the current `sys.stderr` (not the one at import: test capture swaps it), or
+    through the writer a progress bar installed (so lines do not tear the bar)."""
 
     def emit(self, record: logging.LogRecord) -> None:
         try:
-            sys.stderr.write(f"hap-gym: {self.format(record)}\n")
-            sys.stderr.flush()
+            line = f"hap-gym: {self.format(record)}"
+            if _writers:
+                _writers[-1](line)
+            else:
+                sys.stderr.write(line + "\n")
+                sys.stderr.flush()
         except Exception:  # noqa: BLE001  (logging's contract: a handler never raises)
             self.handleError(record)
+
+
+@contextlib.contextmanager
+def lines_through(write: Callable[[str], None]) -> Iterator[None]:
+    """Within the block, status lines go through `write` (e.g. `tqdm.write`)."""
+    _writers.append(write)
+    try:
+        yield
+    finally:
+        _writers.remove(write)
 
 
 def configure() -> None:
