@@ -22,6 +22,7 @@ from hap_gym.inputs import (
     agent_names,
     count,
     counts,
+    env_reference,
     float_above,
     load_user_poses,
     output_path,
@@ -45,7 +46,7 @@ DESCRIPTION = (
 def _cmd_bench(args: argparse.Namespace) -> int:
     from hap_gym import bench
 
-    env = args.spec.source
+    env = env_reference(args.spec)
     if args.what == "kinematics":
         result = bench.bench_kinematics(env, checks=args.checks, seed=args.seed)
     elif args.what == "motion":
@@ -169,11 +170,20 @@ def _compare(
             print(f"  {agent}: episode {ep + 1}/{episodes} done", file=sys.stderr, flush=True)
 
         per_agent = record_comparison(
-            spec.source, agents, episodes, tasks, seed, rrd, progress=progress, motion=motion
+            env_reference(spec),
+            agents,
+            episodes,
+            tasks,
+            seed,
+            rrd,
+            progress=progress,
+            motion=motion,
         )
     else:
         for name in agents:
-            per_agent[name] = rollout(spec.source, name, episodes, tasks, seed, motion=motion)
+            per_agent[name] = rollout(
+                env_reference(spec), name, episodes, tasks, seed, motion=motion
+            )
     return {
         "env": spec.name,
         "episodes": episodes,

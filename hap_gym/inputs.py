@@ -22,7 +22,7 @@ import numpy as np
 import yaml
 
 from hap_gym.config.spec import EnvSpec, SpecError, available_envs, load_env_spec
-from hap_gym.util.paths import agents_dir
+from hap_gym.util.paths import agents_dir, envs_dir
 from hap_gym.util.status import lines_through
 
 #: the array an `.npz` given to `--poses` must hold (a decomposition's npz has it too), unless
@@ -104,12 +104,12 @@ def resolve_env(text: str, argument: str = "env") -> EnvSpec:
     if "/" in text and not text.endswith((".yaml", ".yml")) and not Path(text).exists():
         import gymnasium as gym
 
-        import hap_gym  # noqa: F401  (registers the ids)
+        import hap_gym  # registers the ids
 
         known = gym.registry.get(text)
         if known is None or "env" not in (known.kwargs or {}):
             ids = sorted(
-                k for k in gym.registry if k.startswith("hap_gym/") and k != "hap_gym/Bookshelf-v0"
+                k for k in gym.registry if k.startswith("hap_gym/") and k != hap_gym.GENERIC_ID
             )
             raise UsageError(
                 argument,
@@ -123,6 +123,15 @@ def resolve_env(text: str, argument: str = "env") -> EnvSpec:
         if str(e).startswith("unknown environment") or "no such env file" in str(e):
             raise UsageError(argument, str(e)) from None
         raise
+
+
+def env_reference(spec: EnvSpec) -> str:
+    """How to name this env to the API: its name if its file is the one in `envs/`, else the
+    path of its file."""
+    source = Path(spec.source)
+    if (envs_dir() / source.name).resolve() == source.resolve():
+        return source.stem
+    return str(source)
 
 
 def resolve_agents(text: str, argument: str = "--agents") -> list[str]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -38,7 +39,10 @@ def test_decompose_json_fields(tmp_path, capsys, monkeypatch):
         str(tmp_path / "dec.png"),
         "--json",
     ]
-    d = _json(capsys, argv)
+    assert main(argv) == 0
+    cold = capsys.readouterr()
+    d = json.loads(cold.out)
+    assert "computing the HAP decomposition" in cold.err  # a cold run says what it does
     for key in (
         "n_poses",
         "n_valid",
@@ -52,7 +56,10 @@ def test_decompose_json_fields(tmp_path, capsys, monkeypatch):
         assert key in d
     assert d["gha_violations"] == 0 and d["cache"] == "miss" and 1 <= len(d["subspaces"]) <= 2
     assert out.exists() and (tmp_path / "dec.png").stat().st_size > 10_000
-    assert _json(capsys, argv)["cache"] == "hit"
+    assert main(argv) == 0
+    hit = capsys.readouterr()
+    assert json.loads(hit.out)["cache"] == "hit"
+    assert "subspaces" not in hit.err and "computing" not in hit.err  # no bar, no status
     np.load(out, allow_pickle=False)
 
 
@@ -68,7 +75,7 @@ def test_bench_sequence_json(capsys):
 
 
 def test_poses_lattice_round_trips_into_decompose_input(tmp_path, capsys):
-    from hap_gym.hap.offline import load_user_poses
+    from hap_gym.inputs import load_user_poses
 
     out = tmp_path / "lattice.npy"
     assert main(["poses", "bookshelf-ur5", "--out", str(out)]) == 0
@@ -76,8 +83,9 @@ def test_poses_lattice_round_trips_into_decompose_input(tmp_path, capsys):
     assert P.shape == (7 * 15 * 17, 4, 4)
     spacing = np.diff(np.unique(P[:, 2, 3]))
     assert np.allclose(spacing, 0.05)
-    assert main(["poses", "bookshelf-ur5", "--spacing", "0", "--out", str(out)]) == 2
-    assert "spacing must be > 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["poses", "bookshelf-ur5", "--spacing", "0", "--out", str(out)])
+    assert e.value.code == 2 and "--spacing: must be a number > 0" in capsys.readouterr().err
 
 
 def test_bench_motion_json_plans_only_goals_reachable_from_home(capsys):
@@ -149,3 +157,21 @@ def test_bad_arguments_exit_2(capsys):
     assert "unknown environment" in capsys.readouterr().err
     assert main(["decompose", "bookshelf-ur5", "--set", "epsilonn=1"]) == 2
     assert "epsilonn" in capsys.readouterr().err
+
+
+def test_rollout_takes_an_env_file_by_path(tmp_path, capsys):
+    """A copy of an env file anywhere runs like its name (the issue's `rollout my-shelf.yaml`),
+    and the printed viewer command names an existing program."""
+    import shlex
+
+    from hap_gym.util.paths import envs_dir
+
+    path = tmp_path / "my-shelf.yaml"
+    path.write_text((envs_dir() / "bookshelf-ur5.yaml").read_text())
+    rrd = tmp_path / "runs" / "r.rrd"
+    argv = ["rollout", str(path), "--agent", "greedy", "--episodes", "1", "--tasks", "2"]
+    assert main([*argv, "--motion", "fast", "--seed", "1", "--rrd", str(rrd)]) == 0
+    out = capsys.readouterr().out
+    assert rrd.stat().st_size > 0  # its folder was created
+    cmd = shlex.split(out.rsplit("open it with: ", 1)[1].rstrip(")\n "))
+    assert Path(cmd[0]).is_file() and cmd[-1] == str(rrd)

@@ -445,3 +445,75 @@ def test_viewer_command_is_runnable():
     assert exe.is_file() and os.access(exe, os.X_OK)
     if cmd[1:2] == ["-m"]:
         assert cmd[2] == "rerun"
+
+
+# --- first runs --------------------------------------------------------------------------------
+KERNEL_SCRIPT = """
+import sys
+if sys.argv[1] == "numba-first":
+    import numba
+import hap_gym
+import numba
+
+@numba.njit(cache=True)
+def plus_one(x):
+    return x + 1
+
+print(plus_one(1))
+"""
+
+
+@pytest.mark.parametrize("order", ["hap_gym-first", "numba-first"])
+def test_a_fresh_kernel_cache_announces_the_compile_once(tmp_path, order):
+    """The first compile into a fresh cache directory prints one status line with an estimate;
+    the next run, which loads from the cache, prints none."""
+    script = tmp_path / "kernel.py"
+    script.write_text(KERNEL_SCRIPT)
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env.update(HAP_GYM_CACHE=str(tmp_path / "cache"), PYTHONPATH=str(REPO))
+
+    def run() -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, str(script), order],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env=env,
+        )
+
+    first, second = run(), run()
+    assert first.returncode == 0 and second.returncode == 0, first.stderr + second.stderr
+    lines = [ln for ln in first.stderr.splitlines() if "compiling numba kernels" in ln]
+    assert len(lines) == 1 and "once" in lines[0] and " s" in lines[0], first.stderr
+    assert "compiling" not in second.stderr
+
+
+def _readme_python_snippets() -> list[str]:
+    text = (REPO / "README.md").read_text()
+    quick = text[text.index("## Quick start") : text.index("## What is here")]
+    return [block.split("```", 1)[0] for block in quick.split("```python\n")[1:]]
+
+
+@pytest.mark.parametrize("index", [0, 1], ids=["rollout", "trace"])
+def test_readme_quick_start_snippets_run_from_an_empty_folder(tmp_path, index):
+    """The Quick start's Python, run from an empty folder, as written but with 2 tasks instead
+    of 10 (time): imports, paths (the trace's runs/ folder) and API names all hold."""
+    snippets = _readme_python_snippets()
+    assert len(snippets) == 2
+    code = snippets[index]
+    assert "num_tasks=10" in code
+    (tmp_path / "snippet.py").write_text(code.replace("num_tasks=10", "num_tasks=2"))
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["PYTHONPATH"] = str(REPO)  # this checkout's hap_gym, from a folder outside it
+    r = subprocess.run(
+        [sys.executable, "snippet.py"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
+    )
+    assert r.returncode == 0, r.stderr
+    if index == 1:
+        assert (tmp_path / "runs" / "hap.rrd").stat().st_size > 0
