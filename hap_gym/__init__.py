@@ -2,8 +2,9 @@
 
 `import hap_gym` registers one Gymnasium environment per spec file in `envs/` under the spec's
 `gym_id` (e.g. `hap_gym/Bookshelf-UR5-v0`), and the generic `hap_gym/Bookshelf-v0`, which takes
-any env by name or YAML path: `gym.make("hap_gym/Bookshelf-v0", env="my-shelf.yaml")`. A broken
-env file is skipped with a warning naming its file and line; the others still register.
+any env by name or YAML path: `gym.make("hap_gym/Bookshelf-v0", env="my-shelf.yaml")`
+(`make_env` takes an id, a name or a path alike). A broken env file is skipped with a warning
+naming its file and line; the others still register.
 """
 
 from __future__ import annotations
