@@ -8,6 +8,10 @@ starts a fresh cache (one recompilation, about 30-40 s), and nothing stale can b
 
 The directory is `$HAP_GYM_CACHE/numba/<hash>` (default `~/.cache/hap-gym`); the newest few are
 kept. A `NUMBA_CACHE_DIR` set by the user wins.
+
+A fresh directory means the next minute goes to compiling: the first compile then prints one
+status line (`hap_gym.util.status`) with an estimate, the total of the last fresh compile
+(`numba/last-compile.json`, written at exit), so a cold first run does not sit silent.
 """
 
 from __future__ import annotations
