@@ -493,12 +493,11 @@ def test_segment_class_keys_identify_segments_up_to_a_common_2pi_shift():
             sols.append(q - TWO_PI * k)
             groups.append(i)
     ik, _ = _build_ik(IKSet(np.array(sols), np.array([0, 4, 8]), np.array(groups)), 2)
-    gc, ng, span = ik.cls
     ext_of = {tuple(np.round(ik.sols[i], 9)): i for i in range(len(ik.sols))}
 
     def key(qa, qb):
         a, b = ext_of[tuple(np.round(qa, 9))], ext_of[tuple(np.round(qb, 9))]
-        return _pair_key(a, b, gc, ng, span)
+        return _pair_key(a, b, ik.cls)
 
     a, b = base
     k1 = np.array([1.0, 0.0, 0.0])
@@ -524,15 +523,12 @@ def test_early_stop_bound_is_below_every_final_cost():
     for twins in (True, False):
         ik = two_link_ik(p, twins=twins)
         iks, _ = _build_ik(ik, len(p))
-        assert iks.tw[0] == twins
+        assert iks.tw.on == twins
         for root in (0, 101, 250, len(p) - 1):
             for s in range(ik.offsets[root], ik.offsets[root + 1]):
                 res = generate_map(p, ik, e, wall_free, TOY, root, s)
                 lb = np.empty(len(p))
-                _root_lower_bounds(
-                    iks.inv[s], iks.sol_ptr[0], iks.sols, 0, TOY.c_max, *iks.tw[:3],
-                    iks.grp_ptr[0], lb,
-                )  # fmt: skip
+                _root_lower_bounds(iks.inv[s], 0, iks, 0, TOY.c_max, lb)
                 assert np.all(lb <= res.cost + 1e-12)
                 assert lb[root] == 0.0 and np.all(lb <= TOY.c_max)
 

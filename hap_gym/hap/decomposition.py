@@ -326,6 +326,126 @@ def cache_key(params: HAPParams, *parts: Any) -> str:
 
 
 # ---------------------------------------------------------------------------------------------
+# Kernel argument bundles
+# ---------------------------------------------------------------------------------------------
+# The numba kernels take these typed NamedTuples of arrays (numba passes them as structs), so no
+# call site depends on the order of 30 positional arrays. Kernels read fields by name.
+
+
+class _HashTable(NamedTuple):
+    """A `_KeySet`'s storage as kernels read it: open-addressing table, log2 of its size."""
+
+    table: np.ndarray  # (2**bits,) int64, -1 = empty slot
+    bits: int
+
+
+class _Graph(NamedTuple):
+    """The task graph: undirected edges, and their directed slots as CSR (slot s is
+    ``slot_src[s] → nbr_idx[s]``; the slots of node t are ``nbr_ptr[t]:nbr_ptr[t + 1]``)."""
+
+    n: int
+    edges: np.ndarray  # (E, 2) u < v
+    dt: np.ndarray  # (E,) d_T
+    nbr_ptr: np.ndarray  # (N + 1,)
+    nbr_idx: np.ndarray  # (2E,)
+    nbr_dt: np.ndarray  # (2E,)
+    slot_src: np.ndarray  # (2E,)
+
+
+class _TwinTables(NamedTuple):
+    """Per twin group, the distinct values of each joint and the member holding each combination
+    (see `_twin_tables`); ``on`` is False when the tables do not apply (then the kernel scans)."""
+
+    on: bool
+    gval: np.ndarray  # (G, dof, W) values of each group in each joint
+    gcnt: np.ndarray  # (dof,) W_j
+    gtab: np.ndarray  # (G, P) member (internal solution) of each value combination, or -1
+    gstride: np.ndarray  # (dof,) strides of the combination index
+    grp_ptr: np.ndarray  # (B, N + 1) twin groups of each node, per base pose
+
+
+class _SegmentClasses(NamedTuple):
+    """What `_pair_key` needs: ``gc[s] = (twin group, shift code)`` of internal solution s."""
+
+    gc: np.ndarray  # (S, 2)
+    n_groups: int
+    span: int
+
+
+class _IK(NamedTuple):
+    """All IK sets concatenated in *internal* order: within each node block the solutions are
+    sorted by ``sols[:, sort_joint]`` (``key0``) so the kernel can skip candidates by bisection.
+    ``ext[i]`` is the caller's global index of internal solution i (used for tie-breaks/outputs).
+    """
+
+    sols: np.ndarray  # (S, dof)
+    sol_ptr: np.ndarray  # (B, N + 1) global offsets
+    sol_node: np.ndarray  # (S,)
+    sol_base: np.ndarray  # (S,)
+    ext: np.ndarray  # (S,) internal -> caller's global index
+    key0: np.ndarray  # (S,) sols[:, sort_joint]
+    sort_joint: int
+    has_twins: bool  # the caller gave twin groups
+    group: np.ndarray  # (S,) twin group of each solution (its own index without twins)
+    cls: _SegmentClasses
+    tw: _TwinTables
+
+    @property
+    def n_bases(self) -> int:
+        return self.sol_ptr.shape[0]
+
+    @property
+    def inv(self) -> np.ndarray:
+        """Caller's global index -> internal index."""
+        inv = np.empty_like(self.ext)
+        inv[self.ext] = np.arange(len(self.ext))
+        return inv
+
+
+class _Runs(NamedTuple):
+    """Alg. 2 runs: root node, root solution (internal index) and base pose of each."""
+
+    root: np.ndarray
+    sol: np.ndarray
+    base: np.ndarray
+
+    def slice(self, start: int, stop: int) -> _Runs:
+        return _Runs(self.root[start:stop], self.sol[start:stop], self.base[start:stop])
+
+
+class _Costs(NamedTuple):
+    """What one iteration's runs search under: penalties, ε, c_max, the pruning bound, d_C and
+    the pairs known to collide."""
+
+    node_pen: np.ndarray  # (N,) ρ·ω(u), added to every edge entering u
+    sol_bias: np.ndarray  # (S,) ρ_s·‖θ − q_avg⁰‖₂, added to every edge entering via θ
+    eps: float
+    c_max: float
+    bound: float  # J of the best finished run (inf: none yet)
+    metric: int  # d_C: 0 = L∞, 1 = L2 (`_METRICS`)
+    blocked: _HashTable  # segment class keys verified colliding
+
+
+class _RunRows(NamedTuple):
+    """Outputs of a chunk of runs, one row per run."""
+
+    assign: np.ndarray  # (m, N) internal solution of each node, -1 = unmapped
+    g: np.ndarray  # (m, N) path cost
+    flags: np.ndarray  # (m, 2E) uint8, 1 = improving relaxation (an edge of E)
+    objective: np.ndarray  # (m,) J, inf if the run stopped at the bound
+
+
+class _Scratch(NamedTuple):
+    """One thread's kernel scratch (see `_generate_map_kernel`)."""
+
+    done: np.ndarray  # (N,) bool
+    hc: np.ndarray  # (2E + 1,) heap costs
+    hn: np.ndarray  # (2E + 1,) heap nodes
+    lb: np.ndarray  # (N,) lower bounds
+    suf: np.ndarray  # (N + 1,) their suffix sums
+
+
+# ---------------------------------------------------------------------------------------------
 # Numba kernels
 # ---------------------------------------------------------------------------------------------
 
@@ -354,12 +474,13 @@ def _dist(sols, a, b, metric, cutoff):
 
 
 @njit(cache=True, nogil=True)
-def _pair_key(a, b, gc, n_groups, span):
+def _pair_key(a, b, cls):
     """Key of the class of the undirected segment between internal solutions a and b: its twin
     groups and the difference of their 2π shifts, (g_lo · n_groups + g_hi) · span + shift code,
-    from ``gc[s] = (group, shift code)`` (`_segment_classes`). Segments that are the same motion
-    shifted by a common 2π vector (or reversed) share it. Without twin groups every solution is
-    its own group and the key is the plain pair."""
+    from ``cls.gc[s] = (group, shift code)`` (`_segment_classes`). Segments that are the same
+    motion shifted by a common 2π vector (or reversed) share it. Without twin groups every
+    solution is its own group and the key is the plain pair."""
+    gc = cls.gc
     ga = gc[a, 0]
     gb = gc[b, 0]
     if ga < gb:
@@ -369,7 +490,7 @@ def _pair_key(a, b, gc, n_groups, span):
         d = gc[a, 1] - gc[b, 1]
     else:
         d = abs(gc[b, 1] - gc[a, 1])
-    return (ga * n_groups + gb) * span + d + (span - 1) // 2
+    return (ga * cls.n_groups + gb) * cls.span + d + (cls.span - 1) // 2
 
 
 # Open-addressing hash set of non-negative int64 keys: a power-of-two table, -1 = empty slot.
@@ -395,16 +516,16 @@ def _hs_contains(table, bits, key):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _offer(
-    p, dc, dt, eps, best, bp, st, sol_bias, ext, blocked, blocked_bits, cls_gc, cls_ng, cls_span
-):
-    """(best, bp) after offering solution p, at C-space distance dc from θ(t), to the node:
-    admissible iff |d_C − d_T| < ε, cheaper (ties: lower ext), and the pair is not blocked."""
-    if not abs(dc - dt) < eps:
+def _offer(p, dc, dt, best, bp, st, ik, costs):
+    """(best, bp) after offering solution p, at C-space distance dc from θ(t) = sols[st], to the
+    node: admissible iff |d_C − d_T| < ε, cheaper (ties: lower ext), and the pair is not
+    blocked."""
+    if not abs(dc - dt) < costs.eps:
         return best, bp
-    cost = dc + sol_bias[p]
-    if cost < best or (cost == best and ext[p] < ext[bp]):
-        if not _hs_contains(blocked, blocked_bits, _pair_key(st, p, cls_gc, cls_ng, cls_span)):
+    cost = dc + costs.sol_bias[p]
+    if cost < best or (cost == best and ik.ext[p] < ik.ext[bp]):
+        blocked = costs.blocked
+        if not _hs_contains(blocked.table, blocked.bits, _pair_key(st, p, ik.cls)):
             return cost, p
     return best, bp
 
@@ -449,6 +570,11 @@ class _KeySet:
             self.table = np.full(1 << self.bits, -1, dtype=np.int64)
             self.count = _hs_insert_many(self.table, self.bits, old)
         self.count += _hs_insert_many(self.table, self.bits, keys)
+
+    @property
+    def view(self) -> _HashTable:
+        """The current storage for kernels (re-read after `add`: it may reallocate)."""
+        return _HashTable(self.table, self.bits)
 
 
 @njit(cache=True, nogil=True)
@@ -503,9 +629,16 @@ def _heap_pop(hc, hn, size):
 
 
 @njit(cache=True, nogil=True)
-def _root_lower_bounds(root_sol, sol_ptr, sols, metric, c_max, tw_on, gval, gcnt, grp_ptr, lb):
-    """lb[v] = min(c_max, min over v's solutions of d_C(sols[root_sol], ·)): per twin group the
-    member nearest in every joint when twin tables exist, else every solution."""
+def _root_lower_bounds(root_sol, base, ik, metric, c_max, lb):
+    """lb[v] = min(c_max, min over v's solutions at base pose ``base`` of d_C(sols[root_sol], ·)):
+    per twin group the member nearest in every joint when twin tables exist, else every
+    solution."""
+    sol_ptr = ik.sol_ptr[base]
+    sols = ik.sols
+    tw_on = ik.tw.on
+    gval = ik.tw.gval
+    gcnt = ik.tw.gcnt
+    grp_ptr = ik.tw.grp_ptr[base]
     n = sol_ptr.shape[0] - 1
     dof = sols.shape[1]
     x = sols[root_sol]
@@ -540,48 +673,13 @@ def _root_lower_bounds(root_sol, sol_ptr, sols, metric, c_max, tw_on, gval, gcnt
 
 
 @njit(cache=True, nogil=True)
-def _generate_map_kernel(
-    root,
-    root_sol,
-    sol_ptr,
-    sols,
-    nbr_ptr,
-    nbr_idx,
-    nbr_dt,
-    node_pen,
-    sol_bias,
-    ext,
-    key0,
-    sort_joint,
-    tw_on,
-    gval,
-    gcnt,
-    gtab,
-    gstride,
-    grp_ptr,
-    eps,
-    c_max,
-    bound,
-    metric,
-    blocked,
-    blocked_bits,
-    cls_gc,
-    cls_ng,
-    cls_span,
-    assign,
-    g,
-    flags,
-    done,
-    hc,
-    hn,
-    lb,
-    suf,
-):
-    """Alg. 2 for one (root, root solution); writes assign/g/flags rows, returns J.
+def _generate_map_kernel(root, root_sol, base, graph, ik, costs, assign, g, flags, sc):
+    """Alg. 2 for one (root, root solution at base pose ``base``) on the `_Graph` ``graph`` and
+    the `_IK` ``ik`` under the `_Costs` ``costs``; writes one run's assign/g/flags rows, returns
+    J.
 
-    ``done`` (N,), the heap buffers ``hc``/``hn`` (2E + 1,) and ``lb`` (N,), ``suf`` (N + 1,) are
-    caller-provided scratch (one set per thread: allocating them per run costs page faults and
-    TLB shootdowns in threads).
+    ``sc`` (`_Scratch`) is caller-provided scratch (one set per thread: allocating it per run
+    costs page faults and TLB shootdowns in threads).
 
     ``flags[s] = 1`` marks directed slot s (t → nbr_idx[s]) as an improving relaxation, i.e. an
     edge of E; its configuration pair is (assign[t], assign[u]) since assignments never change.
@@ -594,6 +692,13 @@ def _generate_map_kernel(
     Σ all max(g[t], lb) − settled · g[t], kept with lb sorted. A run can stop before its first
     step (then its rows hold no pair); otherwise the rows hold the run so far.
     """
+    nbr_ptr, nbr_idx, nbr_dt = graph.nbr_ptr, graph.nbr_idx, graph.nbr_dt
+    sols, sol_ptr, key0, sort_joint = ik.sols, ik.sol_ptr[base], ik.key0, ik.sort_joint
+    tw_on, gval, gcnt, gtab, gstride = ik.tw.on, ik.tw.gval, ik.tw.gcnt, ik.tw.gtab, ik.tw.gstride
+    grp_ptr = ik.tw.grp_ptr[base]
+    node_pen, sol_bias, eps, c_max = costs.node_pen, costs.sol_bias, costs.eps, costs.c_max
+    bound, metric, blocked = costs.bound, costs.metric, costs.blocked
+    done, hc, hn, lb, suf = sc.done, sc.hc, sc.hn, sc.lb, sc.suf
     n = nbr_ptr.shape[0] - 1
     for i in range(n):
         g[i] = c_max
@@ -606,7 +711,7 @@ def _generate_map_kernel(
     limit = bound * (1.0 + 1e-9) + 1e-9  # margin: the bound's rounding must not prune a tie
     bounded = limit < np.inf
     if bounded:
-        _root_lower_bounds(root_sol, sol_ptr, sols, metric, c_max, tw_on, gval, gcnt, grp_ptr, lb)
+        _root_lower_bounds(root_sol, base, ik, metric, c_max, lb)
         total = 0.0
         for i in range(n):
             total += lb[i]
@@ -673,10 +778,7 @@ def _generate_map_kernel(
                         if p < 0:
                             continue
                         dc = m if metric == 0 else _dist(sols, st, p, metric, cutoff)
-                        best, bp = _offer(
-                            p, dc, dt, eps, best, bp, st, sol_bias, ext, blocked, blocked_bits,
-                            cls_gc, cls_ng, cls_span,
-                        )  # fmt: skip
+                        best, bp = _offer(p, dc, dt, best, bp, st, ik, costs)
                 else:
                     # Candidates are sorted by key0; those with |key0 − θ(t)_j| ≥ cutoff cannot
                     # pass.
@@ -694,10 +796,7 @@ def _generate_map_kernel(
                         if key0[p] >= hi_val:
                             break
                         dc = _dist(sols, st, p, metric, cutoff)
-                        best, bp = _offer(
-                            p, dc, dt, eps, best, bp, st, sol_bias, ext, blocked, blocked_bits,
-                            cls_gc, cls_ng, cls_span,
-                        )  # fmt: skip
+                        best, bp = _offer(p, dc, dt, best, bp, st, ik, costs)
                 if bp < 0:
                     continue
                 cand = gt + best + node_pen[u]
@@ -712,11 +811,7 @@ def _generate_map_kernel(
                     continue
                 cand = gt + (dc + sol_bias[su]) + node_pen[u]
                 if cand < g[u]:
-                    if _hs_contains(
-                        blocked,
-                        blocked_bits,
-                        _pair_key(st, su, cls_gc, cls_ng, cls_span),
-                    ):
+                    if _hs_contains(blocked.table, blocked.bits, _pair_key(st, su, ik.cls)):
                         continue
                     g[u] = cand
                     size = _heap_push(hc, hn, size, cand, u)
@@ -729,95 +824,33 @@ def _generate_map_kernel(
 
 
 @njit(cache=True, nogil=True)
-def _generate_maps(
-    idx,
-    run_root,
-    run_sol,
-    run_base,
-    sol_ptrs,
-    sols,
-    nbr_ptr,
-    nbr_idx,
-    nbr_dt,
-    node_pen,
-    sol_bias,
-    ext,
-    key0,
-    sort_joint,
-    tw_on,
-    gval,
-    gcnt,
-    gtab,
-    gstride,
-    grp_ptrs,
-    eps,
-    c_max,
-    bound,
-    metric,
-    blocked,
-    blocked_bits,
-    cls_gc,
-    cls_ng,
-    cls_span,
-    assign,
-    g,
-    flags,
-    objective,
-    done,
-    hc,
-    hn,
-    lb,
-    suf,
-):
-    """Run the kernel for runs ``idx`` (rows of assign/g/flags indexed by run) with one set of
-    scratch buffers; releases the GIL so :func:`_run_maps` can run several of these in threads."""
+def _generate_maps(idx, runs, graph, ik, costs, rows, sc):
+    """Run the kernel for the `_Runs` ``runs`` at indices ``idx`` (into ``runs`` and the
+    `_RunRows` ``rows``) with one set of scratch buffers; releases the GIL so :func:`_run_maps`
+    can run several of these in threads."""
     for i in range(idx.shape[0]):
         r = idx[i]
-        objective[r] = _generate_map_kernel(
-            run_root[r],
-            run_sol[r],
-            sol_ptrs[run_base[r]],
-            sols,
-            nbr_ptr,
-            nbr_idx,
-            nbr_dt,
-            node_pen,
-            sol_bias,
-            ext,
-            key0,
-            sort_joint,
-            tw_on,
-            gval,
-            gcnt,
-            gtab,
-            gstride,
-            grp_ptrs[run_base[r]],
-            eps,
-            c_max,
-            bound,
-            metric,
-            blocked,
-            blocked_bits,
-            cls_gc,
-            cls_ng,
-            cls_span,
-            assign[r],
-            g[r],
-            flags[r],
-            done,
-            hc,
-            hn,
-            lb,
-            suf,
+        rows.objective[r] = _generate_map_kernel(
+            runs.root[r],
+            runs.sol[r],
+            runs.base[r],
+            graph,
+            ik,
+            costs,
+            rows.assign[r],
+            rows.g[r],
+            rows.flags[r],
+            sc,
         )
 
 
 @njit(cache=True, nogil=True)
-def _unverified_keys(idx, flags, assign, slot_src, nbr_idx, cls, known, known_bits):
-    """Class keys of the improving relaxations of runs ``idx`` that are not in the hash set
-    ``known``, each once (in order of first use), with the pair (a, b) of internal solutions that
-    first used it: the segment checked for the class. Releases the GIL (see `_new_pairs`)."""
-    gc, ng, span = cls
+def _unverified_keys(idx, rows, graph, cls, known):
+    """Class keys of the improving relaxations of runs ``idx`` (rows of the `_RunRows` ``rows``)
+    that are not in the `_HashTable` ``known``, each once (in order of first use), with the pair
+    (a, b) of internal solutions that first used it: the segment checked for the class. Releases
+    the GIL (see `_new_pairs`)."""
+    flags, assign, slot_src, nbr_idx = rows.flags, rows.assign, graph.slot_src, graph.nbr_idx
     total = 0
     for i in range(idx.shape[0]):
         row = flags[idx[i]]
@@ -838,8 +871,8 @@ def _unverified_keys(idx, flags, assign, slot_src, nbr_idx, cls, known, known_bi
         for s in range(row.shape[0]):
             if row[s]:
                 u, v = a[slot_src[s]], a[nbr_idx[s]]
-                key = _pair_key(u, v, gc, ng, span)
-                if not _hs_contains(known, known_bits, key) and _hs_insert(seen, bits, key):
+                key = _pair_key(u, v, cls)
+                if not _hs_contains(known.table, known.bits, key) and _hs_insert(seen, bits, key):
                     keys[k] = key
                     sa[k] = u
                     sb[k] = v
@@ -860,21 +893,26 @@ def _merge_new(keys, sa, sb):
     return keys[keep], sa[keep], sb[keep]
 
 
-def _new_pairs(pending: np.ndarray, args: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _new_pairs(
+    pending: np.ndarray, rows: _RunRows, graph: _Graph, cls: _SegmentClasses, known: _HashTable
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`_unverified_keys` of runs ``pending``, split over threads for large batches (each part in
     run order, parts merged in order: the same result as one call)."""
     n_threads = numba.get_num_threads()
     if n_threads <= 1 or len(pending) < 64:
-        return _unverified_keys(pending, *args)
+        return _unverified_keys(pending, rows, graph, cls, known)
     parts = np.array_split(pending, n_threads)
-    res = list(_pool(n_threads).map(lambda part: _unverified_keys(part, *args), parts))
+    res = list(
+        _pool(n_threads).map(lambda part: _unverified_keys(part, rows, graph, cls, known), parts)
+    )
     return _merge_new(*(np.concatenate(x) for x in zip(*res, strict=True)))
 
 
 @njit(cache=True)
-def _runs_hit(idx, flags, assign, slot_src, nbr_idx, cls, keys, bits):
-    """Which runs in ``idx`` used a pair whose class key is in the hash set (keys, bits)."""
-    gc, ng, span = cls
+def _runs_hit(idx, rows, graph, cls, keys):
+    """Which runs in ``idx`` (rows of ``rows``) used a pair whose class key is in the
+    `_HashTable` ``keys``."""
+    flags, assign, slot_src, nbr_idx = rows.flags, rows.assign, graph.slot_src, graph.nbr_idx
     hit = np.zeros(idx.shape[0], dtype=np.bool_)
     for i in range(idx.shape[0]):
         r = idx[i]
@@ -882,7 +920,7 @@ def _runs_hit(idx, flags, assign, slot_src, nbr_idx, cls, keys, bits):
         a = assign[r]
         for s in range(row.shape[0]):
             if row[s] and _hs_contains(
-                keys, bits, _pair_key(a[slot_src[s]], a[nbr_idx[s]], gc, ng, span)
+                keys.table, keys.bits, _pair_key(a[slot_src[s]], a[nbr_idx[s]], cls)
             ):
                 hit[i] = True
                 break
@@ -892,48 +930,6 @@ def _runs_hit(idx, flags, assign, slot_src, nbr_idx, cls, keys, bits):
 # ---------------------------------------------------------------------------------------------
 # Problem setup
 # ---------------------------------------------------------------------------------------------
-
-
-@dataclass
-class _Graph:
-    n: int
-    edges: np.ndarray  # (E, 2) u < v
-    dt: np.ndarray  # (E,)
-    nbr_ptr: np.ndarray  # (N + 1,)
-    nbr_idx: np.ndarray  # (2E,)
-    nbr_dt: np.ndarray  # (2E,)
-    slot_src: np.ndarray  # (2E,)
-
-
-@dataclass
-class _IK:
-    """All IK sets concatenated in *internal* order: within each node block the solutions are
-    sorted by ``sols[:, sort_joint]`` (``key0``) so the kernel can skip candidates by bisection.
-    ``ext[i]`` is the caller's global index of internal solution i (used for tie-breaks/outputs).
-    """
-
-    sols: np.ndarray  # (S, dof)
-    sol_ptr: np.ndarray  # (B, N + 1) global offsets
-    sol_node: np.ndarray  # (S,)
-    sol_base: np.ndarray  # (S,)
-    ext: np.ndarray  # (S,) internal -> caller's global index
-    key0: np.ndarray  # (S,) sols[:, sort_joint]
-    sort_joint: int
-    twins: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None  # group, gptr, gmem, shift
-    cls: tuple[np.ndarray, int, int]  # segment classes: (group, shift code), groups, span
-    tw: tuple  # twin tables (on, gval, gcnt, gtab, gstride), see _twin_tables
-    grp_ptr: np.ndarray  # (B, N + 1) twin groups of each node (empty rows without tables)
-
-    @property
-    def n_bases(self) -> int:
-        return self.sol_ptr.shape[0]
-
-    @property
-    def inv(self) -> np.ndarray:
-        """Caller's global index -> internal index."""
-        inv = np.empty_like(self.ext)
-        inv[self.ext] = np.arange(len(self.ext))
-        return inv
 
 
 def _build_graph(
@@ -967,7 +963,15 @@ def _build_graph(
     src, dst, ddt = src[order], dst[order], ddt[order]
     ptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(src, minlength=n), out=ptr[1:])
-    return _Graph(n, e, np.ascontiguousarray(dt), ptr, dst.copy(), ddt.copy(), src.copy())
+    return _Graph(
+        n=n,
+        edges=e,
+        dt=np.ascontiguousarray(dt),
+        nbr_ptr=ptr,
+        nbr_idx=dst.copy(),
+        nbr_dt=ddt.copy(),
+        slot_src=src.copy(),
+    )
 
 
 def _as_ikset(x: Any, where: str) -> IKSet:
@@ -1058,9 +1062,10 @@ def _build_ik(ik_sets: Any, n: int) -> tuple[_IK, bool]:
         ext=ext,
         key0=np.ascontiguousarray(all_sols[:, sort_joint]),
         sort_joint=sort_joint,
-        twins=twins,
+        has_twins=twins is not None,
+        group=twins[0] if twins is not None else np.arange(len(all_sols), dtype=np.int64),
         cls=_segment_classes(len(all_sols), dof, twins),
-        **_twin_tables(all_sols, twins, sol_node, sol_base, n, len(sets)),
+        tw=_twin_tables(all_sols, twins, sol_node, sol_base, n, len(sets)),
     )
     return ik, mobile
 
@@ -1130,17 +1135,22 @@ def _twin_tables(
     sol_base: np.ndarray,
     n: int,
     n_bases: int,
-) -> dict[str, Any]:
+) -> _TwinTables:
     """Tables that let the kernel find an unmapped node's candidates per twin group instead of
     scanning them: ``gval`` (G, dof, W) the distinct values (exact) of each group in each joint,
     ``gcnt`` (dof,) their count W_j (fewer are padded by repeating the first), ``gtab`` (G, P) the
     member holding each combination of values (index Σ c_j · gstride_j), ``grp_ptr`` (B, N + 1)
     the groups of each node. Built only when every group is the full product of its per-joint
-    values (true for 2π twins within a joint-limit box), else ``tw[0]`` is False."""
+    values (true for 2π twins within a joint-limit box), else ``on`` is False."""
     dof = sols.shape[1]
-    off = (False, np.zeros((1, dof, 1)), np.ones(dof, np.int64), np.zeros((1, 1), np.int64))
-    off = off + (np.zeros(dof, np.int64),)
-    none = {"tw": off, "grp_ptr": np.zeros((n_bases, n + 1), dtype=np.int64)}
+    none = _TwinTables(
+        on=False,
+        gval=np.zeros((1, dof, 1)),
+        gcnt=np.ones(dof, np.int64),
+        gtab=np.zeros((1, 1), np.int64),
+        gstride=np.zeros(dof, np.int64),
+        grp_ptr=np.zeros((n_bases, n + 1), dtype=np.int64),
+    )
     if twins is None or len(sols) == 0:
         return none
     group, gptr, gmem, shift = twins
@@ -1161,13 +1171,17 @@ def _twin_tables(
     rep = gmem[gptr[:-1]]
     gkey = sol_base[rep] * n + sol_node[rep]  # ascending: groups are numbered per base, node
     grp_ptr = np.stack([np.searchsorted(gkey, b * n + np.arange(n + 1)) for b in range(n_bases)])
-    return {
-        "tw": (True, gval, gcnt, gtab, gstride),
-        "grp_ptr": grp_ptr.astype(np.int64),
-    }
+    return _TwinTables(
+        on=True,
+        gval=gval,
+        gcnt=gcnt,
+        gtab=gtab,
+        gstride=gstride,
+        grp_ptr=grp_ptr.astype(np.int64),
+    )
 
 
-def _segment_classes(n_sols: int, dof: int, twins: tuple | None) -> tuple:
+def _segment_classes(n_sols: int, dof: int, twins: tuple | None) -> _SegmentClasses:
     """(gc, n_groups, span) for :func:`_pair_key`: gc[s] = (twin group, shift code) of solution
     s. A solution's 2π shift vector relative to its group's representative (digits in
     [lo, hi]) is coded in base 2(hi − lo) + 1, so the code difference of two solutions spells
@@ -1176,7 +1190,7 @@ def _segment_classes(n_sols: int, dof: int, twins: tuple | None) -> tuple:
     if twins is None:
         gc = np.zeros((n_sols, 2), dtype=np.int64)
         gc[:, 0] = np.arange(n_sols)
-        return gc, max(n_sols, 1), 1
+        return _SegmentClasses(gc, max(n_sols, 1), 1)
     group, _, _, shift = twins
     n_groups = int(group.max()) + 1 if len(group) else 1
     width = int(shift.max() - shift.min()) if shift.size else 0
@@ -1185,7 +1199,7 @@ def _segment_classes(n_sols: int, dof: int, twins: tuple | None) -> tuple:
     if n_groups * n_groups * span >= 2**62:
         raise ValueError("too many solutions and twin groups for 64-bit segment keys")
     gc = np.stack([group, shift @ (base ** np.arange(dof, dtype=np.int64))], axis=1)
-    return np.ascontiguousarray(gc, dtype=np.int64), n_groups, span
+    return _SegmentClasses(np.ascontiguousarray(gc, dtype=np.int64), n_groups, span)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1237,13 +1251,6 @@ class _SegmentCache:
 
 
 @dataclass
-class _Runs:
-    root: np.ndarray
-    sol: np.ndarray
-    base: np.ndarray
-
-
-@dataclass
 class _Best:
     index: int = -1
     objective: float = math.inf
@@ -1257,70 +1264,63 @@ class _Best:
 _LOCAL = threading.local()
 
 
-def _scratch(n: int, slots: int) -> tuple[np.ndarray, ...]:
+def _scratch(n: int, slots: int) -> _Scratch:
     """This thread's kernel scratch (reused: fresh buffers per run cost page faults)."""
     sc = getattr(_LOCAL, "scratch", None)
-    if sc is None or sc[0].shape[0] != n or sc[1].shape[0] != slots + 1:
-        sc = (
-            np.empty(n, dtype=np.bool_),
-            np.empty(slots + 1, dtype=np.float64),
-            np.empty(slots + 1, dtype=np.int64),
-            np.empty(n, dtype=np.float64),
-            np.empty(n + 1, dtype=np.float64),
+    if sc is None or sc.done.shape[0] != n or sc.hc.shape[0] != slots + 1:
+        sc = _Scratch(
+            done=np.empty(n, dtype=np.bool_),
+            hc=np.empty(slots + 1, dtype=np.float64),
+            hn=np.empty(slots + 1, dtype=np.int64),
+            lb=np.empty(n, dtype=np.float64),
+            suf=np.empty(n + 1, dtype=np.float64),
         )
         _LOCAL.scratch = sc
     return sc
 
 
 @njit(cache=True, nogil=True)
-def _sum_lower_bounds(
-    idx, run_sol, run_base, sol_ptrs, sols, metric, c_max, tw_on, gval, gcnt, grp_ptrs, out
-):
-    """out[i] = Σ_v lb[v] of run idx[i] (see `_root_lower_bounds`): a bound on its J."""
-    lb = np.empty(sol_ptrs.shape[1] - 1)
+def _sum_lower_bounds(idx, runs, ik, metric, c_max, out):
+    """out[i] = Σ_v lb[v] of run idx[i] of the `_Runs` ``runs`` (see `_root_lower_bounds`): a
+    bound on its J."""
+    lb = np.empty(ik.sol_ptr.shape[1] - 1)
     for i in range(idx.shape[0]):
         r = idx[i]
-        b = run_base[r]
-        _root_lower_bounds(
-            run_sol[r], sol_ptrs[b], sols, metric, c_max, tw_on, gval, gcnt, grp_ptrs[b], lb
-        )
+        _root_lower_bounds(runs.sol[r], runs.base[r], ik, metric, c_max, lb)
         out[i] = lb.sum()
 
 
-def _start_bounds(
-    pending: np.ndarray,
-    run_sol: np.ndarray,
-    run_base: np.ndarray,
-    ik: _IK,
-    params: HAPParams,
-) -> np.ndarray:
+def _start_bounds(pending: np.ndarray, runs: _Runs, ik: _IK, costs: _Costs) -> np.ndarray:
     """Σ_v lb[v] of each pending run, on the threads."""
     out = np.empty(len(pending))
-    args = (
-        run_sol, run_base, ik.sol_ptr, ik.sols, _METRICS[params.metric_c], float(params.c_max),
-        *ik.tw[:3], ik.grp_ptr,
-    )  # fmt: skip
     n_threads = numba.get_num_threads()
     parts = np.array_split(np.arange(len(pending)), max(1, min(len(pending) // 16, n_threads)))
 
     def run(part: np.ndarray) -> None:
         res = np.empty(len(part))
-        _sum_lower_bounds(pending[part], *args, res)
+        _sum_lower_bounds(pending[part], runs, ik, costs.metric, costs.c_max, res)
         out[part] = res
 
     list(_pool(n_threads).map(run, parts))
     return out
 
 
-def _run_maps(pending: np.ndarray, n: int, slots: int, args: tuple) -> None:
+def _run_maps(
+    pending: np.ndarray, runs: _Runs, graph: _Graph, ik: _IK, costs: _Costs, rows: _RunRows
+) -> None:
     """Run the kernels of runs ``pending`` on ``numba.get_num_threads()`` threads (the kernels
     release the GIL; tasks are small so the threads stay balanced), or inline when small."""
+    n, slots = graph.n, len(graph.nbr_idx)
     n_threads = numba.get_num_threads()
     if n_threads <= 1 or len(pending) < 2 or len(pending) * slots < _PARALLEL_MIN_WORK:
-        _generate_maps(pending, *args, *_scratch(n, slots))
+        _generate_maps(pending, runs, graph, ik, costs, rows, _scratch(n, slots))
         return
     tasks = np.array_split(pending, min(len(pending), 8 * n_threads))
-    list(_pool(n_threads).map(lambda t: _generate_maps(t, *args, *_scratch(n, slots)), tasks))
+
+    def run(task: np.ndarray) -> None:
+        _generate_maps(task, runs, graph, ik, costs, rows, _scratch(n, slots))
+
+    list(_pool(n_threads).map(run, tasks))
 
 
 def _solve_runs(
@@ -1348,18 +1348,29 @@ def _solve_runs(
     r_total = len(runs.root)
     chunk = max(1, min(r_total, _CHUNK_BYTES // max(slots + 16 * n, 1)))
     best = _Best()
-    metric = _METRICS[params.metric_c]
-    sol_group = ik.twins[0] if ik.twins is not None else np.arange(len(ik.sols))
+    costs = _Costs(
+        node_pen=node_pen,
+        sol_bias=sol_bias,
+        eps=float(params.epsilon),
+        c_max=float(params.c_max),
+        bound=math.inf,
+        metric=_METRICS[params.metric_c],
+        blocked=cache.blocked.view,
+    )
     for start in range(0, r_total, chunk):
         stop = min(start + chunk, r_total)
         m = stop - start
-        assign = np.empty((m, n), dtype=np.int64)
-        g = np.empty((m, n), dtype=np.float64)
-        flags = np.empty((m, slots), dtype=np.uint8)
-        obj = np.empty(m, dtype=np.float64)
+        part = runs.slice(start, stop)
+        rows = _RunRows(
+            assign=np.empty((m, n), dtype=np.int64),
+            g=np.empty((m, n), dtype=np.float64),
+            flags=np.empty((m, slots), dtype=np.uint8),
+            objective=np.empty(m, dtype=np.float64),
+        )
+        obj = rows.objective
         stage = np.full(m, 2, dtype=np.int64)
-        roots = runs.root[start:stop] * ik.n_bases + runs.base[start:stop]
-        stage[np.unique(sol_group[runs.sol[start:stop]], return_index=True)[1]] = 1
+        roots = part.root * ik.n_bases + part.base
+        stage[np.unique(ik.group[part.sol], return_index=True)[1]] = 1
         stage[np.unique(roots, return_index=True)[1]] = 0
         bound = best.objective
         for k in range(3):
@@ -1367,74 +1378,22 @@ def _solve_runs(
             if pending.size and bound < math.inf:
                 # runs whose J is above the bound before their first step are not run at all
                 # (no pairs, nothing to verify): the same test the kernel makes at its start
-                sol, base = runs.sol[start:stop], runs.base[start:stop]
                 limit = bound * (1.0 + 1e-9) + 1e-9  # as in the kernel
-                stopped = pending[_start_bounds(pending, sol, base, ik, params) > limit]
+                stopped = pending[_start_bounds(pending, part, ik, costs) > limit]
                 obj[stopped] = math.inf
                 pending = np.setdiff1d(pending, stopped)
             while pending.size:
-                _run_maps(
-                    pending,
-                    n,
-                    slots,
-                    (
-                        runs.root[start:stop],
-                        runs.sol[start:stop],
-                        runs.base[start:stop],
-                        ik.sol_ptr,
-                        ik.sols,
-                        graph.nbr_ptr,
-                        graph.nbr_idx,
-                        graph.nbr_dt,
-                        node_pen,
-                        sol_bias,
-                        ik.ext,
-                        ik.key0,
-                        ik.sort_joint,
-                        *ik.tw,
-                        ik.grp_ptr,
-                        float(params.epsilon),
-                        float(params.c_max),
-                        float(bound),
-                        metric,
-                        cache.blocked.table,
-                        cache.blocked.bits,
-                        *ik.cls,
-                        assign,
-                        g,
-                        flags,
-                        obj,
-                    ),
-                )
+                costs = costs._replace(bound=float(bound), blocked=cache.blocked.view)
+                _run_maps(pending, part, graph, ik, costs, rows)
                 best.dijkstra_runs += len(pending)
                 best.rounds += 1
-                new = _new_pairs(
-                    pending,
-                    (
-                        flags,
-                        assign,
-                        graph.slot_src,
-                        graph.nbr_idx,
-                        ik.cls,
-                        cache.free.table,
-                        cache.free.bits,
-                    ),
-                )
+                new = _new_pairs(pending, rows, graph, ik.cls, cache.free.view)
                 colliding = cache.verify(*new)
                 hit = np.zeros(len(pending), dtype=bool)
                 if colliding.size:
                     hit_set = _KeySet()
                     hit_set.add(colliding)
-                    hit = _runs_hit(
-                        pending,
-                        flags,
-                        assign,
-                        graph.slot_src,
-                        graph.nbr_idx,
-                        ik.cls,
-                        hit_set.table,
-                        hit_set.bits,
-                    )
+                    hit = _runs_hit(pending, rows, graph, ik.cls, hit_set.view)
                 final = pending[~hit]
                 if final.size:
                     bound = min(bound, float(obj[final].min()))
@@ -1443,9 +1402,9 @@ def _solve_runs(
         if obj[i] < best.objective:
             best.index = start + i
             best.objective = float(obj[i])
-            best.assign = assign[i].copy()
-            best.g = g[i].copy()
-            best.flags = flags[i].copy()
+            best.assign = rows.assign[i].copy()
+            best.g = rows.g[i].copy()
+            best.flags = rows.flags[i].copy()
     return best
 
 
@@ -1592,8 +1551,8 @@ def decompose(
     if key is None:
         inv = ik.inv
         parts: list[Any] = [pos, graph.edges, graph.dt, ik.sols[inv], ik.sol_ptr]
-        if ik.twins is not None:
-            parts.append(ik.twins[0][inv])
+        if ik.has_twins:
+            parts.append(ik.group[inv])
         key = cache_key(params, *parts)
 
     rng = np.random.default_rng(params.seed)
