@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import json
 import math
@@ -651,7 +652,9 @@ def test_npz_round_trip_and_rejection(toy, tmp_path):
     with pytest.raises(CacheCorrupt, match="checksum"):
         Decomposition.load_npz(write("tampered.npz", edge_costs=costs))
     with pytest.raises(CacheMismatch, match="version"):
-        Decomposition.load_npz(write("version.npz", format_version=np.array(2, dtype=np.int64)))
+        Decomposition.load_npz(
+            write("version.npz", format_version=np.array(1, dtype=np.int64))
+        )  # v1: old
     with pytest.raises(CacheCorrupt, match="dtype"):
         Decomposition.load_npz(write("dtype.npz", root=fields["root"].astype(np.int32)))
     with pytest.raises(CacheCorrupt, match="shape"):
@@ -738,3 +741,25 @@ def test_benchmark_6dof(toy):
     )
     assert d.n_subspaces == 5 and d.gha_violations() == 0
     assert min(times) < 60.0
+
+
+def test_entry_node_follows_the_configured_metric(toy):
+    """The node where HAP enters a subspace from home is the mapped node nearest home under the
+    decomposition's d_C (offline reachability and the online sequencer both use it)."""
+    p, ik, e = toy
+    d = decompose(p, ik, e, wall_free, TOY, home_ik_solutions=np.array([[0.1, 1.0]]))
+    assert d.entry_node(0) == d.entry_node(0, d.home)
+    rng = np.random.default_rng(0)
+    differ = 0
+    for q in rng.uniform(-3, 3, size=(20, 2)):
+        picks = {}
+        for metric in ("linf", "l2"):
+            m = dataclasses.replace(d, params_json=json.dumps({**d.params, "metric_c": metric}))
+            for k in range(d.n_subspaces):
+                nodes = d.mapped(k)
+                diff = np.abs(d.configs[k, nodes] - q)
+                dist = diff.max(axis=1) if metric == "linf" else np.linalg.norm(diff, axis=1)
+                assert m.entry_node(k, q) == nodes[np.argmin(dist)]
+                picks[metric, k] = m.entry_node(k, q)
+        differ += any(picks["linf", k] != picks["l2", k] for k in range(d.n_subspaces))
+    assert differ > 0  # the two metrics disagree somewhere, so the check above discriminates

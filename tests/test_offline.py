@@ -9,7 +9,7 @@ import pytest
 
 from hap_gym.config.spec import load_env_spec
 from hap_gym.hap.offline import load_hap_params, load_user_poses, run_decomposition
-from hap_gym.hap.roadmap import Decomposition
+from hap_gym.hap.roadmap import CacheMismatch, Decomposition
 from hap_gym.scene.taskspace import grid_poses
 from hap_gym.scene.world import World
 
@@ -101,6 +101,25 @@ def test_cache_hit_and_tampered_file_is_recomputed(small):
     assert loaded.n_subspaces == dec.n_subspaces
 
 
+def test_cache_of_the_previous_format_is_recomputed(small):
+    """A version-1 file (reachability inside stats_json, no subspace_reachable field) at the
+    cache path is reported and recomputed, not loaded or crashed on."""
+    spec, params, poses, dec, _, cache = small
+    run_decomposition(spec, params=params, poses=poses)  # a valid current file at the path
+    (path,) = cache.glob("*.npz")
+    data = dict(np.load(path, allow_pickle=False))
+    reach = data.pop("subspace_reachable").tolist()
+    stats = {**json.loads(str(data["stats_json"])), "subspace_reachable": reach}
+    data.update(format_version=np.array(1, dtype=np.int64), stats_json=np.array(json.dumps(stats)))
+    np.savez(path, **data)
+    with pytest.raises(CacheMismatch, match="format version 1"):
+        Decomposition.load_npz(path)
+    with pytest.warns(UserWarning, match="unusable cache.*format version 1"):
+        again, info = run_decomposition(spec, params=params, poses=poses)
+    assert info["cache"] == "miss" and again.equals(dec)
+    assert Decomposition.load_npz(path).equals(dec)
+
+
 def test_user_poses_file_is_validated(tmp_path):
     bad = tmp_path / "bad.npy"
     np.save(bad, np.zeros((3, 3, 3)))
@@ -125,8 +144,9 @@ def test_subspace_reachability_is_recorded_and_used():
 
     spec = load_env_spec("bookshelf-ur5")
     dec, _ = run_decomposition(spec)
-    reach = dec.stats["subspace_reachable"]
-    assert len(reach) == dec.n_subspaces and reach[0]
+    reach = dec.subspace_reachable
+    assert reach.shape == (dec.n_subspaces,) and reach[0]
+    assert "subspace_reachable" not in dec.stats
     seq = HAPSequencer(dec, HAPOnlineSettings())
     assert set(seq.subspaces) == {k for k in range(dec.n_subspaces) if reach[k]}
     assert seq.unreachable == [k for k in range(dec.n_subspaces) if not reach[k]]

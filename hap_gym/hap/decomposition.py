@@ -1499,6 +1499,199 @@ def generate_map(
     return MapResult(assign, best.g, best.objective, _map_edges(graph, best.flags)[0])
 
 
+@dataclass
+class _Subspace:
+    """A kept subspace: its run's assignment (internal solutions), edges, base, root and J."""
+
+    assign: np.ndarray  # (N,) internal solution index, -1 = unmapped
+    edges: np.ndarray  # (M, 2) parent, child
+    edge_dt: np.ndarray  # (M,) d_T of each edge
+    base: int
+    root: int
+    objective: float
+
+
+@dataclass
+class _Alg1State:
+    """What Alg. 1 carries from one iteration to the next."""
+
+    valid: np.ndarray  # (N,) node has an IK solution at some base pose
+    open_: np.ndarray  # (N,) T_open: valid and not mapped yet
+    omega: np.ndarray  # (N,) ω: how many kept subspaces map the node
+    covered: np.ndarray  # (N,) mapped by some kept subspace
+    bases_left: list[int]  # base poses that may still receive a subspace
+    subspaces: list[_Subspace] = dataclasses.field(default_factory=list)
+    q_avg0: np.ndarray | None = None  # mean configuration of subspace 0
+    runs: int = 0
+    dijkstra_runs: int = 0
+    rounds: int = 0
+
+    @classmethod
+    def start(cls, valid: np.ndarray, n_bases: int) -> _Alg1State:
+        n = len(valid)
+        return cls(
+            valid=valid,
+            open_=valid.copy(),
+            omega=np.zeros(n, dtype=np.float64),
+            covered=np.zeros(n, dtype=bool),
+            bases_left=list(range(n_bases)),
+        )
+
+    @property
+    def coverage(self) -> float:
+        """Share of valid nodes mapped by a kept subspace."""
+        return float(self.covered.sum() / max(int(self.valid.sum()), 1))
+
+    def stop_reason(self, params: HAPParams) -> str | None:
+        """Why Alg. 1 stops before its next iteration, or None to go on."""
+        if len(self.subspaces) >= params.max_subspaces:
+            return "max_subspaces"
+        if not self.open_.any():
+            return "no_open_nodes"
+        if self.coverage >= params.coverage_target:
+            return "coverage_target"
+        if not self.bases_left:
+            return "no_base_left"
+        return None
+
+    def keep(self, sub: _Subspace, ik: _IK, mobile: bool) -> None:
+        """Record a kept subspace: ω, T_open, coverage, q_avg⁰ (first one) and, for a mobile
+        base, its base pose leaves the candidates."""
+        mapped = sub.assign >= 0
+        if not self.subspaces:
+            self.q_avg0 = ik.sols[sub.assign[mapped]].mean(axis=0)
+        self.subspaces.append(sub)
+        self.omega[mapped] += 1.0
+        self.open_[mapped] = False
+        self.covered |= mapped
+        if mobile:
+            self.bases_left.remove(sub.base)
+
+
+def _entry_costs(
+    ik: _IK, state: _Alg1State, params: HAPParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """This iteration's node penalty ρ·ω (N,), solution bias ρ_s·‖θ − q_avg⁰‖₂ (S,) and which
+    solutions may be a root (‖θ − q_avg⁰‖₂ < ζ) (S,): no bias and every root for subspace 0."""
+    if state.subspaces:
+        dist_avg = np.linalg.norm(ik.sols - state.q_avg0, axis=1)
+        sol_bias = np.ascontiguousarray(params.rho_s * dist_avg)
+        root_ok = dist_avg < params.zeta if params.zeta is not None else np.ones(len(ik.sols), bool)
+    else:
+        sol_bias = np.zeros(len(ik.sols))
+        root_ok = np.ones(len(ik.sols), dtype=bool)
+    node_pen = np.ascontiguousarray(params.rho * state.omega)
+    return node_pen, sol_bias, root_ok
+
+
+def _sample_runs(
+    ik: _IK, state: _Alg1State, root_ok: np.ndarray, rng: np.random.Generator, params: HAPParams
+) -> _Runs | None:
+    """Alg. 1 line 5: per remaining base pose (ascending), ``num_roots`` roots drawn without
+    replacement from the open nodes with a root-admissible solution; one run per admissible
+    solution of each root, in the caller's solution order. None if no base pose has a root."""
+    n = len(state.open_)
+    r_root, r_sol, r_base = [], [], []
+    for b in state.bases_left:
+        lo, hi = ik.sol_ptr[b, 0], ik.sol_ptr[b, -1]
+        ok_count = np.bincount(ik.sol_node[lo:hi][root_ok[lo:hi]], minlength=n)
+        cand = np.flatnonzero(state.open_ & (ok_count > 0))
+        if cand.size == 0:
+            continue
+        roots = rng.choice(cand, size=min(params.num_roots, cand.size), replace=False)
+        for t0 in roots:
+            s = np.arange(ik.sol_ptr[b, t0], ik.sol_ptr[b, t0 + 1])
+            s = s[root_ok[s]]
+            s = s[np.argsort(ik.ext[s])]
+            r_root.append(np.full(len(s), t0))
+            r_sol.append(s)
+            r_base.append(np.full(len(s), b))
+    if not r_root:
+        return None
+    return _Runs(
+        np.concatenate(r_root).astype(np.int64),
+        np.concatenate(r_sol).astype(np.int64),
+        np.concatenate(r_base).astype(np.int64),
+    )
+
+
+def _node_poses(poses: np.ndarray | None, pos: np.ndarray) -> np.ndarray:
+    """The (N, 4, 4) poses stored in the result: the given ones, or identity rotations at pos."""
+    n = len(pos)
+    if poses is None:
+        out = np.tile(np.eye(4), (n, 1, 1))
+        out[:, :3, 3] = pos
+        return out
+    out = np.asarray(poses, dtype=np.float64)
+    if out.shape != (n, 4, 4):
+        raise ValueError(f"poses must be ({n}, 4, 4), got {out.shape}")
+    return out
+
+
+def _input_key(params: HAPParams, pos: np.ndarray, graph: _Graph, ik: _IK) -> str:
+    """:func:`cache_key` over the parameters and the inputs, in the caller's solution order."""
+    inv = ik.inv
+    parts: list[Any] = [pos, graph.edges, graph.dt, ik.sols[inv], ik.sol_ptr]
+    if ik.has_twins:
+        parts.append(ik.group[inv])
+    return cache_key(params, *parts)
+
+
+def _assemble(
+    state: _Alg1State,
+    ik: _IK,
+    params: HAPParams,
+    poses: np.ndarray,
+    home_ik_solutions: np.ndarray | None,
+    key: str,
+    stats: dict[str, Any],
+) -> Decomposition:
+    """The kept subspaces as a :class:`Decomposition`: configurations and solution indices per
+    node, the edge list with pure d_C costs, and home (the home IK solution nearest q_avg⁰)."""
+    n, dof, k = len(state.valid), ik.sols.shape[1], len(state.subspaces)
+    configs = np.full((k, n, dof), np.nan)
+    sol_index = np.full((k, n), -1, dtype=np.int64)
+    edge_rows, costs, tdist = [], [], []
+    for j, sub in enumerate(state.subspaces):
+        a = sub.assign
+        m = a >= 0
+        configs[j, m] = ik.sols[a[m]]
+        sol_index[j, m] = ik.ext[a[m]] - ik.sol_ptr[sub.base, 0]
+        e = sub.edges
+        edge_rows.append(np.column_stack([np.full(len(e), j), e]))
+        diff = np.abs(ik.sols[a[e[:, 0]]] - ik.sols[a[e[:, 1]]])
+        costs.append(
+            diff.max(axis=1) if params.metric_c == "linf" else np.sqrt((diff * diff).sum(axis=1))
+        )
+        tdist.append(sub.edge_dt)
+    q_avg0 = state.q_avg0 if state.q_avg0 is not None else np.full(dof, np.nan)
+    home = (
+        home_config(home_ik_solutions, q_avg0)
+        if home_ik_solutions is not None and k > 0
+        else np.full(dof, np.nan)
+    )
+    return Decomposition(
+        configs=configs,
+        solution_index=sol_index,
+        edges=np.concatenate(edge_rows).astype(np.int64)
+        if edge_rows
+        else np.empty((0, 3), np.int64),
+        edge_costs=np.concatenate(costs) if costs else np.empty(0),
+        edge_task_dist=np.concatenate(tdist) if tdist else np.empty(0),
+        base_index=np.asarray([s.base for s in state.subspaces], dtype=np.int64),
+        root=np.asarray([s.root for s in state.subspaces], dtype=np.int64),
+        objective=np.asarray([s.objective for s in state.subspaces], dtype=np.float64),
+        home=home,
+        q_avg0=np.asarray(q_avg0, dtype=np.float64),
+        poses=poses,
+        valid=state.valid,
+        subspace_reachable=np.ones(k, dtype=bool),
+        params_json=params.to_json(),
+        key=key,
+        stats_json=json.dumps(stats, sort_keys=True),
+    )
+
+
 def decompose(
     positions: np.ndarray,
     ik_sets: IKSet | tuple | list,
@@ -1531,116 +1724,42 @@ def decompose(
     keeps the first run with the lowest J. Stops at ``max_subspaces``, ``coverage_target``, an
     empty T_open, no admissible root, no base pose left, or a subspace smaller than
     ``min_subspace_size`` (discarded).
+
+    The result's ``subspace_reachable`` is all True: the core has no motion planner to test it
+    (:func:`hap_gym.hap.offline.subspace_reachability` does).
     """
     t_start = time.perf_counter()
     pos = _check_positions(positions)
-    n = len(pos)
     graph = _build_graph(pos, edges, edge_lengths, params.metric_t)
-    ik, mobile = _build_ik(ik_sets, n)
-    dof = ik.sols.shape[1]
+    ik, mobile = _build_ik(ik_sets, len(pos))
     cache = _SegmentCache(ik, _callbacks(segments_free, ik.n_bases))
-    counts = np.diff(ik.sol_ptr, axis=1)  # (B, N)
-    valid = counts.sum(axis=0) > 0
-    if poses is None:
-        poses_arr = np.tile(np.eye(4), (n, 1, 1))
-        poses_arr[:, :3, 3] = pos
-    else:
-        poses_arr = np.asarray(poses, dtype=np.float64)
-        if poses_arr.shape != (n, 4, 4):
-            raise ValueError(f"poses must be ({n}, 4, 4), got {poses_arr.shape}")
-    if key is None:
-        inv = ik.inv
-        parts: list[Any] = [pos, graph.edges, graph.dt, ik.sols[inv], ik.sol_ptr]
-        if ik.has_twins:
-            parts.append(ik.group[inv])
-        key = cache_key(params, *parts)
-
+    poses_arr = _node_poses(poses, pos)
+    key = _input_key(params, pos, graph, ik) if key is None else key
     rng = np.random.default_rng(params.seed)
-    open_ = valid.copy()
-    omega = np.zeros(n, dtype=np.float64)
-    covered = np.zeros(n, dtype=bool)
-    bases_left = list(range(ik.n_bases))
-    q_avg0: np.ndarray | None = None
-    sub_assign: list[np.ndarray] = []
-    sub_edges: list[tuple[np.ndarray, np.ndarray]] = []
-    sub_base: list[int] = []
-    sub_root: list[int] = []
-    sub_obj: list[float] = []
-    stop_reason = "max_subspaces"
-    dijkstra_runs = 0
-    total_runs = 0
-    rounds = 0
-    n_valid = max(int(valid.sum()), 1)
+    state = _Alg1State.start(np.diff(ik.sol_ptr, axis=1).sum(axis=0) > 0, ik.n_bases)
 
-    while True:
-        i = len(sub_assign)
-        if i >= params.max_subspaces:
-            stop_reason = "max_subspaces"
-            break
-        if not open_.any():
-            stop_reason = "no_open_nodes"
-            break
-        if covered.sum() / n_valid >= params.coverage_target:
-            stop_reason = "coverage_target"
-            break
-        if not bases_left:
-            stop_reason = "no_base_left"
-            break
-        if i >= 1:
-            dist_avg = np.linalg.norm(ik.sols - q_avg0, axis=1)
-            sol_bias = np.ascontiguousarray(params.rho_s * dist_avg)
-            root_ok = (
-                dist_avg < params.zeta if params.zeta is not None else np.ones(len(ik.sols), bool)
-            )
-        else:
-            sol_bias = np.zeros(len(ik.sols))
-            root_ok = np.ones(len(ik.sols), dtype=bool)
-        node_pen = np.ascontiguousarray(params.rho * omega)
-        r_root, r_sol, r_base = [], [], []
-        for b in bases_left:
-            lo, hi = ik.sol_ptr[b, 0], ik.sol_ptr[b, -1]
-            ok_count = np.bincount(ik.sol_node[lo:hi][root_ok[lo:hi]], minlength=n)
-            cand = np.flatnonzero(open_ & (ok_count > 0))
-            if cand.size == 0:
-                continue
-            roots = rng.choice(cand, size=min(params.num_roots, cand.size), replace=False)
-            for t0 in roots:
-                s = np.arange(ik.sol_ptr[b, t0], ik.sol_ptr[b, t0 + 1])
-                s = s[root_ok[s]]
-                s = s[np.argsort(ik.ext[s])]
-                r_root.append(np.full(len(s), t0))
-                r_sol.append(s)
-                r_base.append(np.full(len(s), b))
-        if not r_root:
+    while (stop_reason := state.stop_reason(params)) is None:
+        node_pen, sol_bias, root_ok = _entry_costs(ik, state, params)
+        runs = _sample_runs(ik, state, root_ok, rng, params)
+        if runs is None:
             stop_reason = "no_admissible_root"
             break
-        runs = _Runs(
-            np.concatenate(r_root).astype(np.int64),
-            np.concatenate(r_sol).astype(np.int64),
-            np.concatenate(r_base).astype(np.int64),
-        )
         best = _solve_runs(graph, ik, cache, runs, node_pen, sol_bias, params)
-        total_runs += len(runs.root)
-        dijkstra_runs += best.dijkstra_runs
-        rounds += best.rounds
-        assign = best.assign
-        mapped = assign >= 0
-        size = int(mapped.sum())
-        base_b = int(runs.base[best.index])
+        i = len(state.subspaces)
+        state.runs += len(runs.root)
+        state.dijkstra_runs += best.dijkstra_runs
+        state.rounds += best.rounds
+        sub = _Subspace(
+            best.assign,
+            *_map_edges(graph, best.flags),
+            base=int(runs.base[best.index]),
+            root=int(runs.root[best.index]),
+            objective=best.objective,
+        )
+        size = int((sub.assign >= 0).sum())
         kept = size >= params.min_subspace_size
         if kept:
-            sub_assign.append(assign)
-            sub_edges.append(_map_edges(graph, best.flags))
-            sub_base.append(base_b)
-            sub_root.append(int(runs.root[best.index]))
-            sub_obj.append(best.objective)
-            omega[mapped] += 1.0
-            open_[mapped] = False
-            covered |= mapped
-            if i == 0:
-                q_avg0 = ik.sols[assign[mapped]].mean(axis=0)
-            if mobile:
-                bases_left.remove(base_b)
+            state.keep(sub, ik, mobile)
         if progress is not None:
             progress(
                 ProgressInfo(
@@ -1648,9 +1767,9 @@ def decompose(
                     size=size,
                     kept=kept,
                     objective=best.objective,
-                    base_index=base_b,
-                    root=int(runs.root[best.index]),
-                    coverage=float(covered.sum() / n_valid),
+                    base_index=sub.base,
+                    root=sub.root,
+                    coverage=state.coverage,
                     runs=len(runs.root),
                     segment_checks=cache.pairs_checked,
                     elapsed=time.perf_counter() - t_start,
@@ -1660,57 +1779,15 @@ def decompose(
             stop_reason = "min_subspace_size"
             break
 
-    k = len(sub_assign)
-    configs = np.full((k, n, dof), np.nan)
-    sol_index = np.full((k, n), -1, dtype=np.int64)
-    edge_rows, costs, tdist = [], [], []
-    for j in range(k):
-        a = sub_assign[j]
-        m = a >= 0
-        configs[j, m] = ik.sols[a[m]]
-        sol_index[j, m] = ik.ext[a[m]] - ik.sol_ptr[sub_base[j], 0]
-        e, dt = sub_edges[j]
-        edge_rows.append(np.column_stack([np.full(len(e), j), e]))
-        qa, qb = ik.sols[a[e[:, 0]]], ik.sols[a[e[:, 1]]]
-        diff = np.abs(qa - qb)
-        costs.append(
-            diff.max(axis=1) if params.metric_c == "linf" else np.sqrt((diff * diff).sum(axis=1))
-        )
-        tdist.append(dt)
-    if q_avg0 is None:
-        q_avg0 = np.full(dof, np.nan)
-    home = (
-        home_config(home_ik_solutions, q_avg0)
-        if home_ik_solutions is not None and k > 0
-        else np.full(dof, np.nan)
-    )
     stats = {
         "stop_reason": stop_reason,
-        "runs": total_runs,
-        "dijkstra_runs": dijkstra_runs,
-        "lazy_rounds": rounds,
+        "runs": state.runs,
+        "dijkstra_runs": state.dijkstra_runs,
+        "lazy_rounds": state.rounds,
         "segment_pairs_checked": cache.pairs_checked,
         "segment_calls": cache.calls,
         "blocked_pairs": cache.blocked.count,
         "seconds": time.perf_counter() - t_start,
         "mobile": mobile,
     }
-    return Decomposition(
-        configs=configs,
-        solution_index=sol_index,
-        edges=np.concatenate(edge_rows).astype(np.int64)
-        if edge_rows
-        else np.empty((0, 3), np.int64),
-        edge_costs=np.concatenate(costs) if costs else np.empty(0),
-        edge_task_dist=np.concatenate(tdist) if tdist else np.empty(0),
-        base_index=np.asarray(sub_base, dtype=np.int64),
-        root=np.asarray(sub_root, dtype=np.int64),
-        objective=np.asarray(sub_obj, dtype=np.float64),
-        home=home,
-        q_avg0=np.asarray(q_avg0, dtype=np.float64),
-        poses=poses_arr,
-        valid=valid,
-        params_json=params.to_json(),
-        key=key,
-        stats_json=json.dumps(stats, sort_keys=True),
-    )
+    return _assemble(state, ik, params, poses_arr, home_ik_solutions, key, stats)

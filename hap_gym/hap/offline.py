@@ -26,6 +26,7 @@ tests/test_offline.py checks every roadmap edge of a decomposition densely in Py
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import sys
@@ -221,12 +222,6 @@ class OfflineProblem:
 REACHABILITY_SAMPLES = 3000
 
 
-def entry_node(dec: Decomposition, k: int, q_home: np.ndarray) -> int:
-    """The subspace's mapped node nearest home (C-space L∞): where HAP enters it from home."""
-    nodes = dec.mapped(k)
-    return int(nodes[int(np.argmin(np.abs(dec.configs[k, nodes] - q_home).max(axis=1)))])
-
-
 def subspace_reachability(
     world: World, dec: Decomposition, samples: int = REACHABILITY_SAMPLES
 ) -> np.ndarray:
@@ -241,7 +236,7 @@ def subspace_reachability(
     try:
         for k in range(dec.n_subspaces):
             world.set_base(int(dec.base_index[k]))
-            q = dec.configs[k, entry_node(dec, k, dec.home)]
+            q = dec.configs[k, dec.entry_node(k)]
             r = plan_rrt_connect(
                 world.fast_checker, dec.home, q, np.random.default_rng(k), max_samples=samples
             )
@@ -324,8 +319,10 @@ def run_decomposition(
         "reachability_seconds": t_reach,
         "seconds": seconds,
     }
-    dec.stats_json = json.dumps(
-        {**dec.stats, "run_info": info, "subspace_reachable": reachable.tolist()}
+    dec = dataclasses.replace(
+        dec,
+        subspace_reachable=reachable,
+        stats_json=json.dumps({**dec.stats, "run_info": info}, sort_keys=True),
     )
     if use_cache:
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -2,10 +2,12 @@
 
 A :class:`Decomposition` holds K subspaces over the same N task-graph nodes. Subspace k maps node
 n to ``configs[k, n]`` (NaN where unmapped) and its roadmap is the edge list ``edges[edges[:, 0]
-== k]``. Online, tasks are matched with :meth:`Decomposition.knn` and seed trajectories come from
+== k]``. Online, tasks are matched with :meth:`Decomposition.knn`, a subspace is entered from
+home at :meth:`Decomposition.entry_node`, and seed trajectories come from
 :meth:`Decomposition.path` / :meth:`Decomposition.multi_source_paths`.
 
-npz cache format (``FORMAT_VERSION`` = 1), written by :meth:`Decomposition.save_npz` and read with
+npz cache format (``FORMAT_VERSION`` = 2; 1 kept ``subspace_reachable`` inside ``stats_json``),
+written by :meth:`Decomposition.save_npz` and read with
 ``np.load(..., allow_pickle=False)``; every field is required and no other field is allowed:
 
 =================  ==============  =========================================================
@@ -27,6 +29,8 @@ home               float64 (d,)    home configuration (NaN if no home pose was g
 q_avg0             float64 (d,)    mean configuration of subspace 0
 poses              float64 (N,4,4) task-graph node poses
 valid              bool (N,)       node has at least one IK solution
+subspace_reachable bool (K,)       a motion from home reaches subspace k's entry node (checked
+                                   by the offline stage; True where unchecked)
 checksum           str ()          sha256 over all other fields (name, dtype, shape, bytes)
 =================  ==============  =========================================================
 
@@ -53,7 +57,7 @@ from scipy.spatial import cKDTree
 
 __all__ = ["FORMAT_VERSION", "CacheCorrupt", "CacheError", "CacheMismatch", "Decomposition"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 
 class CacheError(ValueError):
@@ -86,6 +90,7 @@ _SCHEMA: dict[str, tuple[str, int]] = {
     "q_avg0": ("float64", 1),
     "poses": ("float64", 3),
     "valid": ("bool", 1),
+    "subspace_reachable": ("bool", 1),
 }
 _STR_FIELDS = ("key", "params_json", "stats_json")
 _ARRAY_FIELDS = tuple(k for k in _SCHEMA if k not in _STR_FIELDS and k != "format_version")
@@ -116,6 +121,7 @@ class Decomposition:
     q_avg0: np.ndarray
     poses: np.ndarray
     valid: np.ndarray
+    subspace_reachable: np.ndarray
     params_json: str
     key: str
     stats_json: str = "{}"
@@ -225,20 +231,29 @@ class Decomposition:
     def path_cost(self, k: int, path: list[int]) -> float:
         """Σ d_C along a node path of subspace k."""
         q = self.configs[self._check_k(k), path]
-        return float(self._dc(q[:-1], q[1:]).sum()) if len(path) > 1 else 0.0
+        return float(self.config_distance(q[:-1], q[1:]).sum()) if len(path) > 1 else 0.0
 
-    def _dc(self, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    def config_distance(self, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+        """d_C along the last axis (broadcast): the decomposition's ``metric_c``, L∞ or L2."""
         diff = np.abs(qa - qb)
         if self.params.get("metric_c", "linf") == "l2":
             return np.sqrt((diff * diff).sum(axis=-1))
         return diff.max(axis=-1) if diff.shape[-1] else np.zeros(diff.shape[:-1])
+
+    def entry_node(self, k: int, q: np.ndarray | None = None) -> int:
+        """The mapped node of subspace k whose configuration is nearest ``q`` (default: home)
+        under d_C, the first on a tie: where HAP enters the subspace from home, by a straight
+        C-space line, to follow its roadmap."""
+        nodes = self.mapped(k)
+        d = self.config_distance(self.home if q is None else q, self.configs[k, nodes])
+        return int(nodes[int(np.argmin(d))])
 
     def gha_violations(self) -> int:
         """Number of edges with |d_C(θ(u), θ(v)) − d_T(u, v)| ≥ ε (recomputed from configs)."""
         if len(self.edges) == 0:
             return 0
         k, u, v = self.edges.T
-        dc = self._dc(self.configs[k, u], self.configs[k, v])
+        dc = self.config_distance(self.configs[k, u], self.configs[k, v])
         bad = ~(np.abs(dc - self.edge_task_dist) < float(self.params["epsilon"]))
         return int(bad.sum())
 
@@ -298,6 +313,14 @@ class Decomposition:
                 raise CacheCorrupt(f"{path}: not an npz archive")
             with loaded as z:
                 names = set(z.files)
+                if "format_version" in names:  # first: another version has other fields
+                    version = z["format_version"]
+                    if version.dtype != np.int64 or version.shape != ():
+                        raise CacheCorrupt(f"{path}: format_version must be an int64 scalar")
+                    if int(version) != FORMAT_VERSION:
+                        raise CacheMismatch(
+                            f"{path}: format version {int(version)}, expected {FORMAT_VERSION}"
+                        )
                 expected = set(_SCHEMA) | {"checksum"}
                 if names != expected:
                     missing, extra = sorted(expected - names), sorted(names - expected)
@@ -307,11 +330,6 @@ class Decomposition:
             raise
         except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
             raise CacheCorrupt(f"{path}: unreadable decomposition cache ({exc})") from exc
-        version = arrays["format_version"]
-        if version.dtype != np.int64 or version.shape != ():
-            raise CacheCorrupt(f"{path}: format_version must be an int64 scalar")
-        if int(version) != FORMAT_VERSION:
-            raise CacheMismatch(f"{path}: format version {int(version)}, expected {FORMAT_VERSION}")
         checksum = arrays.pop("checksum")
         if checksum.dtype.kind != "U" or checksum.shape != ():
             raise CacheCorrupt(f"{path}: checksum must be a string scalar")
@@ -350,6 +368,7 @@ def _validate(a: dict[str, np.ndarray], where: str = "decomposition") -> None:
         "q_avg0": (d,),
         "poses": (n, 4, 4),
         "valid": (n,),
+        "subspace_reachable": (k,),
     }
     for name, shape in shapes.items():
         if a[name].shape != shape:

@@ -53,18 +53,11 @@ class HAPSequencer:
         keep = sorted(range(dec.n_subspaces), key=lambda k: sizes[k], reverse=True)
         keep = keep[: max(1, dec.n_subspaces - settings.drop_smallest_subspaces)]
         # subspaces the offline stage could not reach from home are never entered
-        reach = dec.stats.get("subspace_reachable")
-        self.unreachable = [] if reach is None else [k for k in keep if not reach[k]]
+        self.unreachable = [k for k in keep if not dec.subspace_reachable[k]]
         keep = [k for k in keep if k not in self.unreachable] or keep[:1]
         self.subspaces = sorted(keep)  # in the order they were found
         self._nodes = {k: dec.mapped(k) for k in self.subspaces}
         self._trees = {k: cKDTree(dec.positions[self._nodes[k]]) for k in self.subspaces}
-        linf = dec.params.get("metric_c", "linf") == "linf"
-        self._dc = (
-            (lambda a, b: np.abs(a - b).max(axis=-1))
-            if linf
-            else (lambda a, b: np.linalg.norm(a - b, axis=-1))
-        )
 
     def match(self, problem: Problem) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
         """Per task: subspace (-1 = none), matched node, and chosen configuration (q_t*)."""
@@ -108,16 +101,15 @@ class HAPSequencer:
             q = np.array([q_star[t] for t in tasks])
             # home reaches the subspace by a straight line to its mapped configuration nearest
             # home (the entry), then along the roadmap
-            nodes_k = self._nodes[k]
-            d_home = self._dc(qh, dec.configs[k, nodes_k])
-            entry = int(nodes_k[int(np.argmin(d_home))])
+            entry = dec.entry_node(k, qh)
+            d_entry = float(dec.config_distance(qh, dec.configs[k, entry]))
             src = np.unique(np.r_[node[tasks], entry])
             dist, pred = dec.multi_source_paths(k, src)
             row_of = {int(n): i for i, n in enumerate(src)}
             m = len(tasks)
-            attach = self._dc(q, dec.configs[k, node[tasks]])  # q_t* to its mapped node
+            attach = dec.config_distance(q, dec.configs[k, node[tasks]])  # q_t* to its mapped node
             C = np.zeros((m + 1, m + 1))
-            C[0, 1:] = C[1:, 0] = float(d_home.min()) + dist[row_of[entry], node[tasks]] + attach
+            C[0, 1:] = C[1:, 0] = d_entry + dist[row_of[entry], node[tasks]] + attach
             for a in range(m):
                 ra = row_of[int(node[tasks[a]])]
                 C[a + 1, 1:] = attach[a] + dist[ra, node[tasks]] + attach
