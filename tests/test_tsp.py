@@ -7,7 +7,14 @@ import itertools
 import numpy as np
 import pytest
 
-from hap_gym.sequencing.tsp import route_cost, solve_tsp, solve_tsp_exact, two_opt
+from hap_gym.sequencing.tsp import (
+    AUTO_EXACT_MAX_N,
+    HELD_KARP_MAX_N,
+    route_cost,
+    solve_tsp,
+    solve_tsp_exact,
+    two_opt,
+)
 
 
 def brute_force(cost: np.ndarray, start: int, end: int | None) -> float:
@@ -157,6 +164,8 @@ def test_all_infinite_returns_inf_cost() -> None:
         ({"cost": np.ones((3, 3)), "start": -1}, "start"),
         ({"cost": np.ones((3, 3)), "end": 5}, "end"),
         ({"cost": np.ones((3, 3)), "time_limit_s": 0.0}, "time_limit_s"),
+        ({"cost": np.ones((3, 3)), "exact_max_n": HELD_KARP_MAX_N + 1}, "exact_max_n"),
+        ({"cost": np.ones((3, 3)), "exact_max_n": 2.5}, "exact_max_n"),
     ],
 )
 def test_bad_input_raises(kwargs: dict, match: str) -> None:
@@ -166,7 +175,20 @@ def test_bad_input_raises(kwargs: dict, match: str) -> None:
 
 def test_exact_rejects_large_n() -> None:
     with pytest.raises(ValueError, match="cost"):
-        solve_tsp_exact(np.ones((20, 20)))
+        solve_tsp_exact(np.ones((HELD_KARP_MAX_N + 1, HELD_KARP_MAX_N + 1)))
+    solve_tsp_exact(np.ones((HELD_KARP_MAX_N, HELD_KARP_MAX_N)))
+
+
+def test_auto_threshold_is_the_callers_exact_max_n() -> None:
+    """method="auto" solves up to exact_max_n nodes exactly (default AUTO_EXACT_MAX_N), the rest
+    by OR-Tools: on this 12-node instance OR-Tools (with few solutions) misses the optimum."""
+    cost = random_instance(12, 5, symmetric=False)
+    exact = solve_tsp_exact(cost, start=0)
+    assert solve_tsp(cost, exact_max_n=12) == exact
+    assert AUTO_EXACT_MAX_N < 12
+    default = solve_tsp(cost, time_limit_s=0.05, solution_limit=1)
+    assert default == solve_tsp(cost, method="ortools", time_limit_s=0.05, solution_limit=1)
+    assert default[1] > exact[1]
 
 
 def test_solve_tsp_is_deterministic() -> None:

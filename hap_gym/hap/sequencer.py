@@ -24,7 +24,9 @@ from hap_gym.sequencing.problem import (
 )
 from hap_gym.sequencing.tsp import solve_tsp
 
-EXACT_TSP_MAX = 12  # groups up to this size (home included) are solved exactly (Held-Karp)
+#: a subspace's TSP with up to this many nodes (home included) is solved exactly (Held-Karp,
+#: ~10 ms at 12), a larger one by OR-Tools within ``tsp_time_limit_s``
+EXACT_TSP_MAX_N = 12
 
 
 @dataclass
@@ -114,8 +116,9 @@ class HAPSequencer:
                 ra = row_of[int(node[tasks[a]])]
                 C[a + 1, 1:] = attach[a] + dist[ra, node[tasks]] + attach
             np.fill_diagonal(C, 0.0)
-            method = "exact" if m + 1 <= EXACT_TSP_MAX else "ortools"
-            route, _ = solve_tsp(C, start=0, time_limit_s=self.s.tsp_time_limit_s, method=method)
+            route, _ = solve_tsp(
+                C, start=0, time_limit_s=self.s.tsp_time_limit_s, exact_max_n=EXACT_TSP_MAX_N
+            )
 
             def roadmap_seed(q_from, n_from, n_to, q_to, pred=pred, row_of=row_of, k=k):
                 if not self.s.roadmap_seeds:

@@ -19,17 +19,23 @@ from typing import Literal
 import numpy as np
 
 __all__ = [
-    "EXACT_MAX_N",
+    "AUTO_EXACT_MAX_N",
+    "HELD_KARP_MAX_N",
     "route_cost",
     "solve_tsp",
     "solve_tsp_exact",
     "two_opt",
 ]
 
-EXACT_MAX_N = 13
-"""Largest ``n`` accepted by :func:`solve_tsp_exact` (Held-Karp needs ``2**(n-1) * n`` states)."""
+HELD_KARP_MAX_N = 13
+"""Largest ``n`` :func:`solve_tsp_exact` accepts: Held-Karp keeps ``2**(n-1) * (n-1)`` states and
+their predecessors, and its time grows like ``2**n * n**2`` (a hard limit, not a policy)."""
 
-_AUTO_EXACT_MAX_N = 9
+AUTO_EXACT_MAX_N = 9
+"""Default policy of ``solve_tsp(method="auto")``: instances of up to this many nodes are solved
+exactly, larger ones by OR-Tools. Callers with a time budget of their own pass ``exact_max_n``
+(at most :data:`HELD_KARP_MAX_N`)."""
+
 _ORTOOLS_EDGE_SCALE = 1e8
 
 
@@ -112,7 +118,7 @@ def _trivial_route(n: int, start: int) -> list[int] | None:
 def solve_tsp_exact(
     cost: np.ndarray, start: int = 0, end: int | None = None
 ) -> tuple[list[int], float]:
-    """Exact TSP by Held-Karp dynamic programming, for ``n <= EXACT_MAX_N``.
+    """Exact TSP by Held-Karp dynamic programming, for ``n <= HELD_KARP_MAX_N``.
 
     ``end=None`` (or ``end == start``) gives the best closed tour from ``start``; otherwise the best
     Hamiltonian path from ``start`` to ``end``. Ties go to the lexicographically-first predecessor,
@@ -124,8 +130,8 @@ def solve_tsp_exact(
     assert start is not None
     end = _validate_node(end, n, "end")
     closed = end is None or end == start
-    if n > EXACT_MAX_N:
-        raise ValueError(f"cost has n={n} nodes; solve_tsp_exact supports n <= {EXACT_MAX_N}")
+    if n > HELD_KARP_MAX_N:
+        raise ValueError(f"cost has n={n} nodes; solve_tsp_exact supports n <= {HELD_KARP_MAX_N}")
     trivial = _trivial_route(n, start)
     if trivial is not None:
         return trivial, route_cost(c, trivial, closed=closed)
@@ -178,8 +184,8 @@ def solve_tsp(
     start: int = 0,
     end: int | None = None,
     time_limit_s: float = 1.0,
-    seed: int = 0,
     method: Literal["auto", "ortools", "exact"] = "auto",
+    exact_max_n: int = AUTO_EXACT_MAX_N,
     solution_limit: int | None = None,
 ) -> tuple[list[int], float]:
     """Solve a TSP over ``cost`` and return ``(route, float cost)``.
@@ -187,16 +193,17 @@ def solve_tsp(
     ``end=None`` (or ``end == start``): closed tour from depot ``start``, returned starting at
     ``start`` without repeating it. ``end=j``: open path with fixed ends ``start .. j``.
 
-    ``method="auto"`` solves ``n <= 9`` exactly (Held-Karp) and larger instances with OR-Tools
-    routing (PATH_CHEAPEST_ARC first solution, GUIDED_LOCAL_SEARCH until ``time_limit_s``).
+    ``method="auto"`` solves ``n <= exact_max_n`` (default :data:`AUTO_EXACT_MAX_N`, at most
+    :data:`HELD_KARP_MAX_N`) exactly (Held-Karp) and larger instances with OR-Tools routing
+    (PATH_CHEAPEST_ARC first solution, GUIDED_LOCAL_SEARCH until ``time_limit_s``).
     Infinite costs are replaced by a penalty larger than any finite route, so a route avoiding them
     is found whenever the solver can; the returned cost is recomputed from the float matrix and is
     then finite, or inf if no such route was found.
 
     Determinism: the exact path and OR-Tools' move sequence are deterministic (OR-Tools routing
-    exposes no random seed, so ``seed`` is accepted for API stability only). GLS stops on the
-    wall-clock limit, so on a loaded machine it may stop at a different iteration; pass
-    ``solution_limit`` to also bound the number of search solutions for strict reproducibility.
+    has no random seed). GLS stops on the wall-clock limit, so on a loaded machine it may stop at
+    a different iteration; pass ``solution_limit`` to also bound the number of search solutions
+    for strict reproducibility.
     """
     c = _validate_cost(cost, allow_inf=True)
     n = c.shape[0]
@@ -209,7 +216,14 @@ def solve_tsp(
         raise ValueError(f"method must be 'auto', 'ortools' or 'exact', got {method!r}")
     if solution_limit is not None and solution_limit <= 0:
         raise ValueError(f"solution_limit must be positive, got {solution_limit!r}")
-    del seed  # OR-Tools routing has no seed parameter; see docstring.
+    if (
+        isinstance(exact_max_n, bool)
+        or not isinstance(exact_max_n, (int, np.integer))
+        or not 0 <= exact_max_n <= HELD_KARP_MAX_N
+    ):
+        raise ValueError(
+            f"exact_max_n must be an integer in [0, {HELD_KARP_MAX_N}], got {exact_max_n!r}"
+        )
     closed = end is None or end == start
     trivial = _trivial_route(n, start)
     if trivial is not None:
@@ -218,7 +232,7 @@ def solve_tsp(
         middle = 3 - start - end
         route = [start, middle, end]
         return route, route_cost(c, route, closed=False)
-    use_exact = method == "exact" or (method == "auto" and n <= _AUTO_EXACT_MAX_N)
+    use_exact = method == "exact" or (method == "auto" and n <= exact_max_n)
     if use_exact:
         return solve_tsp_exact(c, start=start, end=None if closed else end)
     route = _solve_ortools(c, start, None if closed else end, time_limit_s, solution_limit)
