@@ -1,39 +1,7 @@
-# HAP (Sukkar et al.): offline decomposition parameters per robot, then online sequencing settings.
-# Paper values (Sec. VI, shared/reference/hap.md); edge_radius and cspace_resolution follow the
-# public reference implementation. Override any key on the CLI: `hap-gym decompose ENV --set epsilon=0.4`.
+# HAP (Sukkar et al.): online sequencing settings. The offline decomposition's parameters are the
+# env's (the `hap:` section of envs/*.yaml): the env computes the decomposition.
 kind: hap
 seeds: roadmap            # roadmap paths seed the trajectory optimiser (hap-noprior: straight)
-decomposition:
-  ur5:
-    epsilon: 0.35
-    edge_radius: 0.09
-    num_roots: 10
-    max_subspaces: 5
-    min_subspace_size: 10
-    coverage_target: 1.0
-    c_max: 5.0
-    rho: 2.0
-    rho_s: 0.02
-    zeta: 6.0
-    cspace_resolution: 0.05
-    metric_c: linf
-    metric_t: l2
-    seed: 0
-  sawyer:
-    epsilon: 0.85
-    edge_radius: 0.09
-    num_roots: 10
-    max_subspaces: 1
-    min_subspace_size: 10
-    coverage_target: 1.0
-    c_max: 5.0
-    rho: 2.0
-    rho_s: 0.02
-    zeta: 6.0
-    cspace_resolution: 0.05
-    metric_c: linf
-    metric_t: l2
-    seed: 0
 online:
   k_nearest: 10
   match_threshold: 0.7    # L2 in C-space

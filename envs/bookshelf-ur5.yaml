@@ -39,6 +39,23 @@ objects:
   size_range: [0.04, 0.09]
   height_range: [0.05, 0.14]
   back_band: 0.08
+hap:                              # HAP's offline decomposition (hap_gym.config.hap.HAPSpec)
+  # paper values (Sec. VI, shared/reference/hap.md); edge_radius and cspace_resolution follow the
+  # public reference implementation. Override on the CLI: `decompose ENV --set epsilon=0.4`.
+  epsilon: 0.35
+  edge_radius: 0.09
+  num_roots: 10
+  max_subspaces: 5
+  min_subspace_size: 10
+  coverage_target: 1.0
+  c_max: 5.0
+  rho: 2.0
+  rho_s: 0.02
+  zeta: 6.0
+  cspace_resolution: 0.05
+  metric_c: linf
+  metric_t: l2
+  seed: 0
 motion:                           # hap_gym.motion.MotionSettings; the rest are its defaults
   # tuned on 80 bookshelf-ur5 segments (bench motion seeds 1 and 2, not the benchmark's seed 0):
   # optimiser alone 75 % -> 94 % against 12 waypoints / 40 iterations / TrajOpt's 0.1 and 1.5

@@ -13,6 +13,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from hap_gym.config.hap import HAPSpec
 from hap_gym.util.paths import data_root, envs_dir
 
 Vec3 = tuple[float, float, float]
@@ -150,6 +151,7 @@ class EnvSpec(_Strict):
     tasks: TaskSampling = TaskSampling()
     objects: ObjectSampling = ObjectSampling()
     motion: dict[str, Any] = Field(default_factory=dict)
+    hap: HAPSpec = Field(description="HAP's decomposition parameters (hap_gym.config.hap)")
     source: str = Field("", exclude=True)
 
     @property

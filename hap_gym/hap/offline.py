@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from hap_gym.config.hap import with_overrides
 from hap_gym.config.spec import EnvSpec
 from hap_gym.hap.decomposition import (
     HAPParams,
@@ -50,7 +51,7 @@ from hap_gym.hap.decomposition import (
 from hap_gym.hap.roadmap import FORMAT_VERSION, CacheError, Decomposition
 from hap_gym.scene.taskspace import grid_poses
 from hap_gym.scene.world import COLLISION_MODEL_VERSION, World, any_valid_ik, valid_ik
-from hap_gym.util.paths import agents_dir, cache_root
+from hap_gym.util.paths import cache_root
 
 EDGE_CHECK_STEP = 0.03  # m between the interior poses of an edge that must have a valid IK
 
@@ -63,23 +64,12 @@ def cache_dir() -> Path:
     return cache_root()
 
 
-def robot_key(spec: EnvSpec) -> str:
-    """Section of agents/hap.yaml for this robot (file stem of its URDF)."""
-    return Path(spec.robot.urdf).stem
-
-
 def load_hap_params(spec: EnvSpec, overrides: dict[str, Any] | None = None) -> HAPParams:
-    """The paper's parameters for this robot from agents/hap.yaml, with overrides applied."""
-    path = agents_dir() / "hap.yaml"
-    raw = yaml.safe_load(path.read_text())
-    section = raw.get("decomposition", {}).get(robot_key(spec))
-    if section is None:
-        raise ValueError(f"{path}: decomposition.{robot_key(spec)}: no parameters for this robot")
-    merged = {**section, **(overrides or {})}
-    try:
-        return HAPParams.from_dict(merged)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"{path} (with overrides {overrides or {}}): {e}") from None
+    """The env's decomposition parameters (its spec's `hap:` section) with `overrides` (e.g.
+    `--set key=value`) applied and validated by the same model; a bad override raises a
+    ValueError naming the spec file and the field."""
+    hap = with_overrides(spec.source or spec.name, spec.hap, overrides or {})
+    return HAPParams.from_dict(hap.model_dump())
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
@@ -246,9 +236,10 @@ def subspace_reachability(
     return out
 
 
-#: spec fields the offline stage never reads (online sampling, motion, the gym id): changing them
-#: keeps cached decompositions
-NOT_IN_DECOMPOSITION = ("gym_id", "tasks", "objects", "motion")
+#: spec fields left out of the spec's digest in the cache key: those the offline stage never reads
+#: (online sampling, motion, the gym id; changing them keeps cached decompositions), and `hap`,
+#: whose values the key hashes as the parameters actually used (overrides applied)
+NOT_IN_DECOMPOSITION = ("gym_id", "tasks", "objects", "motion", "hap")
 
 
 def decomposition_key(spec: EnvSpec, poses: np.ndarray, params: HAPParams, empty: bool) -> str:
