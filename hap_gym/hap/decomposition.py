@@ -107,6 +107,9 @@ _TWIN_TABLE_MAX = 4096  # members per twin group the tables allow (product of pe
 class HAPParams:
     """Parameters of the decomposition; defaults follow the public reference implementation.
 
+    An env's values are its spec's `hap:` section (:class:`hap_gym.config.hap.HAPSpec`, turned
+    into this by :func:`hap_gym.hap.offline.load_hap_params`); the core takes only this.
+
     epsilon: ε of the ε-GHA (edge bound |d_C − d_T| < ε).
     edge_radius: task-graph connection radius in metres (used by :func:`radius_edges`).
     num_roots: roots sampled from T_open per iteration (Alg. 1 line 5).

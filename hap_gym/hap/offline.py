@@ -1,8 +1,8 @@
 """HAP's offline stage on a real world: task space T̂, graph G, the decomposition, and its cache.
 
-This adapts the PyBullet world to the array core in `hap_gym.decomposition`: IK solution sets (with
-2π-twin groups), edge feasibility by IK at interpolated poses, and a batched C-space segment
-checker. Results are cached as npz (no pickle) under `$HAP_GYM_CACHE` (default
+This adapts the PyBullet world to the array core in `hap_gym.hap.decomposition`: IK solution
+sets (with 2π-twin groups), edge feasibility by IK at interpolated poses, and a batched C-space
+segment checker. Results are cached as npz (no pickle) under `$HAP_GYM_CACHE` (default
 `~/.cache/hap-gym`), keyed by the spec, robot file, poses, parameters and format version.
 
 Validity models. The task nodes' IK solutions are the world's (`World.are_valid`: free in
