@@ -123,7 +123,7 @@ def _cmd_decompose(args: argparse.Namespace) -> int:
     covered = np.zeros(len(valid), dtype=bool)
     for k in range(dec.n_subspaces):
         covered[dec.mapped(k)] = True
-    reach = dec.stats.get("subspace_reachable")
+    reach = dec.subspace_reachable.tolist()
     result = {
         "env": spec.name,
         "n_poses": int(len(valid)),
@@ -444,7 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a parameter of agents/hap.yaml (repeatable)",
+        help="override a parameter of the env's hap: section (repeatable)",
     )
     dc.add_argument("--out", type=Path, help="also write the result to this .npz")
     dc.add_argument(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import json
 import math
@@ -493,12 +494,11 @@ def test_segment_class_keys_identify_segments_up_to_a_common_2pi_shift():
             sols.append(q - TWO_PI * k)
             groups.append(i)
     ik, _ = _build_ik(IKSet(np.array(sols), np.array([0, 4, 8]), np.array(groups)), 2)
-    gc, ng, span = ik.cls
     ext_of = {tuple(np.round(ik.sols[i], 9)): i for i in range(len(ik.sols))}
 
     def key(qa, qb):
         a, b = ext_of[tuple(np.round(qa, 9))], ext_of[tuple(np.round(qb, 9))]
-        return _pair_key(a, b, gc, ng, span)
+        return _pair_key(a, b, ik.cls)
 
     a, b = base
     k1 = np.array([1.0, 0.0, 0.0])
@@ -524,15 +524,12 @@ def test_early_stop_bound_is_below_every_final_cost():
     for twins in (True, False):
         ik = two_link_ik(p, twins=twins)
         iks, _ = _build_ik(ik, len(p))
-        assert iks.tw[0] == twins
+        assert iks.tw.on == twins
         for root in (0, 101, 250, len(p) - 1):
             for s in range(ik.offsets[root], ik.offsets[root + 1]):
                 res = generate_map(p, ik, e, wall_free, TOY, root, s)
                 lb = np.empty(len(p))
-                _root_lower_bounds(
-                    iks.inv[s], iks.sol_ptr[0], iks.sols, 0, TOY.c_max, *iks.tw[:3],
-                    iks.grp_ptr[0], lb,
-                )  # fmt: skip
+                _root_lower_bounds(iks.inv[s], 0, iks, 0, TOY.c_max, lb)
                 assert np.all(lb <= res.cost + 1e-12)
                 assert lb[root] == 0.0 and np.all(lb <= TOY.c_max)
 
@@ -655,7 +652,9 @@ def test_npz_round_trip_and_rejection(toy, tmp_path):
     with pytest.raises(CacheCorrupt, match="checksum"):
         Decomposition.load_npz(write("tampered.npz", edge_costs=costs))
     with pytest.raises(CacheMismatch, match="version"):
-        Decomposition.load_npz(write("version.npz", format_version=np.array(2, dtype=np.int64)))
+        Decomposition.load_npz(
+            write("version.npz", format_version=np.array(1, dtype=np.int64))
+        )  # v1: old
     with pytest.raises(CacheCorrupt, match="dtype"):
         Decomposition.load_npz(write("dtype.npz", root=fields["root"].astype(np.int32)))
     with pytest.raises(CacheCorrupt, match="shape"):
@@ -742,3 +741,25 @@ def test_benchmark_6dof(toy):
     )
     assert d.n_subspaces == 5 and d.gha_violations() == 0
     assert min(times) < 60.0
+
+
+def test_entry_node_follows_the_configured_metric(toy):
+    """The node where HAP enters a subspace from home is the mapped node nearest home under the
+    decomposition's d_C (offline reachability and the online sequencer both use it)."""
+    p, ik, e = toy
+    d = decompose(p, ik, e, wall_free, TOY, home_ik_solutions=np.array([[0.1, 1.0]]))
+    assert d.entry_node(0) == d.entry_node(0, d.home)
+    rng = np.random.default_rng(0)
+    differ = 0
+    for q in rng.uniform(-3, 3, size=(20, 2)):
+        picks = {}
+        for metric in ("linf", "l2"):
+            m = dataclasses.replace(d, params_json=json.dumps({**d.params, "metric_c": metric}))
+            for k in range(d.n_subspaces):
+                nodes = d.mapped(k)
+                diff = np.abs(d.configs[k, nodes] - q)
+                dist = diff.max(axis=1) if metric == "linf" else np.linalg.norm(diff, axis=1)
+                assert m.entry_node(k, q) == nodes[np.argmin(dist)]
+                picks[metric, k] = m.entry_node(k, q)
+        differ += any(picks["linf", k] != picks["l2", k] for k in range(d.n_subspaces))
+    assert differ > 0  # the two metrics disagree somewhere, so the check above discriminates

@@ -206,7 +206,7 @@ def test_cli_argument_errors_come_before_any_work(cli_results):
             continue
         status = [ln for ln in r.stderr.splitlines() if ln.startswith("hap-gym: ")]
         assert not [ln for ln in status if "error:" not in ln], (rid, r.stderr)
-        if "set-unknown-key" not in rid:  # reading hap.yaml's parameters imports PyBullet
+        if "set-unknown-key" not in rid:  # reading the spec's hap: parameters imports PyBullet
             assert not any(b in r.stderr for b in BANNERS), (rid, r.stderr)
 
 

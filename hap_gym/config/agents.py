@@ -49,10 +49,6 @@ class HAPAgentConfig(_Agent):
     kind: Literal["hap"]
     seeds: Seeds = Field("straight", description="roadmap paths or straight lines as motion seeds")
     online: HAPOnlineSpec = HAPOnlineSpec()
-    # The offline parameters are read by hap.offline from agents/hap.yaml (moving to the env specs);
-    # the agent does not use them, so they are optional here.
-    decomposition: dict[str, dict[str, object]] | None = None
-    decomposition_from: str | None = None
 
 
 class RoboTSPAgentConfig(_Agent):

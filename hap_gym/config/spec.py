@@ -15,6 +15,7 @@ from typing import Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from hap_gym.config.hap import HAPSpec
 from hap_gym.util.paths import data_root, envs_dir
 
 Vec3 = tuple[float, float, float]
@@ -215,6 +216,7 @@ class EnvSpec(_Strict):
     tasks: TaskSampling = TaskSampling()
     objects: ObjectSampling = ObjectSampling()
     motion: MotionSpec = MotionSpec()
+    hap: HAPSpec = Field(description="HAP's decomposition parameters (hap_gym.config.hap)")
     source: str = Field("", exclude=True)
 
     @property

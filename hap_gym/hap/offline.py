@@ -1,8 +1,8 @@
 """HAP's offline stage on a real world: task space T̂, graph G, the decomposition, and its cache.
 
-This adapts the PyBullet world to the array core in `hap_gym.decomposition`: IK solution sets (with
-2π-twin groups), edge feasibility by IK at interpolated poses, and a batched C-space segment
-checker. Results are cached as npz (no pickle) under `$HAP_GYM_CACHE` (default
+This adapts the PyBullet world to the array core in `hap_gym.hap.decomposition`: IK solution
+sets (with 2π-twin groups), edge feasibility by IK at interpolated poses, and a batched C-space
+segment checker. Results are cached as npz (no pickle) under `$HAP_GYM_CACHE` (default
 `~/.cache/hap-gym`), keyed by the spec, robot file, poses, parameters and format version.
 
 Validity models. The task nodes' IK solutions are the world's (`World.are_valid`: free in
@@ -26,6 +26,7 @@ tests/test_offline.py checks every roadmap edge of a decomposition densely in Py
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import time
@@ -37,6 +38,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from hap_gym.config.hap import with_overrides
 from hap_gym.config.spec import EnvSpec
 from hap_gym.hap.decomposition import (
     HAPParams,
@@ -48,7 +50,7 @@ from hap_gym.hap.decomposition import (
 from hap_gym.hap.roadmap import FORMAT_VERSION, CacheError, Decomposition
 from hap_gym.scene.taskspace import grid_poses
 from hap_gym.scene.world import COLLISION_MODEL_VERSION, World, any_valid_ik, valid_ik
-from hap_gym.util.paths import agents_dir, cache_root
+from hap_gym.util.paths import cache_root
 from hap_gym.util.status import status, subspace_status
 
 EDGE_CHECK_STEP = 0.03  # m between the interior poses of an edge that must have a valid IK
@@ -62,23 +64,12 @@ def cache_dir() -> Path:
     return cache_root()
 
 
-def robot_key(spec: EnvSpec) -> str:
-    """Section of agents/hap.yaml for this robot (file stem of its URDF)."""
-    return Path(spec.robot.urdf).stem
-
-
 def load_hap_params(spec: EnvSpec, overrides: dict[str, Any] | None = None) -> HAPParams:
-    """The paper's parameters for this robot from agents/hap.yaml, with overrides applied."""
-    path = agents_dir() / "hap.yaml"
-    raw = yaml.safe_load(path.read_text())
-    section = raw.get("decomposition", {}).get(robot_key(spec))
-    if section is None:
-        raise ValueError(f"{path}: decomposition.{robot_key(spec)}: no parameters for this robot")
-    merged = {**section, **(overrides or {})}
-    try:
-        return HAPParams.from_dict(merged)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"{path} (with overrides {overrides or {}}): {e}") from None
+    """The env's decomposition parameters (its spec's `hap:` section) with `overrides` (e.g.
+    `--set key=value`) applied and validated by the same model; a bad override raises a
+    ValueError naming the spec file and the field."""
+    hap = with_overrides(spec.source or spec.name, spec.hap, overrides or {})
+    return HAPParams.from_dict(hap.model_dump())
 
 
 def _slerp_points(
@@ -190,12 +181,6 @@ class OfflineProblem:
 REACHABILITY_SAMPLES = 3000
 
 
-def entry_node(dec: Decomposition, k: int, q_home: np.ndarray) -> int:
-    """The subspace's mapped node nearest home (C-space L∞): where HAP enters it from home."""
-    nodes = dec.mapped(k)
-    return int(nodes[int(np.argmin(np.abs(dec.configs[k, nodes] - q_home).max(axis=1)))])
-
-
 def subspace_reachability(
     world: World, dec: Decomposition, samples: int = REACHABILITY_SAMPLES
 ) -> np.ndarray:
@@ -210,7 +195,7 @@ def subspace_reachability(
     try:
         for k in range(dec.n_subspaces):
             world.set_base(int(dec.base_index[k]))
-            q = dec.configs[k, entry_node(dec, k, dec.home)]
+            q = dec.configs[k, dec.entry_node(k)]
             r = plan_rrt_connect(
                 world.fast_checker, dec.home, q, np.random.default_rng(k), max_samples=samples
             )
@@ -220,9 +205,10 @@ def subspace_reachability(
     return out
 
 
-#: spec fields the offline stage never reads (online sampling, motion, the gym id): changing them
-#: keeps cached decompositions
-NOT_IN_DECOMPOSITION = ("gym_id", "tasks", "objects", "motion")
+#: spec fields left out of the spec's digest in the cache key: those the offline stage never reads
+#: (online sampling, motion, the gym id; changing them keeps cached decompositions), and `hap`,
+#: whose values the key hashes as the parameters actually used (overrides applied)
+NOT_IN_DECOMPOSITION = ("gym_id", "tasks", "objects", "motion", "hap")
 
 
 def decomposition_key(spec: EnvSpec, poses: np.ndarray, params: HAPParams, empty: bool) -> str:
@@ -297,8 +283,10 @@ def run_decomposition(
         "seconds": seconds,
     }
     status(f"{spec.name}: decomposition done in {seconds:.1f} s: {dec.n_subspaces} subspace(s)")
-    dec.stats_json = json.dumps(
-        {**dec.stats, "run_info": info, "subspace_reachable": reachable.tolist()}
+    dec = dataclasses.replace(
+        dec,
+        subspace_reachable=reachable,
+        stats_json=json.dumps({**dec.stats, "run_info": info}, sort_keys=True),
     )
     if use_cache:
         path.parent.mkdir(parents=True, exist_ok=True)
