@@ -93,8 +93,8 @@ def bench_sequence(
     rows: dict[str, dict[int, list[dict]]] = {m: {M: [] for M in tasks} for m in methods}
     with World(spec) as world:
         q_home = dec.home
-        world.set_base(spec.base.home_index)
-        home_pos = world.robot.fk(q_home)[:3, 3]
+        with world.at_base(spec.base.home_index):
+            home_pos = world.robot.fk(q_home)[:3, 3]
         for M in tasks:
             for trial in range(trials):
                 rng = np.random.default_rng([seed, M, trial])

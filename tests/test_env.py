@@ -116,19 +116,19 @@ def test_same_seed_same_episode(env):
 
 def test_resets_do_not_leak_bodies(env):
     u = env.unwrapped
-    cid = u.world.client._client
+    cid = u.world.client.id
     for s in range(100):
         env.reset(seed=s)
         expected = 1 + len(u.world.static_bodies) + len(u.world.object_bodies)
         assert u.world.client.getNumBodies() == expected
-    assert u.world.client._client == cid and p.isConnected(physicsClientId=cid)
+    assert u.world.client.id == cid and p.isConnected(physicsClientId=cid)
 
 
 def test_envs_close_their_clients():
     ids = []
     for _ in range(3):
         e = gym.make(ENV_IDS[0], num_tasks=2, motion="fast")
-        ids.append(e.unwrapped.world.client._client)
+        ids.append(e.unwrapped.world.client.id)
         e.close()
     assert not any(p.isConnected(physicsClientId=i) for i in ids)
 

@@ -12,8 +12,9 @@ import yaml
 
 from hap_gym.config.spec import SpecError, load_env_spec
 from hap_gym.kinematics.robot import rotation_angle
+from hap_gym.scene.layout import shelf_boxes
 from hap_gym.scene.taskspace import grid_poses
-from hap_gym.scene.world import World, any_valid_ik, shelf_boxes, valid_ik
+from hap_gym.scene.world import World, any_valid_ik, valid_ik
 from hap_gym.util.paths import assets_dir, envs_dir
 
 
@@ -194,7 +195,7 @@ def test_worlds_do_not_leak_clients():
     ids = []
     for _ in range(50):
         w = World(spec)
-        ids.append(w.client._client)
+        ids.append(w.client.id)
         w.close()
     assert not any(p.isConnected(physicsClientId=i) for i in set(ids))
     assert max(ids) < 10, "client ids are reused, not accumulated"
@@ -250,7 +251,7 @@ def test_distance_terms_match_brute_force_queries(ur5_world):
     from hap_gym.scene.taskspace import sample_objects
 
     world = ur5_world
-    cid = world.client._client
+    cid = world.client.id
     rng = np.random.default_rng(9)
     try:
         for _ in range(3):
@@ -261,7 +262,7 @@ def test_distance_terms_match_brute_force_queries(ur5_world):
                 world.set_q(q)
                 ref = [
                     cp[8]
-                    for a, b in world._self_pairs
+                    for a, b in world.self_collision.checked
                     for cp in p.getClosestPoints(
                         world.body,
                         world.body,

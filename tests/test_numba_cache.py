@@ -51,14 +51,16 @@ def test_configure_keys_the_directory_and_prunes_old_versions(tmp_path, monkeypa
 def test_self_collision_pairs_are_kept_on_disk_and_match_a_fresh_analysis(
     ur5_world, tmp_path, monkeypatch
 ):
-    from hap_gym.scene import world as world_module
+    from hap_gym.scene import self_collision
+    from hap_gym.scene.world import World
 
     monkeypatch.setenv("HAP_GYM_CACHE", str(tmp_path))
-    monkeypatch.setattr(world_module, "_SELF_COLLISION_CACHE", {})
-    with world_module.World(ur5_world.spec) as w:  # analyses and writes the file
-        first = (w.disabled_pairs, w._self_pairs_excluded, w._self_pairs)
+    self_collision.forget()
+    with World(ur5_world.spec) as w:  # analyses and writes the file
+        first = w.self_collision
     assert len(list((tmp_path / "self-collision").glob("ur5-*.json"))) == 1
-    monkeypatch.setattr(world_module, "_SELF_COLLISION_CACHE", {})  # so the file is read
-    with world_module.World(ur5_world.spec) as w:
-        loaded = (w.disabled_pairs, w._self_pairs_excluded, w._self_pairs)
-        assert loaded == first == w._self_collision_pairs(2000) and len(loaded[2]) > 0
+    self_collision.forget()  # so the file is read
+    with World(ur5_world.spec) as w:
+        loaded = w.self_collision
+        fresh = self_collision.analyse(w.arm, w.lower, w.upper)
+        assert loaded == first == fresh and len(loaded.checked) > 0

@@ -44,7 +44,6 @@ class RobotSpec(_Strict):
     tool_frame: str = "tool_tip"
     acceleration_limits: list[float] = Field(min_length=1)
     ik: IKSpec
-    self_collision_margin: float = Field(0.0, ge=0)
 
     @field_validator("acceleration_limits")
     @classmethod

@@ -168,11 +168,10 @@ def feasible_edges(world: World, poses: np.ndarray, edges: np.ndarray) -> np.nda
         mids = mids.reshape(-1, 4, 4)
         ok = np.zeros(len(mids), dtype=bool)
         for b in range(len(world.spec.base.poses)):
-            world.set_base(b)
-            todo = ~ok
-            ok[todo] = any_valid_ik(world, mids[todo], valid)
+            with world.at_base(b):
+                todo = ~ok
+                ok[todo] = any_valid_ik(world, mids[todo], valid)
         keep[sel] = ok.reshape(len(sel), m).all(axis=1)
-    world.set_base(world.spec.base.home_index)
     return edges[keep]
 
 
@@ -185,11 +184,10 @@ class OfflineProblem:
         self.iksets: list[IKSet] = []
         counts = np.zeros(len(poses), dtype=np.int64)
         for b in range(len(spec.base.poses)):
-            world.set_base(b)
-            sols = valid_ik(world, poses)
+            with world.at_base(b):
+                sols = valid_ik(world, poses)
             self.iksets.append(IKSet(sols.configs, sols.offsets, sols.group))
             counts += sols.counts()
-        world.set_base(spec.base.home_index)
         self.valid = counts > 0
         # T̂ keeps poses with at least one valid IK solution (at some base pose)
         self.poses = poses
@@ -237,17 +235,13 @@ def subspace_reachability(
     from hap_gym.motion.rrt import plan_rrt_connect
 
     out = np.zeros(dec.n_subspaces, dtype=bool)
-    base0 = world.base_index
-    try:
-        for k in range(dec.n_subspaces):
-            world.set_base(int(dec.base_index[k]))
+    for k in range(dec.n_subspaces):
+        with world.at_base(int(dec.base_index[k])):
             q = dec.configs[k, entry_node(dec, k, dec.home)]
             r = plan_rrt_connect(
                 world.fast_checker, dec.home, q, np.random.default_rng(k), max_samples=samples
             )
-            out[k] = r.success
-    finally:
-        world.set_base(base0)
+        out[k] = r.success
     return out
 
 

@@ -97,7 +97,7 @@ class Robot:
         accel = np.broadcast_to(np.asarray(accel, dtype=float), (self.dof,)).copy()
         self.amax = accel
         self.T_world_base = np.eye(4)
-        self._chain = _Chain.from_model(self.model, self.tool_id)
+        self.chain = KinematicChain.from_model(self.model, self.tool_id)
         if ik.solver == "ur_analytic":
             self._ik: _IKSolver = _URAnalyticIK(self, ik)
         else:
@@ -131,21 +131,11 @@ class Robot:
 
     def fk_batch(self, Q: np.ndarray) -> np.ndarray:
         """Tool-tip poses in the world for configurations (B, dof), vectorised numpy chain."""
-        return self.T_world_base @ self._chain.fk(np.atleast_2d(Q))
+        return self.T_world_base @ self.chain.fk(np.atleast_2d(Q))
 
     def frame_pose(self, q: np.ndarray, frame: str) -> np.ndarray:
         pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
         return self.T_world_base @ self.data.oMf[self.model.getFrameId(frame)].homogeneous
-
-    def jacobian(self, q: np.ndarray, frame: str | None = None) -> np.ndarray:
-        """6 x dof Jacobian (linear; angular) of a frame's origin, axes of the world frame."""
-        fid = self.tool_id if frame is None else self.model.getFrameId(frame)
-        q = np.asarray(q, dtype=float)
-        J = pin.computeFrameJacobian(
-            self.model, self.data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        )
-        R = self.T_world_base[:3, :3]
-        return np.vstack([R @ J[:3], R @ J[3:]])
 
     # --- inverse kinematics -------------------------------------------------------------------
     def ik(self, pose: np.ndarray) -> np.ndarray:
@@ -159,8 +149,10 @@ class Robot:
         return self._ik.solve(self._T_base_world @ poses, twins)
 
 
-class _Chain:
-    """The serial chain as arrays, for batched numpy FK and Jacobians."""
+class KinematicChain:
+    """The serial chain as arrays (`Robot.chain`): joint placements (n, 4, 4) in their parents,
+    joint axes (n, 3) in their own frames, the tool frame (4, 4) in the last joint's; for batched
+    FK here, and for the compiled kernels (numeric IK, the geometry model) that take arrays."""
 
     def __init__(self, placements: np.ndarray, axes: np.ndarray, tool: np.ndarray) -> None:
         self.placements = placements
@@ -168,7 +160,7 @@ class _Chain:
         self.tool = tool
 
     @classmethod
-    def from_model(cls, model: pin.Model, tool_id: int) -> _Chain:
+    def from_model(cls, model: pin.Model, tool_id: int) -> KinematicChain:
         placements = np.array(
             [model.jointPlacements[j].homogeneous for j in range(1, model.njoints)]
         )
@@ -377,7 +369,7 @@ class _NumericIK(_IKSolver):
 
     def __init__(self, robot: Robot, spec: IKSpec) -> None:
         self.spec = spec
-        self.chain = robot._chain
+        self.chain = robot.chain
         self.lower, self.upper = robot.lower, robot.upper
         rng = np.random.default_rng(spec.seed)
         self.seeds = rng.uniform(self.lower, self.upper, size=(spec.seeds, robot.dof))

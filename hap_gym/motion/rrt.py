@@ -165,7 +165,7 @@ def plan_rrt_connect(
     if not ends.all():
         status = "invalid_start" if not ends[0] else "invalid_goal"
         return RRTResult(False, np.zeros((0, len(q_start))), time.perf_counter() - t0, status, 0, 0)
-    G = model._kernel_args()
+    G = model.kernel_args()
     path, code, samples, nodes = _rrt_connect(
         q_start, q_goal, lo, hi, G, float(resolution), float(step), int(max_samples),
         int(max_nodes), rng,
@@ -181,7 +181,7 @@ def plan_rrt_connect(
 def warm_up(model: GeometryModel) -> None:
     """Load (or compile) the planner's kernels now rather than inside the first fallback."""
     q = np.ascontiguousarray(model.robot.lower + model.robot.upper, dtype=float) / 2
-    G = model._kernel_args()
+    G = model.kernel_args()
     rng = np.random.default_rng(0)
     _rrt_connect(q, q, model.lower, model.upper, G, 0.02, 0.5, 1, 8, rng)
     _shortcut(np.vstack([q, q, q]), G, 0.02)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -328,10 +329,33 @@ def _far(ts, hs, ot, oh, margin):
 
 # --- kinematics and batched queries -------------------------------------------------------------
 #
-# The model reaches the kernels as one tuple G (see `GeometryModel._kernel_args`):
-# (placements, axes, T_base, s_joint, s_T, s_type, s_par, s_bound,
-#  o_type, o_par, o_R, o_t, o_h, o_static, pairs)
-# and each batch allocates one workspace W = (Rj, pj, zj, Rs, ts, hs, witness) (`workspace`).
+# The model reaches the kernels as one `GeometryKernel` G (`GeometryModel.kernel_args`), and
+# each batch allocates one workspace W = (Rj, pj, zj, Rs, ts, hs, witness) (`workspace`).
+
+
+class GeometryKernel(NamedTuple):
+    """The geometry model as arrays, the one argument of the compiled checks (`edge_free`,
+    the RRT-Connect kernel): the chain (`KinematicChain` placements and axes, the world pose of
+    the base), the robot's S shapes (parent joint, 0 = the base; pose in that joint's frame;
+    type SPHERE/CYLINDER/BOX; parameters; bounding radius), the O obstacles (type, parameters,
+    world rotation and centre, world AABB half extents, static or not) and the checked self
+    pairs (P, 2) of shape indices. The kernels unpack it by position, as numba tuples."""
+
+    placements: np.ndarray
+    axes: np.ndarray
+    T_base: np.ndarray
+    s_joint: np.ndarray
+    s_T: np.ndarray
+    s_type: np.ndarray
+    s_par: np.ndarray
+    s_bound: np.ndarray
+    o_type: np.ndarray
+    o_par: np.ndarray
+    o_R: np.ndarray
+    o_t: np.ndarray
+    o_h: np.ndarray
+    o_static: np.ndarray
+    pairs: np.ndarray
 
 
 @njit(cache=True)
@@ -656,7 +680,7 @@ class GeometryModel:
         self.dof = robot.dof
         self.lower, self.upper = robot.lower, robot.upper
         model = robot.model
-        chain = robot._chain
+        chain = robot.chain
         self._placements = np.ascontiguousarray(chain.placements)
         self._axes = np.ascontiguousarray(chain.axes)
         link_shapes = urdf_collision_shapes(robot.urdf)
@@ -714,9 +738,10 @@ class GeometryModel:
             [True] * len(self._static) + [False] * len(self._objects), dtype=np.bool_
         )
 
-    def _kernel_args(self) -> tuple:
-        """The model as one tuple of arrays, for the compiled validity checks."""
-        return (
+    def kernel_args(self) -> GeometryKernel:
+        """The model now (the robot's current base pose, the current obstacles) as the arrays
+        the compiled checks take: for planners compiled against `edge_free` (RRT-Connect)."""
+        return GeometryKernel(
             self._placements, self._axes, np.ascontiguousarray(self.robot.T_world_base),
             self._s_joint, self._s_T, self._s_type, self._s_par, self._s_bound,
             self._o_type, self._o_par, self._o_R, self._o_t, self._o_h, self._o_static,
@@ -735,7 +760,7 @@ class GeometryModel:
         out_d = np.empty(B * block)
         out_g = np.empty((B * block, self.dof))
         out_n = np.zeros(B, dtype=np.int64)
-        _distance_rows(Q, self._kernel_args(), float(margin), out_d, out_g, out_n)
+        _distance_rows(Q, self.kernel_args(), float(margin), out_d, out_g, out_n)
         keep = (np.arange(block)[None, :] < out_n[:, None]).ravel()
         idx = np.repeat(np.arange(B), out_n)
         return idx, out_d[keep], out_g[keep]
@@ -747,7 +772,7 @@ class GeometryModel:
         `parallel`: split a large batch over `numba.get_num_threads()` threads."""
         Q = np.ascontiguousarray(np.atleast_2d(np.asarray(Q, dtype=float)))
         out = np.zeros(len(Q), dtype=np.bool_)
-        G, c = self._kernel_args(), float(clearance)
+        G, c = self.kernel_args(), float(clearance)
 
         def run(sl: slice) -> None:
             _collision_free(Q[sl], G, c, out[sl])
@@ -784,7 +809,7 @@ class GeometryModel:
             return ok
         A, B = QA[idx], QB[idx]
         free = np.zeros(len(idx), dtype=np.bool_)
-        G, res = self._kernel_args(), float(resolution)
+        G, res = self.kernel_args(), float(resolution)
 
         def run(sl: slice) -> None:
             _segments_free(A[sl], B[sl], G, res, free[sl])
@@ -799,4 +824,4 @@ class GeometryModel:
         path = np.ascontiguousarray(np.atleast_2d(path), dtype=float)
         if not np.all(self.robot.within_limits(path)):
             return False
-        return bool(_path_free(path, self._kernel_args(), float(resolution)))
+        return bool(_path_free(path, self.kernel_args(), float(resolution)))

@@ -11,7 +11,8 @@ import numpy as np
 
 from hap_gym.config.spec import EnvSpec
 from hap_gym.kinematics.robot import pose_from_xyz_rpy
-from hap_gym.scene.world import UnknownObject, World, shelf_cells, valid_ik
+from hap_gym.scene.layout import UnknownObject, shelf_cells
+from hap_gym.scene.world import World, valid_ik
 
 #: Tool orientation pointing into the shelf: z along +x, y along +y.
 INTO_SHELF = pose_from_xyz_rpy((0, 0, 0), (0.0, np.pi / 2, 0.0))[:3, :3]
@@ -143,14 +144,12 @@ def task_candidates(
     t0 = time.perf_counter()
     out: list[list[np.ndarray]] = []
     cut = 0
-    home = world.base_index
     for b in range(len(world.spec.base.poses)):
-        world.set_base(b)
-        sols = valid_ik(world, poses)
+        with world.at_base(b):
+            sols = valid_ik(world, poses)
         per = [sols.of(t) for t in range(len(poses))]
         if cap is not None:
             cut += sum(max(0, len(c) - cap) for c in per)
             per = [c[:cap] for c in per]
         out.append(per)
-    world.set_base(home)
     return out, time.perf_counter() - t0, cut

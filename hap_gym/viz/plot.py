@@ -8,7 +8,7 @@ import numpy as np
 
 from hap_gym.config.spec import EnvSpec
 from hap_gym.hap.roadmap import Decomposition
-from hap_gym.scene.world import shelf_boxes
+from hap_gym.scene.layout import shelf_boxes
 
 
 def plot_decomposition(spec: EnvSpec, dec: Decomposition, out: Path) -> Path:

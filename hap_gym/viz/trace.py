@@ -38,7 +38,8 @@ import rerun.blueprint as rrb
 from scipy.spatial.transform import Rotation
 
 from hap_gym.scene.geometry import Primitive, urdf_collision_shapes
-from hap_gym.scene.world import World, shelf_boxes
+from hap_gym.scene.layout import shelf_boxes
+from hap_gym.scene.world import World
 from hap_gym.sequencing.problem import DONE, FAILED, PENDING
 
 STATUS_COLORS = {
