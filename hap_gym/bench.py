@@ -8,8 +8,9 @@ import numpy as np
 
 from hap_gym.config.spec import load_env_spec
 from hap_gym.kinematics.robot import rotation_angle
+from hap_gym.scene.reach import valid_ik
 from hap_gym.scene.taskspace import grid_poses
-from hap_gym.scene.world import World, valid_ik
+from hap_gym.scene.world import World
 
 
 def machine_reference(repeats: int = 3) -> float:

@@ -13,8 +13,9 @@ import yaml
 from hap_gym.config.spec import SpecError, load_env_spec
 from hap_gym.kinematics.robot import rotation_angle
 from hap_gym.scene.layout import shelf_boxes
+from hap_gym.scene.reach import any_valid_ik, valid_ik
 from hap_gym.scene.taskspace import grid_poses
-from hap_gym.scene.world import World, any_valid_ik, valid_ik
+from hap_gym.scene.world import World
 from hap_gym.util.paths import assets_dir, envs_dir
 
 

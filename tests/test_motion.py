@@ -200,8 +200,8 @@ def test_settings_from_dict() -> None:
 def _ur5_pairs(world, n_tasks: int = 8, seed: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
     """Consecutive moves between random shelf tasks (closest valid IK to the previous goal)."""
     from hap_gym.kinematics.robot import pose_from_xyz_rpy
+    from hap_gym.scene.reach import valid_ik
     from hap_gym.scene.taskspace import sample_tasks
-    from hap_gym.scene.world import valid_ik
 
     spec = world.spec
     home = pose_from_xyz_rpy(spec.home.position, spec.home.rpy)[None]
@@ -317,3 +317,88 @@ def test_fast_mode_falls_back_to_rrt_connect_on_the_world(ur5_world) -> None:
         rng_seed=1, vmax=world.robot.vmax, amax=world.robot.amax,
     )  # fmt: skip
     assert not res.success and res.failure_reason == "seed_invalid_and_fallback_failed"
+
+
+#: outcomes of `plan_segment` on fixed inputs and seeds, recorded on the code before its split
+#: into `_plan_fast` / `_plan_full` (commit e399ff9): success, fallback_used, source, failure,
+#: waypoint count, path length, column sums of the waypoints (both to 1e-6)
+PINNED = {
+    "free_full_straight": (True, False, "straight", None, 2, 1.24499, [0.1, -0.1, 0.5]),
+    "free_full_optimizer": (True, False, "optimizer", None, 20, 1.24499, [1.0, -1.0, 5.0]),
+    "free_fast_seed": (True, False, "seed", None, 2, 1.24499, [0.1, -0.1, 0.5]),
+    "disc_full": (True, False, "optimizer", None, 20, 1.647361, [-0.0, -1.9]),
+    "wall_full": (True, True, "fallback+optimizer", None, 20, 1.819174, [-0.0, -4.236099]),
+    "wall_fast": (True, True, "fallback", None, 4, 1.881119, [-0.093719, -0.822065]),
+    "wall_full_detour": (True, False, "optimizer", None, 20, 1.819118, [-0.0, -4.2]),
+    "wall_fast_detour": (True, False, "seed", None, 4, 2.320463, [0.0, -1.4]),
+    "wall_goal_inside": (False, False, "", "goal_invalid", 0, None, []),
+    "ring_unreachable": (False, True, "", "optimizer_and_fallback_failed", 0, None, []),
+    "ring_unreachable_fast": (False, True, "", "seed_invalid_and_fallback_failed", 0, None, []),
+    "ur5_0_full": (
+        True, False, "optimizer", None, 20, 1.596449,
+        [-8.413302, -40.325914, 44.952994, -4.250173, 21.024679, -31.415922],
+    ),
+    "ur5_0_fast": (
+        True, True, "fallback", None, 3, 1.790891,
+        [-1.063591, -5.935856, 6.689665, -0.868862, 3.555545, -4.485975],
+    ),
+    "ur5_2_full": (
+        True, False, "optimizer", None, 20, 3.731083,
+        [-10.264481, -28.04488, 43.474761, -7.790816, 23.911841, -31.415803],
+    ),
+    "ur5_2_fast": (
+        True, True, "fallback", None, 6, 6.296852,
+        [-4.790241, -7.506481, 10.672002, -2.372677, 5.364938, -8.646294],
+    ),
+}  # fmt: skip
+
+
+def _pinned_cases(ur5_world) -> dict:
+    """name -> (model, q_start, q_goal, seed_path, settings, rng_seed) of every `PINNED` entry."""
+    ring = PointRobot(
+        dof=2,
+        spheres=[
+            (np.array([0.5 + 0.25 * np.cos(a), 0.25 * np.sin(a)]), 0.08)
+            for a in np.arange(0.0, 2 * np.pi, 0.3)
+        ],
+    )
+    detour = np.array([A, [-0.3, -0.7], [0.3, -0.7], B])
+    free, q0, q1 = PointRobot(dof=3), np.array([-0.5, 0.2, 0.1]), np.array([0.6, -0.3, 0.4])
+    full, fast = MotionSettings(), MotionSettings(mode="fast")
+    inside, ring_goal = np.array([0.0, 0.2]), np.array([0.5, 0.0])
+    cases = {
+        "free_full_straight": (free, q0, q1, None, full, 0),
+        "free_full_optimizer": (free, q0, q1, None, MotionSettings(straight_shortcut=False), 0),
+        "free_fast_seed": (free, q0, q1, None, fast, 0),
+        "disc_full": (disc_world(), A, B, None, full, 0),
+        "wall_full": (wall_world(), A, B, None, full, 3),
+        "wall_fast": (wall_world(), A, B, None, fast, 3),
+        "wall_full_detour": (wall_world(), A, B, detour, full, 0),
+        "wall_fast_detour": (wall_world(), A, B, detour[1:-1], fast, 0),
+        "wall_goal_inside": (wall_world(), A, inside, None, full, 0),
+        "ring_unreachable": (ring, A, ring_goal, None, MotionSettings(fallback_time_limit=0.3), 0),
+        "ring_unreachable_fast": (ring, A, ring_goal, None, fast, 0),
+    }
+    ur5_world.set_objects([])
+    pairs = _ur5_pairs(ur5_world)
+    fast_rrt = MotionSettings(mode="fast", fast_fallback_samples=3000)
+    for i in (0, 2):
+        cases[f"ur5_{i}_full"] = (ur5_world, *pairs[i], None, full, 0)
+        cases[f"ur5_{i}_fast"] = (ur5_world, *pairs[i], None, fast_rrt, 1)
+    return cases
+
+
+def test_segment_outcomes_are_pinned(ur5_world) -> None:
+    """Fast and full mode, straight line, optimiser, BIT* (toy) and RRT-Connect (UR5) fallbacks,
+    failures: the same outcomes and paths as before the pipeline was restructured."""
+    cases = _pinned_cases(ur5_world)
+    assert cases.keys() == PINNED.keys()
+    for name, (model, q0, q1, seed_path, settings, rng_seed) in cases.items():
+        kw = {"vmax": model.robot.vmax, "amax": model.robot.amax} if model is ur5_world else {}
+        res = plan_segment(model, q0, q1, seed_path, settings, rng_seed, **kw)
+        success, fallback, source, failure, n, length, sums = PINNED[name]
+        got = (res.success, res.fallback_used, res.source, res.failure_reason, len(res.waypoints))
+        assert got == (success, fallback, source, failure, n), name
+        if success:
+            assert res.path_length == pytest.approx(length, abs=2e-6), name
+            np.testing.assert_allclose(res.waypoints.sum(axis=0), sums, atol=2e-6, err_msg=name)

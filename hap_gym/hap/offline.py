@@ -47,8 +47,9 @@ from hap_gym.hap.decomposition import (
     radius_edges,
 )
 from hap_gym.hap.roadmap import FORMAT_VERSION, CacheError, Decomposition
+from hap_gym.scene.reach import any_valid_ik, valid_ik
 from hap_gym.scene.taskspace import grid_poses
-from hap_gym.scene.world import COLLISION_MODEL_VERSION, World, any_valid_ik, valid_ik
+from hap_gym.scene.world import COLLISION_MODEL_VERSION, World
 from hap_gym.util.paths import agents_dir, cache_root
 
 EDGE_CHECK_STEP = 0.03  # m between the interior poses of an edge that must have a valid IK

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hap_gym.motion.trajopt import CollisionModel, densify
+from hap_gym.motion.model import CollisionModel
+from hap_gym.motion.trajopt import densify
 
 
 @dataclass

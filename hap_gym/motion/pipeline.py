@@ -15,16 +15,16 @@ from typing import Any
 import numpy as np
 
 from hap_gym.motion.fallback import plan_bitstar
+from hap_gym.motion.model import (
+    CollisionModel,
+    CompiledModel,
+    PathChecker,
+    compiled,
+    planning_model,
+)
 from hap_gym.motion.rrt import plan_rrt_connect
 from hap_gym.motion.timing import max_jerk, retime_simple, retime_toppra
-from hap_gym.motion.trajopt import (
-    CollisionModel,
-    TrajOptSettings,
-    densify,
-    optimize,
-    path_length,
-)
-from hap_gym.scene.geometry import GeometryModel
+from hap_gym.motion.trajopt import TrajOptResult, TrajOptSettings, densify, optimize, path_length
 
 MODES = ("full", "fast")
 _NULLABLE = ("velocity_limit", "acceleration_limit", "fallback_box_margin", "time_limit")
@@ -205,11 +205,10 @@ def dense_checkpoints(Q: np.ndarray, resolution: float) -> np.ndarray:
 
 def check_path(model: CollisionModel, Q: np.ndarray, resolution: float) -> bool:
     """True if every dense checkpoint of the polyline Q is valid: the model's own `path_free`
-    if it has one (the compiled geometry checks in one call, coarse to fine), else one batched
-    `are_valid` call on `dense_checkpoints`."""
-    path_free = getattr(model, "path_free", None)
-    if path_free is not None:
-        return bool(path_free(Q, resolution))
+    if it is a `PathChecker` (the compiled geometry checks in one call, coarse to fine), else one
+    batched `are_valid` call on `dense_checkpoints`."""
+    if isinstance(model, PathChecker):
+        return bool(model.path_free(Q, resolution))
     return bool(np.all(model.are_valid(dense_checkpoints(Q, resolution))))
 
 
@@ -253,14 +252,164 @@ def _seed_polyline(
     return P
 
 
-def _straight_if_valid(seed_path, seed, s: MotionSettings, timed_check, res) -> np.ndarray | None:
-    """A collision-free straight line is already the optimum of the smoothness cost: keep it, as
-    a straight-line-first planner does, instead of paying for the optimiser's distance queries."""
-    if seed_path is not None or not s.straight_shortcut or not timed_check(seed):
+@dataclass
+class _Ledger:
+    """What a segment's planning spent and noted so far (seconds); copied into the result."""
+
+    optimizer_time_s: float = 0.0
+    fallback_time_s: float = 0.0
+    validation_time_s: float = 0.0
+    retime_time_s: float = 0.0
+    optimizer_iterations: int = 0
+    fallback_used: bool = False
+    optimizer_success: bool = False
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class _Query:
+    """One segment's inputs. `model` validates what is returned; `planner` (its fast checker,
+    or the model itself) is what the optimiser and the fallbacks query; `seed` is the seed
+    polyline from q_start to q_goal (`seeded`: it came from the caller, not the straight line)."""
+
+    model: CollisionModel
+    planner: CollisionModel
+    q_start: np.ndarray
+    q_goal: np.ndarray
+    seed: np.ndarray
+    seeded: bool
+    settings: MotionSettings
+    rng_seed: int
+
+
+@dataclass(frozen=True)
+class _Path:
+    """A planner's accepted path before retiming; `checked`: densely checked with `model`."""
+
+    waypoints: np.ndarray
+    source: str
+    checked: bool = False
+
+
+def _checked(checker: CollisionModel, Q: np.ndarray, resolution: float, led: _Ledger) -> bool:
+    """`check_path`, its time charged to validation."""
+    tc = time.perf_counter()
+    ok = check_path(checker, Q, resolution)
+    led.validation_time_s += time.perf_counter() - tc
+    return ok
+
+
+def _bitstar(q: _Query, time_limit: float, simplify: str, led: _Ledger) -> np.ndarray | None:
+    """BIT* on the planning model, seeded with the segment's rng seed; its path or None."""
+    s = q.settings
+    led.fallback_used = True
+    fb = plan_bitstar(
+        q.planner, q.q_start, q.q_goal, time_limit=time_limit,
+        resolution=s.validation_resolution, stop_at_first=s.fallback_stop_at_first,
+        seed=q.rng_seed, simplify=simplify, box_margin=s.fallback_box_margin,
+    )  # fmt: skip
+    led.fallback_time_s += fb.time_s
+    if not fb.success:
+        led.notes.append(f"fallback: {fb.status}")
         return None
-    res.source, res.optimizer_success = "straight", True
-    res.notes.append("straight line valid: optimiser skipped")
-    return seed
+    return fb.path
+
+
+def _rrt_connect(q: _Query, model: CompiledModel, led: _Ledger) -> np.ndarray | None:
+    """The compiled RRT-Connect of at most `fast_fallback_samples` samples; its path or None."""
+    s = q.settings
+    led.fallback_used = True
+    rr = plan_rrt_connect(
+        model, q.q_start, q.q_goal, np.random.default_rng(q.rng_seed), s.validation_resolution,
+        max_samples=s.fast_fallback_samples, box_margin=s.fallback_box_margin,
+    )  # fmt: skip
+    led.fallback_time_s += rr.time_s
+    if not rr.success:
+        led.notes.append(f"fallback (rrt-connect): {rr.status}")
+        return None
+    return rr.path
+
+
+def _optimised(q: _Query, interior: np.ndarray | None, led: _Ledger) -> TrajOptResult:
+    """The optimiser on the planning model from the seed's interior waypoints."""
+    opt = optimize(q.planner, q.q_start, q.q_goal, seed=interior, settings=q.settings.trajopt())
+    led.optimizer_time_s += opt.time_s
+    led.optimizer_iterations += opt.iterations
+    return opt
+
+
+def _plan_fast(q: _Query, led: _Ledger) -> _Path | None:
+    """Fast mode: the seed if the planning model finds it free (the compiled geometry, which is
+    conservative against PyBullet: see tests/test_geometry.py), else the compiled RRT-Connect if
+    the planning model is compiled, else a short BIT*; the fallback's path is checked too."""
+    res_m = q.settings.validation_resolution
+    if _checked(q.planner, q.seed, res_m, led):
+        return _Path(q.seed, "seed")
+    kernel = compiled(q.planner)
+    if kernel is not None:
+        path = _rrt_connect(q, kernel, led)
+    else:
+        path = _bitstar(q, q.settings.fast_fallback_time_limit, "shortcut", led)
+    if path is not None and _checked(q.planner, path, res_m, led):
+        return _Path(path, "fallback")
+    return None
+
+
+def _plan_full(q: _Query, led: _Ledger) -> _Path | None:
+    """Full mode: a valid straight line as it is (if allowed); else the optimiser from the seed;
+    if it fails, BIT* and the optimiser from BIT*'s simplified path, or that path itself."""
+    s, res_m = q.settings, q.settings.validation_resolution
+    # a collision-free straight line is already the optimum of the smoothness cost: keep it, as a
+    # straight-line-first planner does, instead of paying for the optimiser's distance queries
+    if not q.seeded and s.straight_shortcut and _checked(q.model, q.seed, res_m, led):
+        led.optimizer_success = True
+        led.notes.append("straight line valid: optimiser skipped")
+        return _Path(q.seed, "straight", checked=True)
+    opt = _optimised(q, q.seed[1:-1] if len(q.seed) > 2 else None, led)
+    if opt.success and opt.densely_validated:
+        led.optimizer_success = True
+        return _Path(opt.waypoints, "optimizer")
+    led.notes.append(f"optimizer: {opt.status}")
+    fb_path = _bitstar(q, s.fallback_time_limit, s.fallback_simplify, led)
+    if fb_path is None:
+        return None
+    opt = _optimised(q, fb_path[1:-1], led)
+    if opt.success and opt.densely_validated:
+        return _Path(opt.waypoints, "fallback+optimizer")
+    led.notes.append(f"optimizer on fallback path: {opt.status}")
+    if _checked(q.model, fb_path, res_m, led):
+        return _Path(fb_path, "fallback", checked=True)
+    return None
+
+
+def _retimed_simple(
+    path: np.ndarray, vlim: np.ndarray, alim: np.ndarray, rate: float, led: _Ledger
+) -> tuple[np.ndarray, np.ndarray]:
+    """The trapezoidal retimer; its samples lie on `path`."""
+    tr = time.perf_counter()
+    out = retime_simple(path, vlim, alim, rate)
+    led.retime_time_s += time.perf_counter() - tr
+    return out
+
+
+def _retime_full(
+    q: _Query, path: _Path, vlim: np.ndarray, alim: np.ndarray, led: _Ledger
+) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """TOPP-RA if its samples pass the model's dense check; else the simple retimer on the path,
+    once the path itself has passed it (None if it does not)."""
+    s = q.settings
+    tr = time.perf_counter()
+    timed = retime_toppra(path.waypoints, vlim, alim, s.sample_rate, s.toppra_gridpoints)
+    led.retime_time_s += time.perf_counter() - tr
+    if timed is not None and _checked(q.model, timed[1], s.validation_resolution, led):
+        return timed[0], timed[1], "toppra"
+    led.notes.append("toppra failed" if timed is None else "toppra spline left the path")
+    if not path.checked and not (
+        q.planner is q.model or _checked(q.model, path.waypoints, s.validation_resolution, led)
+    ):
+        return None
+    times, Q = _retimed_simple(path.waypoints, vlim, alim, s.sample_rate, led)
+    return times, Q, "simple"
 
 
 def plan_segment(
@@ -275,14 +424,15 @@ def plan_segment(
 ) -> SegmentResult:
     """Plan, validate and retime the move q_start → q_goal.
 
-    full: optimiser from the seed (the given polyline, else the straight line); if it fails, BIT*
-    (seeded with `rng_seed`) and the optimiser from its simplified path, or that path itself if
-    the optimiser fails on it. The optimiser (distances, its dense checks) and BIT* work on
-    `model.fast_checker` if the model has one (the world's compiled geometry); the trajectory
-    returned is validated densely with `model.are_valid`.
-    Then TOPP-RA; if its spline leaves the validated corridor, the simple retimer on the
-    validated polyline. fast: the seed if it is valid, else a short BIT*,
-    retimed with the simple retimer. An invalid start or goal fails at once.
+    full (`_plan_full`): optimiser from the seed (the given polyline, else the straight line); if
+    it fails, BIT* (seeded with `rng_seed`) and the optimiser from its simplified path, or that
+    path itself if the optimiser fails on it. The optimiser (distances, its dense checks) and
+    BIT* work on the model's `fast_checker` if it has one (the world's compiled geometry); the
+    trajectory returned is validated densely with `model.are_valid`. Then TOPP-RA; if its spline
+    leaves the validated corridor, the simple retimer on the validated polyline.
+    fast (`_plan_fast`): the seed if it is valid, else a compiled RRT-Connect (or a short BIT* on
+    models that are not compiled), retimed with the simple retimer.
+    An invalid start or goal fails at once.
     """
     t0 = time.perf_counter()
     s = settings or MotionSettings()
@@ -292,118 +442,48 @@ def plan_segment(
     if q_start.shape != (dof,) or q_goal.shape != (dof,):
         raise ValueError(f"q_start/q_goal must have {dof} joints")
     vlim, alim = _joint_limits(model, s, vmax, amax)
-    res = SegmentResult(False, np.zeros(0), np.zeros((0, dof)), np.zeros((0, dof)), 0.0)
-    res_m = s.validation_resolution
+    led = _Ledger()
+    empty = np.zeros((0, dof))
 
-    def finish(reason: str | None = None) -> SegmentResult:
-        res.failure_reason = reason
-        res.planning_time_s = time.perf_counter() - t0
-        return res
-
-    def timed_check(Q: np.ndarray, checker: CollisionModel | None = None) -> bool:
-        tc = time.perf_counter()
-        ok = check_path(checker or model, Q, res_m)
-        res.validation_time_s += time.perf_counter() - tc
-        return ok
+    def result(reason: str | None, path: _Path | None = None, validator: str = "model", **kw):
+        return SegmentResult(
+            success=reason is None, validated=reason is None, failure_reason=reason,
+            times=kw.pop("times", np.zeros(0)), Q=kw.pop("Q", empty),
+            waypoints=path.waypoints if reason is None and path is not None else empty,
+            source=path.source if path is not None else "", validator=validator,
+            planning_time_s=time.perf_counter() - t0, **dataclasses.asdict(led), **kw,
+        )  # fmt: skip
 
     tc = time.perf_counter()
     ends = np.asarray(model.are_valid(np.vstack([q_start, q_goal])), bool)
-    res.validation_time_s += time.perf_counter() - tc
+    led.validation_time_s += time.perf_counter() - tc
     if not ends[0]:
-        return finish("start_invalid")
+        return result("start_invalid")
     if not ends[1]:
-        return finish("goal_invalid")
-    seed = _seed_polyline(seed_path, q_start, q_goal)
-    # distances, the optimiser's own dense checks and BIT*'s state checks: the model's compiled
-    # geometry if it has one; the trajectory returned is always checked with `model.are_valid`
-    fast = getattr(model, "fast_checker", None) or model
-
-    def fallback(time_limit: float, simplify: str) -> np.ndarray | None:
-        res.fallback_used = True
-        fb = plan_bitstar(
-            fast, q_start, q_goal, time_limit=time_limit, resolution=res_m,
-            stop_at_first=s.fallback_stop_at_first, seed=rng_seed, simplify=simplify,
-            box_margin=s.fallback_box_margin,
-        )  # fmt: skip
-        res.fallback_time_s += fb.time_s
-        if not fb.success:
-            res.notes.append(f"fallback: {fb.status}")
-            return None
-        return fb.path
-
-    path: np.ndarray | None = None
+        return result("goal_invalid")
+    q = _Query(
+        model, planning_model(model), q_start, q_goal, _seed_polyline(seed_path, q_start, q_goal),
+        seed_path is not None, s, rng_seed,
+    )  # fmt: skip
     if s.mode == "fast":
-        # fast mode validates with the compiled geometry when the model has one (conservative
-        # against PyBullet, see tests/test_geometry.py), and falls back to compiled RRT-Connect
-        res.validator = "geometry" if fast is not model else "model"
-        if timed_check(seed, fast):
-            path, res.source = seed, "seed"
-        else:
-            if isinstance(fast, GeometryModel):
-                res.fallback_used = True
-                rr = plan_rrt_connect(
-                    fast, q_start, q_goal, np.random.default_rng(rng_seed), res_m,
-                    max_samples=s.fast_fallback_samples, box_margin=s.fallback_box_margin,
-                )  # fmt: skip
-                res.fallback_time_s += rr.time_s
-                fb_path = rr.path if rr.success else None
-                if fb_path is None:
-                    res.notes.append(f"fallback (rrt-connect): {rr.status}")
-            else:
-                fb_path = fallback(s.fast_fallback_time_limit, "shortcut")
-            if fb_path is not None and timed_check(fb_path, fast):
-                path, res.source = fb_path, "fallback"
+        validator = "geometry" if q.planner is not model else "model"
+        path = _plan_fast(q, led)
         if path is None:
-            return finish("seed_invalid_and_fallback_failed")
-        tr = time.perf_counter()
-        times, Q = retime_simple(path, vlim, alim, s.sample_rate)
-        res.retime_time_s += time.perf_counter() - tr
-        res.retimer = "simple"
+            return result("seed_invalid_and_fallback_failed", validator=validator)
+        times, Q = _retimed_simple(path.waypoints, vlim, alim, s.sample_rate, led)
+        retimer = "simple"
     else:
-        path = _straight_if_valid(seed_path, seed, s, timed_check, res)
-        path_checked = path is not None  # by `model` itself, densely
+        validator = "model"
+        path = _plan_full(q, led)
         if path is None:
-            tos = s.trajopt()
-            interior = seed[1:-1] if len(seed) > 2 else None
-            opt = optimize(fast, q_start, q_goal, seed=interior, settings=tos)
-            res.optimizer_time_s += opt.time_s
-            res.optimizer_iterations += opt.iterations
-            if opt.success and opt.densely_validated:
-                path, res.source, res.optimizer_success = opt.waypoints, "optimizer", True
-            else:
-                res.notes.append(f"optimizer: {opt.status}")
-                fb_path = fallback(s.fallback_time_limit, s.fallback_simplify)
-                if fb_path is not None:
-                    opt2 = optimize(fast, q_start, q_goal, seed=fb_path[1:-1], settings=tos)
-                    res.optimizer_time_s += opt2.time_s
-                    res.optimizer_iterations += opt2.iterations
-                    if opt2.success and opt2.densely_validated:
-                        path, res.source = opt2.waypoints, "fallback+optimizer"
-                    else:
-                        res.notes.append(f"optimizer on fallback path: {opt2.status}")
-                        if timed_check(fb_path):
-                            path, res.source = fb_path, "fallback"
-                            path_checked = True
-        if path is None:
-            return finish("optimizer_and_fallback_failed")
-        tr = time.perf_counter()
-        timed = retime_toppra(path, vlim, alim, s.sample_rate, s.toppra_gridpoints)
-        res.retime_time_s += time.perf_counter() - tr
-        if timed is not None and timed_check(timed[1]):
-            times, Q = timed
-            res.retimer = "toppra"
-        else:
-            res.notes.append("toppra failed" if timed is None else "toppra spline left the path")
-            if not path_checked and not (fast is model or timed_check(path)):
-                return finish("validation_failed")
-            tr = time.perf_counter()
-            times, Q = retime_simple(path, vlim, alim, s.sample_rate)
-            res.retime_time_s += time.perf_counter() - tr
-            res.retimer = "simple"
-    # The simple retimer's samples lie on `path`, which was checked densely above.
-    res.success = res.validated = True
-    res.times, res.Q, res.waypoints = times, Q, path
-    res.exec_time_s = float(times[-1])
-    res.max_jerk = max_jerk(times, Q)
-    res.path_length = path_length(Q)
-    return finish(None)
+            return result("optimizer_and_fallback_failed")
+        timed = _retime_full(q, path, vlim, alim, led)
+        if timed is None:
+            return result("validation_failed", path)
+        times, Q, retimer = timed
+    # every returned sample was checked densely: TOPP-RA's directly, the simple retimer's lie on
+    # the checked path
+    return result(
+        None, path, validator, times=times, Q=Q, retimer=retimer, exec_time_s=float(times[-1]),
+        max_jerk=max_jerk(times, Q), path_length=path_length(Q),
+    )  # fmt: skip

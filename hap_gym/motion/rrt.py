@@ -2,10 +2,10 @@
 
 Fast mode (RL training) needs a fallback that is cheap when it succeeds and gives up quickly when
 it cannot: BIT* through OMPL's Python callbacks spends most of its time crossing into Python for
-every state and edge. This planner runs entirely in numba on `GeometryModel`'s validity kernel
-(Kuffner & LaValle's RRT-Connect: extend one tree towards a sample, greedily connect the other,
-swap), then shortcuts the path. The budget is a number of samples, not seconds, so the same
-inputs and generator give the same path on any machine.
+every state and edge. This planner runs entirely in numba on a `CompiledModel`'s validity kernel
+(the geometry model's `kernel_args`): Kuffner & LaValle's RRT-Connect (extend one tree towards a
+sample, greedily connect the other, swap), then shortcuts on the path. The budget is a number of
+samples, not seconds, so the same inputs and generator give the same path on any machine.
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from hap_gym.scene.geometry import GeometryModel, edge_free, workspace
+from hap_gym.motion.model import CompiledModel
+from hap_gym.scene.geometry import edge_free, workspace
 
 
 @dataclass
@@ -140,7 +141,7 @@ def _shortcut(path, G, resolution):
 
 
 def plan_rrt_connect(
-    model: GeometryModel,
+    model: CompiledModel,
     q_start: np.ndarray,
     q_goal: np.ndarray,
     rng: np.random.Generator,
@@ -178,9 +179,9 @@ def plan_rrt_connect(
     return RRTResult(True, path, time.perf_counter() - t0, "solved", samples, nodes)
 
 
-def warm_up(model: GeometryModel) -> None:
+def warm_up(model: CompiledModel) -> None:
     """Load (or compile) the planner's kernels now rather than inside the first fallback."""
-    q = np.ascontiguousarray(model.robot.lower + model.robot.upper, dtype=float) / 2
+    q = np.ascontiguousarray(model.lower + model.upper, dtype=float) / 2
     G = model.kernel_args()
     rng = np.random.default_rng(0)
     _rrt_connect(q, q, model.lower, model.upper, G, 0.02, 0.5, 1, 8, rng)

@@ -23,7 +23,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Protocol, runtime_checkable
 
 import daqp
 import numpy as np
@@ -31,26 +30,7 @@ import osqp
 import scipy.sparse as sp
 from numba import njit
 
-
-@runtime_checkable
-class CollisionModel(Protocol):
-    """What the motion pipeline needs from a world: joint limits, validity and signed distances."""
-
-    dof: int
-    lower: np.ndarray
-    upper: np.ndarray
-
-    def are_valid(self, Q: np.ndarray) -> np.ndarray:
-        """(B, dof) → bool (B,): within limits and collision-free."""
-        ...
-
-    def distance_terms(
-        self, Q: np.ndarray, margin: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Rows for pairs closer than `margin` at waypoints Q (T, dof): waypoint index (M,),
-        signed distance (M,) (negative = penetration), d distance / d q (M, dof)."""
-        ...
-
+from hap_gym.motion.model import CollisionModel
 
 # --- path utilities -------------------------------------------------------------------------------
 

@@ -6,13 +6,17 @@ Every task is a tool-tip pose whose approach axis (z) points into the shelf (+x 
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from hap_gym.config.spec import EnvSpec
 from hap_gym.kinematics.robot import pose_from_xyz_rpy
 from hap_gym.scene.layout import UnknownObject, shelf_cells
-from hap_gym.scene.world import World, valid_ik
+from hap_gym.scene.reach import valid_ik
+
+if TYPE_CHECKING:  # the PyBullet world; this module itself needs no simulator
+    from hap_gym.scene.world import World
 
 #: Tool orientation pointing into the shelf: z along +x, y along +y.
 INTO_SHELF = pose_from_xyz_rpy((0, 0, 0), (0.0, np.pi / 2, 0.0))[:3, :3]
