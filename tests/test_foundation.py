@@ -80,7 +80,11 @@ def test_compiled_ur_ik_matches_ur_analytic_ik(ur5_world):
     poses = np.concatenate([poses, poses[:50] + np.diag([0, 0, 0, 0])])  # repeats stay repeats
     poses[-10:, :3, 3] += [3.0, 0.0, 0.0]  # out of reach: no solution
     fast = robot.ik_batch(poses, twins=False)
-    flange = robot._ik._T_dh_base @ robot._T_base_world @ poses @ robot._ik._T_flange_tip_inv
+    # ur-analytic-ik's target: the flange (tool0) in the DH base frame (base_link turned by π)
+    q0 = np.zeros(robot.dof)
+    T_flange_tip = np.linalg.inv(robot.frame_pose(q0, "tool0")) @ robot.fk(q0)
+    Rz = np.diag([-1.0, -1.0, 1.0, 1.0])
+    flange = Rz @ np.linalg.inv(robot.T_world_base) @ poses @ np.linalg.inv(T_flange_tip)
     for i in range(len(poses)):
         ref = np.array(ur_analytic_ik.ur5.inverse_kinematics(np.ascontiguousarray(flange[i])))
         ref = (ref.reshape(-1, 6) + np.pi) % (2 * np.pi) - np.pi
@@ -282,3 +286,37 @@ def test_distance_terms_match_brute_force_queries(ur5_world):
                 assert np.allclose(sorted(ref), sorted(d[idx == k]), atol=1e-12)
     finally:
         world.set_objects([])
+
+
+def test_layout_and_task_sampling_need_no_simulator():
+    """The scene's layout, the task samplers and the decomposition plots import no PyBullet
+    (`hap_gym.scene.layout` holds the simulator-free geometry)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, hap_gym.scene.layout, hap_gym.scene.taskspace, hap_gym.viz.plot; "
+        "assert 'pybullet' not in sys.modules, 'pybullet imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_at_base_restores_the_base_it_found():
+    """`World.at_base` moves to a base pose for a block and back to the one it found, also when
+    the block raises (the mobile env: three base poses)."""
+    with World(load_env_spec("bookshelf-ur5-mobile")) as world:
+        home = world.base_index
+        other = (home + 1) % len(world.spec.base.poses)
+        T_home = world.robot.T_world_base.copy()
+        world.set_base(other)
+        with world.at_base(home):
+            assert world.base_index == home
+            np.testing.assert_array_equal(world.robot.T_world_base, T_home)
+        assert world.base_index == other
+        with pytest.raises(RuntimeError), world.at_base(home):
+            raise RuntimeError
+        assert world.base_index == other
+        # the compiled model moved with it: the pedestal under the base found
+        ped = world.geometry.obstacles[-1]
+        x, y, _, _ = world.spec.base.poses[other]
+        np.testing.assert_allclose(ped.pose[:2, 3], [x, y])
