@@ -1,7 +1,9 @@
 """Motion pipeline: seeded trajectory optimisation, BIT* fallback, dense validation, retiming.
 
 Written against the `CollisionModel` protocol (joint limits, batched validity, signed distances
-with joint gradients), which `hap_gym.scene.world.World` satisfies.
+with joint gradients), which `hap_gym.scene.world.World` satisfies; `hap_gym.motion.model` also
+names the optional capabilities a model may offer (a compiled fast checker, whole-path checks,
+kernel arrays for the compiled RRT-Connect).
 """
 
 from __future__ import annotations
