@@ -402,3 +402,17 @@ def test_segment_outcomes_are_pinned(ur5_world) -> None:
         if success:
             assert res.path_length == pytest.approx(length, abs=2e-6), name
             np.testing.assert_allclose(res.waypoints.sum(axis=0), sums, atol=2e-6, err_msg=name)
+
+
+def test_optional_capabilities_are_asked_through_the_protocols(ur5_world) -> None:
+    """The toy model offers none of them; the world offers its compiled twin, which offers path
+    checks and kernel arrays (what sends fast mode to RRT-Connect rather than BIT*)."""
+    from hap_gym.motion import CollisionModel, compiled, path_checker, planning_model
+
+    toy = wall_world()
+    assert isinstance(toy, CollisionModel) and isinstance(ur5_world, CollisionModel)
+    assert planning_model(toy) is toy and compiled(toy) is None and path_checker(toy) is None
+    geo = planning_model(ur5_world)
+    assert geo is ur5_world.fast_checker and geo is not ur5_world
+    assert compiled(ur5_world) is None and path_checker(ur5_world) is None
+    assert compiled(geo) is geo and path_checker(geo) is geo

@@ -32,6 +32,8 @@ _WHERE = {
     "FastChecker": "model",
     "PathChecker": "model",
     "compiled": "model",
+    "offers": "model",
+    "path_checker": "model",
     "planning_model": "model",
     "TrajOptResult": "trajopt",
     "TrajOptSettings": "trajopt",

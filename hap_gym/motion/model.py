@@ -70,11 +70,31 @@ class CompiledModel(CollisionModel, PathChecker, Protocol):
         ...
 
 
+#: (model class, capability) -> does the class offer it: a runtime protocol check costs tens of
+#: microseconds, and models of one class offer the same capabilities
+_OFFERS: dict[tuple[type, type], bool] = {}
+
+
+def offers(model: object, capability: type) -> bool:
+    """`isinstance(model, capability)` for the capability protocols above, decided once per
+    model class."""
+    key = (type(model), capability)
+    known = _OFFERS.get(key)
+    if known is None:
+        known = _OFFERS[key] = isinstance(model, capability)
+    return known
+
+
 def planning_model(model: CollisionModel) -> CollisionModel:
     """The model planners query: its `fast_checker` if it has one, else the model itself."""
-    return model.fast_checker if isinstance(model, FastChecker) else model
+    return model.fast_checker if offers(model, FastChecker) else model
+
+
+def path_checker(model: CollisionModel) -> PathChecker | None:
+    """The model as a `PathChecker`, or None if it is not one."""
+    return model if offers(model, PathChecker) else None
 
 
 def compiled(model: CollisionModel) -> CompiledModel | None:
     """The model as a `CompiledModel`, or None if it is not one."""
-    return model if isinstance(model, CompiledModel) else None
+    return model if offers(model, CompiledModel) else None

@@ -18,8 +18,8 @@ from hap_gym.motion.fallback import plan_bitstar
 from hap_gym.motion.model import (
     CollisionModel,
     CompiledModel,
-    PathChecker,
     compiled,
+    path_checker,
     planning_model,
 )
 from hap_gym.motion.rrt import plan_rrt_connect
@@ -207,8 +207,9 @@ def check_path(model: CollisionModel, Q: np.ndarray, resolution: float) -> bool:
     """True if every dense checkpoint of the polyline Q is valid: the model's own `path_free`
     if it is a `PathChecker` (the compiled geometry checks in one call, coarse to fine), else one
     batched `are_valid` call on `dense_checkpoints`."""
-    if isinstance(model, PathChecker):
-        return bool(model.path_free(Q, resolution))
+    checker = path_checker(model)
+    if checker is not None:
+        return bool(checker.path_free(Q, resolution))
     return bool(np.all(model.are_valid(dense_checkpoints(Q, resolution))))
 
 
