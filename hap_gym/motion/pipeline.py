@@ -444,24 +444,11 @@ def plan_segment(
         raise ValueError(f"q_start/q_goal must have {dof} joints")
     vlim, alim = _joint_limits(model, s, vmax, amax)
     led = _Ledger()
-    empty = np.zeros((0, dof))
-
-    def result(reason: str | None, path: _Path | None = None, validator: str = "model", **kw):
-        return SegmentResult(
-            success=reason is None, validated=reason is None, failure_reason=reason,
-            times=kw.pop("times", np.zeros(0)), Q=kw.pop("Q", empty),
-            waypoints=path.waypoints if reason is None and path is not None else empty,
-            source=path.source if path is not None else "", validator=validator,
-            planning_time_s=time.perf_counter() - t0, **dataclasses.asdict(led), **kw,
-        )  # fmt: skip
-
     tc = time.perf_counter()
     ends = np.asarray(model.are_valid(np.vstack([q_start, q_goal])), bool)
     led.validation_time_s += time.perf_counter() - tc
-    if not ends[0]:
-        return result("start_invalid")
-    if not ends[1]:
-        return result("goal_invalid")
+    if not ends.all():
+        return _failed(t0, dof, led, "start_invalid" if not ends[0] else "goal_invalid")
     q = _Query(
         model, planning_model(model), q_start, q_goal, _seed_polyline(seed_path, q_start, q_goal),
         seed_path is not None, s, rng_seed,
@@ -470,21 +457,40 @@ def plan_segment(
         validator = "geometry" if q.planner is not model else "model"
         path = _plan_fast(q, led)
         if path is None:
-            return result("seed_invalid_and_fallback_failed", validator=validator)
+            return _failed(t0, dof, led, "seed_invalid_and_fallback_failed", validator=validator)
         times, Q = _retimed_simple(path.waypoints, vlim, alim, s.sample_rate, led)
-        retimer = "simple"
-    else:
-        validator = "model"
-        path = _plan_full(q, led)
-        if path is None:
-            return result("optimizer_and_fallback_failed")
-        timed = _retime_full(q, path, vlim, alim, led)
-        if timed is None:
-            return result("validation_failed", path)
-        times, Q, retimer = timed
-    # every returned sample was checked densely: TOPP-RA's directly, the simple retimer's lie on
-    # the checked path
-    return result(
-        None, path, validator, times=times, Q=Q, retimer=retimer, exec_time_s=float(times[-1]),
-        max_jerk=max_jerk(times, Q), path_length=path_length(Q),
+        return _succeeded(t0, led, path, validator, times, Q, "simple")
+    path = _plan_full(q, led)
+    if path is None:
+        return _failed(t0, dof, led, "optimizer_and_fallback_failed")
+    timed = _retime_full(q, path, vlim, alim, led)
+    if timed is None:
+        return _failed(t0, dof, led, "validation_failed", path)
+    return _succeeded(t0, led, path, "model", *timed)
+
+
+def _failed(
+    t0: float, dof: int, led: _Ledger, reason: str, path: _Path | None = None,
+    validator: str = "model",
+) -> SegmentResult:  # fmt: skip
+    """A failed segment: no trajectory; the source of a path that then failed validation."""
+    empty = np.zeros((0, dof))
+    return SegmentResult(
+        False, np.zeros(0), empty, empty, time.perf_counter() - t0, validator=validator,
+        source=path.source if path is not None else "", failure_reason=reason,
+        **dataclasses.asdict(led),
+    )  # fmt: skip
+
+
+def _succeeded(
+    t0: float, led: _Ledger, path: _Path, validator: str, times: np.ndarray, Q: np.ndarray,
+    retimer: str,
+) -> SegmentResult:  # fmt: skip
+    """The accepted path retimed. Every returned sample was checked densely: TOPP-RA's directly,
+    the simple retimer's lie on the checked path."""
+    jerk, length = max_jerk(times, Q), path_length(Q)  # part of the planning time
+    return SegmentResult(
+        True, times, Q, path.waypoints, time.perf_counter() - t0, validator=validator,
+        source=path.source, retimer=retimer, exec_time_s=float(times[-1]), max_jerk=jerk,
+        path_length=length, validated=True, **dataclasses.asdict(led),
     )  # fmt: skip
