@@ -16,7 +16,9 @@ import rerun as rr
 from hap_gym.agents import make as make_agent
 from hap_gym.config.spec import load_env_spec
 from hap_gym.envs.bookshelf import BookshelfEnv
-from hap_gym.viz.trace import AGENT_COLORS, TraceWrapper, comparison_blueprint, entity_name
+from hap_gym.viz.blueprint import SUMMARY_ENTITY, comparison_blueprint, summary_markdown
+from hap_gym.viz.style import AGENT_COLORS
+from hap_gym.viz.trace import TraceWrapper, entity_name
 
 EnvSource = gym.Env | str | Callable[[], gym.Env]
 
@@ -133,8 +135,10 @@ def record_comparison(
     `num_tasks=tasks, **env_kwargs`; or a factory or env instance (an instance is not closed), to
     which `tasks` is given as the reset option `num_tasks` (≤ its max_tasks). All agents
     share one env, so they see identical episodes. Episodes start at the same `step` and
-    `traj_time` for every agent. Returns, per agent name, one dict per episode (see
-    `run_episode`). `progress(agent, episode)` is called after each episode."""
+    `traj_time` for every agent, and on the same timeline `episode k`. The default blueprint
+    puts the agents' 3D views side by side over plots, the events and a summary table
+    (`/summary`, every agent and episode so far). Returns, per agent name, one dict per
+    episode (see `run_episode`). `progress(agent, episode)` is called after each episode."""
     if not agents:
         raise ValueError("record_comparison needs at least one agent")
     roots = [entity_name(a) for a in agents]
@@ -145,7 +149,8 @@ def record_comparison(
     base, owned = _open_env(env, tasks, env_kwargs)
     options = None if isinstance(env, str) else {"num_tasks": tasks}
     rec = rr.RecordingStream(application_id="hap-gym", recording_id=f"hap-gym-{uuid.uuid4()}")
-    rec.save(path, default_blueprint=comparison_blueprint(roots))
+    spec = base.unwrapped.spec_data
+    rec.save(path, default_blueprint=comparison_blueprint(roots, spec))
     try:
         rec.send_recording_name(f"{' vs '.join(roots)}: {episodes} x {tasks} tasks, seed {seed}")
         wrappers = [
@@ -168,6 +173,12 @@ def record_comparison(
                 results[name].append(run_episode(w, policy, seed + ep, options))
                 if progress is not None:
                     progress(name, ep)
+            table = summary_markdown({entity_name(a): results[a] for a in agents})
+            rec.log(
+                SUMMARY_ENTITY,
+                rr.TextDocument(table, media_type=rr.MediaType.MARKDOWN),
+                static=True,
+            )
         return results
     finally:
         rec.flush()

@@ -1,4 +1,5 @@
-"""Rerun traces: a comparison `.rrd` read back with Rerun's own loader, and the link geometry."""
+"""Rerun traces: a comparison `.rrd` read back with Rerun's own loader, the blueprint, the robot
+geometry, and the headless screenshot."""
 
 from __future__ import annotations
 
@@ -7,28 +8,33 @@ from collections import defaultdict
 import gymnasium as gym
 import numpy as np
 import pytest
+import rerun as rr
 from rerun.chunk import RrdReader
 from scipy.spatial.transform import Rotation
 
 import hap_gym  # noqa: F401  (registers the envs)
 from hap_gym.agents import make as make_agent
 from hap_gym.rollout import record_comparison
-from hap_gym.viz.trace import (
-    PLOTTED_METRICS,
-    STEP_METRICS,
+from hap_gym.sequencing.problem import DONE, FAILED, PENDING
+from hap_gym.viz.blueprint import PLOTS, SUMMARY_ENTITY, summary_markdown
+from hap_gym.viz.robot import (
     LinkFrames,
     Shape,
-    TraceWrapper,
     link_geometry,
     shape_archetypes,
+    tool_link,
 )
+from hap_gym.viz.screenshot import missing_requirements, screenshot
+from hap_gym.viz.style import CURRENT, STATUS_CLASSES, TOOL_COLOR, subspace_labels
+from hap_gym.viz.trace import FAILURE_HOLD_S, STEP_METRICS, TraceWrapper, episode_timeline
 
 AGENTS = ["hap", "greedy"]
+EPISODES, TASKS, SEED = 2, 6, 0
 
 
 @pytest.fixture(scope="module")
 def env():
-    e = gym.make("hap_gym/Bookshelf-UR5-v0", num_tasks=3, motion="fast")
+    e = gym.make("hap_gym/Bookshelf-UR5-v0", num_tasks=TASKS, motion="fast")
     yield e
     e.close()
 
@@ -36,34 +42,66 @@ def env():
 @pytest.fixture(scope="module")
 def trace(env, tmp_path_factory):
     path = tmp_path_factory.mktemp("trace") / "cmp.rrd"
-    results = record_comparison(env, AGENTS, episodes=1, tasks=3, seed=0, path=path)
+    results = record_comparison(env, AGENTS, episodes=EPISODES, tasks=TASKS, seed=SEED, path=path)
     return path, results
 
 
-def _chunks(path):
-    """entity path -> list of (static, {timeline: values}) per chunk of the recording."""
-    out = defaultdict(list)
+MONO = ("TextLog:text", "TextLog:level", "TextDocument:text", "Clear:is_recursive")
+
+
+def _rows(path):
+    """entity path -> list of rows (static, {timeline: value}, {column: value}); rows of one
+    entity in logging order (row ids grow), mono components unwrapped."""
+    out: dict = defaultdict(list)
     for ch in RrdReader(path).store().stream():
         batch = ch.to_record_batch()
-        times = {t: batch.column(t).to_pylist() for t in ch.timeline_names}
-        out[ch.entity_path].append((ch.is_static, times))
-    return out
+        cols = {n: batch.column(n).to_pylist() for n in batch.schema.names}
+        for r in range(batch.num_rows):
+            times = {t: cols[t][r] for t in ch.timeline_names if cols[t][r] is not None}
+            data = {n: v[r] for n, v in cols.items() if ":" in n and v[r] is not None}
+            for n in MONO:
+                if n in data:
+                    (data[n],) = data[n]
+            out[ch.entity_path].append((cols["rerun.controls.RowId"][r], ch.is_static, times, data))
+    return {e: [row[1:] for row in sorted(rs, key=lambda row: row[0])] for e, rs in out.items()}
+
+
+def _on(rows, timeline):
+    """The rows logged on `timeline`, in its order (ties in logging order)."""
+    return sorted((r for r in rows if timeline in r[1]), key=lambda r: r[1][timeline])
+
+
+def _context(data):
+    """class id -> label of a logged AnnotationContext row."""
+    entries = data["AnnotationContext:context"]
+    entries = entries[0] if entries and isinstance(entries[0], list) else entries
+    return {c["class_id"]: c["class_description"]["info"]["label"] for c in entries}
+
+
+def _seconds(t):
+    return t.total_seconds() if hasattr(t, "total_seconds") else t * 1e-9
+
+
+@pytest.fixture(scope="module")
+def rows(trace):
+    return _rows(trace[0])
 
 
 def test_comparison_results(trace):
     _, results = trace
     assert set(results) == set(AGENTS)
     for name in AGENTS:
-        (ep,) = results[name]
-        assert ep["seed"] == 0 and ep["tasks"] == 3
-        assert ep["steps"] == ep["segments"] >= 1
-        assert ep["sequencing_time_s"] > 0
-        assert {"planning_success_rate", "exec_time_per_task_s", "max_jerk"} <= set(ep)
+        assert len(results[name]) == EPISODES
+        for e, ep in enumerate(results[name]):
+            assert ep["seed"] == SEED + e and ep["tasks"] == TASKS
+            assert ep["steps"] == ep["segments"] >= 1
+            assert {"planning_success_rate", "exec_time_per_task_s", "max_jerk"} <= set(ep)
+    # the failure tests below need failures to look at: this seed has some (fast motion)
+    assert sum(ep["failed_segments"] for eps in results.values() for ep in eps) > 0
 
 
-def test_trace_entities(trace, env):
-    path, results = trace
-    chunks = _chunks(path)
+def test_trace_entities(trace, rows, env):
+    _, results = trace
     links = set(link_geometry(env.unwrapped.world))
     assert {"base_link", "shoulder_link", "tool0"} <= links
     for name in AGENTS:
@@ -74,100 +112,194 @@ def test_trace_entities(trace, env):
             f"{r}/objects/cylinders",
             f"{r}/tasks/status",
             f"{r}/tasks/subspace",
+            f"{r}/tasks/labels",
+            f"{r}/legend/status",
+            f"{r}/legend/subspace",
+            f"{r}/legend/labels",
             f"{r}/segments/0/seed",
             f"{r}/episode/sequencing_time_s",
+            f"{r}/events",
             *(f"{r}/robot/{link}" for link in links),
             *(f"{r}/metrics/{m}" for m in STEP_METRICS),
         }
-        missing = expected - set(chunks)
+        missing = expected - set(rows)
         assert not missing, f"missing entities: {sorted(missing)}"
-        assert all(static for static, _ in chunks[f"{r}/shelf"])
-        n = results[name][0]["steps"]
-        assert sum(f"{r}/segments/{i}/seed" in chunks for i in range(n + 1)) == n
-        done = results[name][0]["segments"] - results[name][0]["failed_segments"]
-        assert sum(f"{r}/segments/{i}/path" in chunks for i in range(n + 1)) == done
+        assert all(static for static, _, _ in rows[f"{r}/shelf"])
+        for e, ep in enumerate(results[name]):
+            tl = episode_timeline(e)
+            n = ep["steps"]
+            seeds = [i for i in range(n + 1) if _on(rows.get(f"{r}/segments/{i}/seed", []), tl)]
+            assert seeds == list(range(n))
+            paths = [i for i in range(n + 1) if _on(rows.get(f"{r}/segments/{i}/path", []), tl)]
+            assert len(paths) == ep["segments"] - ep["failed_segments"]
 
 
-def test_step_timeline_has_one_row_per_step(trace):
-    path, results = trace
-    chunks = _chunks(path)
+def test_task_status_classes(trace, rows):
+    """Per agent and episode, the status dots carry the annotation classes; the episode ends
+    with as many `done` dots as the env reports done tasks, and each step first highlights
+    its target as `current`."""
+    _, results = trace
     for name in AGENTS:
-        n = results[name][0]["steps"]
-        for m in STEP_METRICS:
-            steps = sorted(
-                s for static, t in chunks[f"/{name}/metrics/{m}"] if not static for s in t["step"]
-            )
-            assert steps == list(range(1, n + 1)), (name, m, steps)
+        (ctx,) = [d for s, _, d in rows[f"/{name}/tasks/status"] if s]
+        classes = _context(ctx)
+        assert classes == {k: v[0] for k, v in STATUS_CLASSES.items()}
+        for e, ep in enumerate(results[name]):
+            status = [
+                d["Points3D:class_ids"]
+                for _, _, d in _on(rows[f"/{name}/tasks/status"], episode_timeline(e))
+            ]
+            assert status[0] == [PENDING] * TASKS  # the reset
+            final = status[-1]
+            assert final.count(DONE) == ep["tasks_done"]
+            assert final.count(FAILED) == ep["tasks_failed"]
+            assert CURRENT not in final
+            assert sum(CURRENT in s for s in status) == ep["task_segments"]
+        (sub_ctx,) = [d for s, _, d in rows[f"/{name}/tasks/subspace"] if s]
+        labels = _context(sub_ctx)
+        assert labels[0] == "no subspace" and labels[1].startswith("S0 (")
 
 
-def test_robot_plays_back_on_traj_time(trace):
-    path, results = trace
-    chunks = _chunks(path)
+def test_episodes_are_separate(trace, rows):
+    """Each episode has its own timeline starting at 0, and on the all-episode timelines each
+    of the previous episode's segment entities is cleared at the next reset."""
+    _, results = trace
+    reset1 = max(results[a][0]["steps"] for a in AGENTS) + 1  # the aligned reset of episode 1
     for name in AGENTS:
-        times = [
-            t
-            for static, tl in chunks[f"/{name}/robot/tool0"]
-            if not static
-            for t in tl["traj_time"]
-        ]
-        assert len(set(times)) > 2  # reset pose plus sampled motion
-        exec_total = results[name][0]["exec_time_s"]
-        assert max(times).total_seconds() == pytest.approx(exec_total, abs=1e-6)
+        n0 = results[name][0]["steps"]
+        for i in range(n0):
+            for part in ("seed", "path", "failure"):
+                logged = rows.get(f"/{name}/segments/{i}/{part}", [])
+                if not _on(logged, episode_timeline(0)):
+                    continue
+                clears = [t for _, t, d in logged if "Clear:is_recursive" in d]
+                assert [t["step"] for t in clears] == [reset1], (name, i, part)
+                assert not any(episode_timeline(1) in t for t in clears)
+        for e, ep in enumerate(results[name]):
+            tl = episode_timeline(e)
+            tool = [_seconds(t[tl]) for _, t, _ in _on(rows[f"/{name}/robot/tool0"], tl)]
+            assert tool[0] == 0.0
+            hold = FAILURE_HOLD_S * ep["failed_segments"]
+            assert max(tool) <= ep["exec_time_s"] + hold + 1e-6
+            reward = [_seconds(t[tl]) for _, t, _ in _on(rows[f"/{name}/metrics/reward"], tl)]
+            assert len(reward) == ep["steps"]  # plots restart: only this episode's steps
+            assert reward[-1] == pytest.approx(ep["exec_time_s"] + hold, abs=1e-6)
 
 
-def test_blueprint_overlays_agents(trace):
-    """One 3D view per agent root, and one time series per plotted metric over all agents."""
-    path, _ = trace
+def test_failure_markers(trace, rows):
+    """Every failed segment has a red failure marker named with its cause and a WARN event."""
+    _, results = trace
+    for name in AGENTS:
+        for e, ep in enumerate(results[name]):
+            tl = episode_timeline(e)
+            markers = [
+                d["Points3D:labels"][0]
+                for i in range(ep["steps"])
+                for _, _, d in _on(rows.get(f"/{name}/segments/{i}/failure", []), tl)
+            ]
+            assert len(markers) == ep["failed_segments"]
+            assert all(" failed: " in m and not m.endswith(": ") for m in markers)
+            warns = [
+                d["TextLog:text"]
+                for _, _, d in _on(rows[f"/{name}/events"], tl)
+                if d["TextLog:level"] == "WARN"
+            ]
+            assert len(warns) == ep["failed_segments"]
+            assert all("FAILED: " in w for w in warns)
+
+
+def test_text_log(trace, rows):
+    """Per agent and episode: a start line, one line per step naming the `step` timeline's
+    value, and an end line."""
+    _, results = trace
+    for name in AGENTS:
+        for e, ep in enumerate(results[name]):
+            ev = _on(rows[f"/{name}/events"], episode_timeline(e))
+            texts = [d["TextLog:text"] for _, _, d in ev]
+            assert len(texts) == ep["steps"] + 2
+            assert texts[0].startswith(f"{name}: episode {e} start")
+            assert f"{ep['tasks_done']}/{ep['tasks']} tasks done" in texts[-1]
+            for (_, t, _), text in zip(ev[1:-1], texts[1:-1], strict=True):
+                assert text.startswith(f"{name}: step {t['step']} (episode {e}, ")
+
+
+def test_summary_document(trace, rows):
+    _, results = trace
+    docs = rows[f"/{SUMMARY_ENTITY}"]
+    assert len(docs) == EPISODES and all(static for static, _, _ in docs)  # one per episode
+    static, _, d = docs[-1]  # the last static write is what the viewer shows
+    assert d["TextDocument:text"] == summary_markdown(results)
+    for name in AGENTS:
+        for e in range(EPISODES):
+            assert f"| {name} | {e} |" in d["TextDocument:text"]
+
+
+def _blueprint_views(path):
     reader = RrdReader(path)
     assert len(reader.recordings()) == 1
     (bp,) = reader.blueprints()
     views: dict[str, dict[str, list]] = defaultdict(dict)
     for ch in reader.store(store=bp).stream():
         batch = ch.to_record_batch()
-        view = ch.entity_path.removesuffix("/ViewContents")
+        view = ch.entity_path.split("/")[2] if ch.entity_path.startswith("/view/") else None
         for col in batch.schema.names:
-            if col.startswith(("ViewBlueprint:", "ViewContents:")):
-                views[view][col.split(":")[1]] = batch.column(col).to_pylist()[-1]
-    kind = {v: d["class_identifier"][0] for v, d in views.items() if "class_identifier" in d}
-    spatial = {views[v]["space_origin"][0] for v, k in kind.items() if k == "3D"}
+            if ":" in col and view is not None:
+                value = batch.column(col).to_pylist()[-1]
+                one = col.split(":", 1)[1] != "query" and isinstance(value, list)
+                views[view][col.split(":", 1)[1]] = value[0] if one and len(value) == 1 else value
+    return views
+
+
+def test_blueprint(trace):
+    """3D views per agent with an explicit eye, plots overlaying the agents, the text log and
+    the summary view; side panels collapsed."""
+    path, _ = trace
+    views = _blueprint_views(path)
+    kind = {v: d["class_identifier"] for v, d in views.items() if "class_identifier" in d}
+    spatial = {views[v]["space_origin"] for v, k in kind.items() if k == "3D"}
     assert spatial == {f"/{a}" for a in AGENTS}
+    eyes = [d for d in views.values() if "position" in d and "look_target" in d]
+    assert len(eyes) == len(AGENTS)
     series = {
-        views[v]["display_name"][0]: set(views[v]["query"])
+        views[v]["display_name"]: set(views[v]["query"])
         for v, k in kind.items()
         if k == "TimeSeries"
     }
-    assert set(series) == set(PLOTTED_METRICS)
-    for m, query in series.items():
-        assert query == {f"+ /{a}/metrics/{m}" for a in AGENTS}
+    assert set(series) == {title for _, title in PLOTS}
+    for m, title in PLOTS:
+        assert {f"+ /{a}/metrics/{m}" for a in AGENTS} <= series[title]
+    (log,) = [v for v, k in kind.items() if k == "TextLog"]
+    assert set(views[log]["query"]) == {f"+ /{a}/events" for a in AGENTS}
+    (doc,) = [v for v, k in kind.items() if k == "TextDocument"]
+    assert views[doc]["space_origin"] == f"/{SUMMARY_ENTITY}"
+    reader = RrdReader(path)
+    (bp,) = reader.blueprints()
+    states = {
+        ch.entity_path: ch.to_record_batch().column("PanelBlueprint:state").to_pylist()[-1]
+        for ch in reader.store(store=bp).stream()
+        if "PanelBlueprint:state" in ch.to_record_batch().schema.names
+    }
+    assert states["/blueprint_panel"] == states["/selection_panel"] == [2], states
 
 
 def test_episodes_start_together(env, tmp_path):
     """Over several episodes every agent's reset is logged at the same step and traj_time."""
     path = tmp_path / "two.rrd"
     results = record_comparison(env, AGENTS, episodes=2, tasks=2, seed=5, path=path)
-    chunks = _chunks(path)
+    rows = _rows(path)
     first = [results[a][0] for a in AGENTS]
     s0 = max(ep["steps"] for ep in first) + 1
-    t0 = max(ep["exec_time_s"] for ep in first)
+    t0 = max(ep["exec_time_s"] + FAILURE_HOLD_S * ep["failed_segments"] for ep in first)
     for name in AGENTS:
         resets = sorted(
-            (s, t.total_seconds())
-            for static, tl in chunks[f"/{name}/tasks/subspace"]
+            (t["step"], _seconds(t["traj_time"]))
+            for static, t, d in rows[f"/{name}/tasks/subspace"]
             if not static
-            for s, t in zip(tl["step"], tl["traj_time"], strict=True)
         )
         assert [s for s, _ in resets] == [0, s0]
         assert resets[1][1] == pytest.approx(t0, abs=1e-6)
-        steps = sorted(
-            s for static, tl in chunks[f"/{name}/metrics/reward"] if not static for s in tl["step"]
-        )
-        n1, n2 = (ep["steps"] for ep in results[name])
-        assert steps == list(range(1, n1 + 1)) + list(range(s0 + 1, s0 + n2 + 1))
 
 
 def test_wrapper_is_transparent(env, tmp_path):
-    import rerun as rr
-
     rec = rr.RecordingStream(application_id="hap-gym-test", recording_id="transparent")
     rec.save(tmp_path / "one.rrd")
     w = TraceWrapper(env, rec, root="solo", samples_per_segment=5)
@@ -176,22 +308,58 @@ def test_wrapper_is_transparent(env, tmp_path):
     agent = make_agent("greedy", w)
     agent.reset(obs, info)
     obs, reward, term, trunc, info = w.step(agent.act(obs, info))
-    assert {"segment", "trajectory", "seed_path"} <= set(info)
+    assert "segment" in info
     assert w.steps_logged == 1 and w.step_index == 1
     rec.flush()
     rec.disconnect()
-    chunks = _chunks(tmp_path / "one.rrd")
-    rows = [s for static, t in chunks["/solo/robot/tool0"] if not static for s in t["step"]]
+    rows = _rows(tmp_path / "one.rrd")
+    steps = [t["step"] for static, t, _ in rows["/solo/robot/tool0"] if not static]
     # subsampled to samples_per_segment; a failed segment has no motion to log
-    n_q = len(info["trajectory"]["Q"]) if info["segment"]["success"] else 0
-    assert rows.count(1) == min(5, n_q)
+    traj = getattr(env.unwrapped, "last_trajectory", None) or info["trajectory"]
+    n_q = len(traj["Q"]) if info["segment"]["success"] else 0
+    assert steps.count(1) == min(5, n_q)
 
 
 def test_task_subspaces(env):
     env.reset(seed=1)
     sub = env.unwrapped.task_subspaces()
-    assert sub.shape == (3,) and sub.dtype.kind == "i"
+    assert sub.shape == (TASKS,) and sub.dtype.kind == "i"
     assert (sub >= -1).all() and (sub < env.unwrapped.decomposition.n_subspaces).all()
+
+
+def test_summary_markdown_and_labels():
+    m = {
+        "tasks": 3,
+        "tasks_done": 2,
+        "motion_planning_time_s": 0.5,
+        "exec_time_per_task_s": 1.25,
+        "max_jerk": [10.0, float("nan")],
+        "failed_segments": 1,
+        "fallback_segments": 0,
+    }
+    table = summary_markdown({"hap": [m], "greedy": [{**m, "max_jerk": []}]})
+    assert "| hap | 0 | 2/3 | 0.50 | 1.25 | 10 | 1 | 0 |" in table
+    assert "| greedy | 0 | 2/3 | 0.50 | 1.25 | - | 1 | 0 |" in table
+    assert subspace_labels([384, 25], [True, False]) == [
+        "S0 (384 poses)",
+        "S1 (25 poses, unreachable)",
+    ]
+    assert subspace_labels([5]) == ["S0 (5 poses)"]
+
+
+@pytest.mark.parametrize(
+    ("world_fixture", "tool"), [("ur5_world", "tool0"), ("sawyer_world", "tool")]
+)
+def test_tool_link_is_drawn(world_fixture, tool, request, tmp_path):
+    """The link carrying the tool frame has collision shapes, drawn in the tool colour."""
+    world = request.getfixturevalue(world_fixture)
+    assert tool_link(world.robot.urdf, world.robot.tool_frame) == tool
+    shapes = link_geometry(world)[tool]
+    assert shapes
+    arch = shape_archetypes(shapes, color=TOOL_COLOR)
+    (kind,) = arch
+    colors = arch[kind].colors.as_arrow_array().to_pylist()
+    assert colors == [int.from_bytes(bytes((*TOOL_COLOR, 255)), "big")] * len(shapes)
 
 
 @pytest.mark.parametrize("world_fixture", ["ur5_world", "sawyer_world"])
@@ -239,11 +407,20 @@ def test_link_geometry_matches_pybullet(world_fixture, request):
             assert np.allclose(ours, theirs, atol=1e-6), link
 
 
-def test_capsules_start_at_their_lower_cap():
-    """Rerun's capsule runs from its origin along +z; URDF's is centred on its origin."""
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_euler("x", np.pi / 2).as_matrix()
-    T[:3, 3] = (1.0, 2.0, 3.0)
-    arch = shape_archetypes([Shape("capsule", (0.05, 0.2), T)])["capsule"]
-    (start,) = arch.translations.as_arrow_array().to_pylist()
-    assert np.allclose(start, np.array([1.0, 2.0, 3.0]) - 0.1 * T[:3, 2], atol=1e-6)
+def test_unknown_shape_kind_is_an_error():
+    with pytest.raises(ValueError, match="capsule"):
+        shape_archetypes([Shape("capsule", (0.05, 0.2), np.eye(4))])
+
+
+def test_screenshot(trace, tmp_path):
+    """The viewer renders the trace headless to a PNG with content (skips, naming the missing
+    package, where Xvfb, Mesa's Vulkan driver or the viewer are absent)."""
+    missing = missing_requirements()
+    if missing:
+        pytest.skip(f"screenshot needs {', '.join(missing)}")
+    from PIL import Image
+
+    out = screenshot(trace[0], tmp_path / "shot.png", size="960x540")
+    img = np.asarray(Image.open(out).convert("RGB"), dtype=float)
+    assert img.shape[0] >= 540 and img.shape[1] >= 960
+    assert img.std() > 10  # not a blank frame
