@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 TORCH ?= 2.13.0
 STAMP := $(VENV)/.stamp-$(shell cat pyproject.toml Makefile | sha1sum | cut -c1-12)
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean screenshot
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -31,3 +31,12 @@ lint: $(STAMP)
 
 clean:
 	rm -rf $(VENV) .pytest_cache build dist
+
+# the README's pictures of a trace: the demo comparison in the Rerun viewer, rendered headless
+# (Debian: apt-get install xvfb mesa-vulkan-drivers), and one agent's 3D view as docs/scene.png
+screenshot: $(STAMP)
+	HAP_GYM_CACHE=$(CURDIR)/.cache/test $(BIN)/python -m hap_gym compare bookshelf-ur5 \
+		--agents hap,robotsp,greedy --episodes 2 --tasks 10 --seed 0 --rrd runs/demo.rrd
+	$(BIN)/python -m hap_gym.viz.screenshot runs/demo.rrd docs/trace.png --width 1920
+	$(BIN)/python -m hap_gym.viz.screenshot runs/demo.rrd docs/scene.png --size 1280x800 \
+		--width 1280 --scene bookshelf-ur5:hap

@@ -150,7 +150,8 @@ def record_comparison(
     options = None if isinstance(env, str) else {"num_tasks": tasks}
     rec = rr.RecordingStream(application_id="hap-gym", recording_id=f"hap-gym-{uuid.uuid4()}")
     spec = base.unwrapped.spec_data
-    rec.save(path, default_blueprint=comparison_blueprint(roots, spec))
+    n_sub = base.unwrapped.decomposition.n_subspaces
+    rec.save(path, default_blueprint=comparison_blueprint(roots, spec, n_sub))
     try:
         rec.send_recording_name(f"{' vs '.join(roots)}: {episodes} x {tasks} tasks, seed {seed}")
         wrappers = [

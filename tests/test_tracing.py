@@ -271,6 +271,8 @@ def test_blueprint(trace):
     assert set(views[log]["query"]) == {f"+ /{a}/events" for a in AGENTS}
     (doc,) = [v for v, k in kind.items() if k == "TextDocument"]
     assert views[doc]["space_origin"] == f"/{SUMMARY_ENTITY}"
+    (legend,) = [v for v, k in kind.items() if k == "2D"]
+    assert views[legend]["space_origin"] == f"/{AGENTS[0]}/legend"
     reader = RrdReader(path)
     (bp,) = reader.blueprints()
     states = {

@@ -9,7 +9,7 @@ import numpy as np
 import rerun.blueprint as rrb
 
 from hap_gym.config.spec import EnvSpec
-from hap_gym.viz.scene import scene_eye
+from hap_gym.viz.scene import legend_bounds, scene_eye
 
 # time series in the blueprint: (entity under metrics/, title); the fallback markers share the
 # planning-time plot (the viewer 0.46 has no log axis, so the series itself is log10(ms))
@@ -22,10 +22,14 @@ SUMMARY_ENTITY = "summary"
 
 
 def comparison_blueprint(
-    roots: Sequence[str], spec: EnvSpec | None = None, timeline: str = "episode 0"
+    roots: Sequence[str],
+    spec: EnvSpec | None = None,
+    n_subspaces: int = 0,
+    timeline: str = "episode 0",
 ) -> rrb.Blueprint:
     """One 3D view per root side by side (framed on `spec`'s shelf and robot when given), under
-    them the plots overlaying the roots, the events text log and the episode summary table.
+    them the plots overlaying the roots, the events text log, the episode summary table and
+    the first root's legend (`n_subspaces` subspace rings).
     Side panels start collapsed; the time panel shows `timeline`."""
     eye = None
     if spec is not None:
@@ -37,7 +41,12 @@ def comparison_blueprint(
         rrb.Spatial3DView(
             origin=f"/{r}",
             name=r,
-            contents=["+ $origin/**", "- $origin/metrics/**", "- $origin/episode/**"],
+            contents=[
+                "+ $origin/**",
+                "- $origin/metrics/**",
+                "- $origin/episode/**",
+                "- $origin/legend/**",
+            ],
             eye_controls=eye,
             line_grid=rrb.LineGrid3D(visible=False),
         )
@@ -57,14 +66,52 @@ def comparison_blueprint(
         )
     events = rrb.TextLogView(name="events", contents=[f"+ /{r}/events" for r in roots])
     summary = rrb.TextDocumentView(name="episode summary", origin=f"/{SUMMARY_ENTITY}")
+    x0, x1, y0, y1 = legend_bounds(n_subspaces)
+    legend = rrb.Spatial2DView(
+        name="legend: status, subspace",
+        origin=f"/{roots[0]}/legend",
+        visual_bounds=rrb.VisualBounds2D(x_range=[x0, x1], y_range=[y0, y1]),
+    )
     bottom = rrb.Horizontal(
-        rrb.Vertical(*plots), rrb.Vertical(summary, events, row_shares=[2, 3]), column_shares=[3, 2]
+        rrb.Vertical(*plots),
+        rrb.Vertical(summary, events, row_shares=[4, 3]),
+        legend,
+        column_shares=[5, 4, 2],
     )
     return rrb.Blueprint(
         rrb.Vertical(rrb.Horizontal(*views), bottom, row_shares=[3, 2]),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(state="collapsed", timeline=timeline),
+    )
+
+
+def scene_blueprint(root: str, spec: EnvSpec, n_subspaces: int) -> rrb.Blueprint:
+    """Only `root`'s 3D view, framed like the comparison's, beside its legend (for pictures of
+    the scene, e.g. docs/scene.png)."""
+    pos, target = scene_eye(spec)
+    x0, x1, y0, y1 = legend_bounds(n_subspaces)
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(
+                origin=f"/{root}",
+                name=f"{spec.name}: an episode's tasks and objects ({root})",
+                contents=["+ $origin/**", "- $origin/metrics/**", "- $origin/legend/**"],
+                eye_controls=rrb.EyeControls3D(
+                    kind=rrb.Eye3DKind.Orbital, position=pos, look_target=target, eye_up=(0, 0, 1)
+                ),
+                line_grid=rrb.LineGrid3D(visible=False),
+            ),
+            rrb.Spatial2DView(
+                name="legend",
+                origin=f"/{root}/legend",
+                visual_bounds=rrb.VisualBounds2D(x_range=[x0, x1], y_range=[y0, y1]),
+            ),
+            column_shares=[3, 1],
+        ),
+        rrb.BlueprintPanel(state="hidden"),
+        rrb.SelectionPanel(state="hidden"),
+        rrb.TimePanel(state="hidden", timeline="episode 0"),
     )
 
 

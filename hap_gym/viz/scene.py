@@ -16,6 +16,7 @@ from hap_gym.viz.style import (
     OBJECT_COLOR,
     SHELF_COLOR,
     STATUS_CLASSES,
+    SUBSPACE_PALETTE,
     status_context,
     subspace_class,
     subspace_context,
@@ -39,21 +40,21 @@ def scene_eye(spec: EnvSpec) -> tuple[np.ndarray, np.ndarray]:
     hi = np.max([np.add(b.center, b.half) for b in boxes], axis=0)
     bases = np.array([p[:3] for p in spec.base.poses], dtype=float)
     lo, hi = np.minimum(lo, bases.min(0)), np.maximum(hi, bases.max(0))
-    target = (lo + hi) / 2
     shelf_c = (np.min([b.center for b in boxes], 0) + np.max([b.center for b in boxes], 0)) / 2
+    target = 0.6 * shelf_c + 0.4 * (lo + hi) / 2  # the shelf a little closer to the centre
     d = bases.mean(0)[:2] - shelf_c[:2]
     d = d / (np.linalg.norm(d) or 1.0)
     side = np.array([d[1], -d[0]])
     extent = float(np.max(hi - lo))
-    eye = target + np.r_[0.75 * extent * d + 0.65 * extent * side, 0.6 * extent]
+    eye = target + np.r_[0.85 * extent * d + 0.75 * extent * side, 0.65 * extent]
     return eye, target
 
 
 def log_static_scene(
     rec: rr.RecordingStream, root: str, spec: EnvSpec, subspace_labels: Sequence[str]
 ) -> None:
-    """Shelf, base positions, the two annotation contexts, and a legend of each beside the
-    shelf (`subspace_labels`: one per subspace, see `style.subspace_labels`)."""
+    """Shelf, base positions, the two annotation contexts, and their legend under
+    `legend` (`subspace_labels`: one per subspace, see `style.subspace_labels`)."""
     boxes = shelf_boxes(spec.shelf)
     rec.log(
         f"{root}/shelf",
@@ -68,46 +69,61 @@ def log_static_scene(
     bases = np.array([p[:3] for p in spec.base.poses])
     rec.log(f"{root}/bases", rr.Points3D(bases, radii=0.02, colors=(120, 120, 120)), static=True)
     status_ctx, sub_ctx = status_context(), subspace_context(list(subspace_labels))
-    for sub in ("tasks/status", "legend/status"):
-        rec.log(f"{root}/{sub}", status_ctx, static=True)
-    for sub in ("tasks/subspace", "legend/subspace"):
-        rec.log(f"{root}/{sub}", sub_ctx, static=True)
-    # legends: a column of status dots and one of subspace rings off the shelf's -y side, on
-    # the robot's side of its open face; each label just right (-y) of its marker
-    lo = np.min([np.subtract(b.center, b.half) for b in boxes], axis=0)
-    hi = np.max([np.add(b.center, b.half) for b in boxes], axis=0)
-    eye, target = scene_eye(spec)
-    view = (target - eye) / np.linalg.norm(target - eye)
-    right = np.cross(view, [0.0, 0.0, 1.0])
-    label_dy = 0.17 * right / np.linalg.norm(right)
+    rec.log(f"{root}/tasks/status", status_ctx, static=True)
+    rec.log(f"{root}/tasks/subspace", sub_ctx, static=True)
+    log_legend(rec, f"{root}/legend", subspace_labels)
 
-    def column(n: int, y: float) -> np.ndarray:
-        z = hi[2] - 0.09 * np.arange(n)
-        return np.column_stack([np.full(n, lo[0] - 0.1), np.full(n, y), z])
 
+LEGEND_ROW = 1.0  # legend units between rows (2D, y down)
+
+
+def legend_bounds(n_subspaces: int) -> tuple[float, float, float, float]:
+    """(x_min, x_max, y_min, y_max) of the legend drawn for `n_subspaces` subspaces."""
+    rows = len(STATUS_CLASSES) + n_subspaces + 1
+    return (-0.6, 7.0, -0.8, rows * LEGEND_ROW - 0.2)
+
+
+def log_legend(rec: rr.RecordingStream, path: str, subspace_labels: Sequence[str]) -> None:
+    """A 2D legend (a Spatial2D view draws it; 3D views ignore it): one dot per status class,
+    then one ring per subspace class, each with its class's text beside it. Colours are given
+    explicitly: with class ids the viewer would also print each class label on its marker."""
     classes = list(STATUS_CLASSES)
-    dots = column(len(classes), lo[1] - 0.2)
+    ys = LEGEND_ROW * np.arange(len(classes))
     rec.log(
-        f"{root}/legend/status",
-        rr.Points3D(dots, radii=TASK_RADIUS, class_ids=classes, show_labels=False),
+        f"{path}/status",
+        rr.Points2D(
+            np.column_stack([np.zeros(len(ys)), ys]),
+            radii=0.3,
+            colors=[STATUS_CLASSES[k][1] for k in classes],
+        ),
         static=True,
     )
-    ids = [subspace_class(k) for k in range(-1, len(subspace_labels))]
-    centers = column(len(ids), lo[1] - 0.2)
-    centers[:, 2] -= 0.09 * len(classes) + 0.05
-    normals = np.tile(-view, (len(ids), 1))  # the rings face the default camera
+    colors = [NO_SUBSPACE[1]] + [
+        SUBSPACE_PALETTE[k % len(SUBSPACE_PALETTE)] for k in range(len(subspace_labels))
+    ]
+    y0 = LEGEND_ROW * len(classes)
+    th = np.linspace(0, 2 * np.pi, 25)
+    circle = 0.3 * np.column_stack([np.cos(th), np.sin(th)])
     rec.log(
-        f"{root}/legend/subspace",
-        rr.LineStrips3D(rings(centers, normals), radii=0.003, class_ids=ids, show_labels=False),
+        f"{path}/subspace",
+        rr.LineStrips2D(
+            [circle + (0.0, y0 + LEGEND_ROW * i) for i in range(len(colors))],
+            radii=0.06,
+            colors=colors,
+        ),
         static=True,
     )
+    texts = [STATUS_CLASSES[k][0] for k in classes] + [NO_SUBSPACE[0], *subspace_labels]
     rec.log(
-        f"{root}/legend/labels",
-        rr.Points3D(
-            np.vstack([dots, centers]) + label_dy,
-            radii=0.001,
-            colors=(230, 230, 230),
-            labels=[STATUS_CLASSES[k][0] for k in classes] + [NO_SUBSPACE[0], *subspace_labels],
+        f"{path}/labels",
+        rr.Points2D(
+            # labels are centred on their point: this about left-aligns them at x = 0.6
+            np.column_stack(
+                [0.6 + 0.14 * np.array([len(t) for t in texts]), LEGEND_ROW * np.arange(len(texts))]
+            ),
+            radii=0.01,
+            colors=(225, 225, 225),
+            labels=texts,
             show_labels=True,
         ),
         static=True,

@@ -2,13 +2,16 @@
 software Vulkan (Debian: `apt-get install xvfb mesa-vulkan-drivers`).
 
     python -m hap_gym.viz.screenshot runs/demo.rrd docs/trace.png [--size 1920x1080]
+    python -m hap_gym.viz.screenshot runs/demo.rrd docs/scene.png --scene bookshelf-ur5:hap
+
+`--scene ENV:ROOT` replaces the trace's blueprint by one 3D view of ROOT and its legend.
+The PNG has the viewer's pixel density (2 pixels per point under Xvfb); `--width` resizes it.
 """
 
 from __future__ import annotations
 
 import argparse
 import glob
-import os
 import shutil
 import subprocess
 import sys
@@ -38,9 +41,16 @@ def missing_requirements() -> list[str]:
     return missing
 
 
-def screenshot(rrd: Path, out: Path, size: str = "1920x1080", timeout_s: float = 300.0) -> Path:
-    """Open `rrd` in the viewer at `size` (logical points, scale factor 1) and save its first
-    rendered frames to `out`."""
+def screenshot(
+    rrd: Path,
+    out: Path,
+    size: str = "1920x1080",
+    blueprint: Path | None = None,
+    width: int | None = None,
+    timeout_s: float = 300.0,
+) -> Path:
+    """Open `rrd` (and a `.rbl` blueprint, if given) in the viewer at `size` (logical points)
+    and save its first rendered frames to `out`, resized to `width` pixels if given."""
     missing = missing_requirements()
     if missing:
         raise RuntimeError(f"screenshot needs {', '.join(missing)}")
@@ -56,9 +66,9 @@ def screenshot(rrd: Path, out: Path, size: str = "1920x1080", timeout_s: float =
         "xvfb-run",
         "-a",
         "-s",
-        # the screen is twice the window: the pointer starts at its centre, off the window,
-        # where it shows no hover tooltip
-        f"-screen 0 {2 * int(w) + 64}x{2 * int(h) + 64}x24",
+        # the window takes 2 pixels per point: on a screen 4x its points the pointer starts at
+        # the screen's centre, off the window, where it shows no hover tooltip
+        f"-screen 0 {4 * int(w) + 64}x{4 * int(h) + 64}x24",
         str(rerun_executable()),
         "--renderer",
         "vulkan",
@@ -67,12 +77,39 @@ def screenshot(rrd: Path, out: Path, size: str = "1920x1080", timeout_s: float =
         "--screenshot-to",
         str(out),
         str(rrd),
+        *([str(blueprint)] if blueprint is not None else []),
     ]
-    env = {**os.environ, "WINIT_X11_SCALE_FACTOR": "1"}
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout_s)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
     if proc.returncode != 0 or not out.is_file():
         tail = "\n".join((proc.stderr or proc.stdout).splitlines()[-5:])
         raise RuntimeError(f"rerun --screenshot-to failed (exit {proc.returncode}):\n{tail}")
+    if width is not None:
+        from PIL import Image
+
+        img = Image.open(out)
+        img.resize((width, round(img.height * width / img.width)), Image.LANCZOS).save(out)
+    return out
+
+
+def scene_blueprint_file(rrd: Path, env: str, root: str, out: Path) -> Path:
+    """A `.rbl` holding `scene_blueprint` for env spec `env` and entity root `root` of the
+    trace `rrd` (its subspace count read from the trace's subspace annotation context)."""
+    from rerun.chunk import RrdReader
+
+    from hap_gym.config.spec import load_env_spec
+    from hap_gym.viz.blueprint import scene_blueprint
+
+    n_classes = None
+    for ch in RrdReader(rrd).store().stream():
+        batch = ch.to_record_batch()
+        if ch.entity_path == f"/{root}/tasks/subspace" and "AnnotationContext:context" in (
+            batch.schema.names
+        ):
+            (ctx,) = batch.column("AnnotationContext:context").to_pylist()[-1:]
+            n_classes = len(ctx[0] if ctx and isinstance(ctx[0], list) else ctx)
+    if n_classes is None:
+        raise ValueError(f"{rrd}: no entity root /{root} with task subspaces")
+    scene_blueprint(root, load_env_spec(env), n_classes - 1).save("hap-gym", str(out))
     return out
 
 
@@ -81,8 +118,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("rrd", type=Path)
     p.add_argument("out", type=Path)
     p.add_argument("--size", default="1920x1080", help="viewer window, logical points")
+    p.add_argument("--width", type=int, help="resize the PNG to this many pixels wide")
+    p.add_argument("--scene", metavar="ENV:ROOT", help="only ROOT's 3D view and legend")
     args = p.parse_args(argv)
-    print(screenshot(args.rrd, args.out, args.size))
+    blueprint = None
+    if args.scene:
+        env, sep, root = args.scene.partition(":")
+        if not (sep and env and root):
+            p.error(f"--scene must be ENV:ROOT, got {args.scene!r}")
+        blueprint = scene_blueprint_file(args.rrd, env, root, args.out.with_suffix(".rbl"))
+    try:
+        print(screenshot(args.rrd, args.out, args.size, blueprint, args.width))
+    finally:
+        if blueprint is not None:
+            blueprint.unlink(missing_ok=True)
     return 0
 
 
