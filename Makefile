@@ -32,11 +32,12 @@ lint: $(STAMP)
 clean:
 	rm -rf $(VENV) .pytest_cache build dist
 
-# the README's pictures of a trace: the demo comparison in the Rerun viewer, rendered headless
+# the README's pictures of a trace: the demo comparison in the Rerun viewer 7.5 s into episode 0,
+# rendered headless
 # (Debian: apt-get install xvfb mesa-vulkan-drivers), and one agent's 3D view as docs/scene.png
 screenshot: $(STAMP)
 	HAP_GYM_CACHE=$(CURDIR)/.cache/test $(BIN)/python -m hap_gym compare bookshelf-ur5 \
 		--agents hap,robotsp,greedy --episodes 2 --tasks 10 --seed 0 --rrd runs/demo.rrd
-	$(BIN)/python -m hap_gym.viz.screenshot runs/demo.rrd docs/trace.png --width 1920
+	$(BIN)/python -m hap_gym.viz.screenshot runs/demo.rrd docs/trace.png --at 7.5
 	$(BIN)/python -m hap_gym.viz.screenshot runs/demo.rrd docs/scene.png --size 1280x800 \
 		--width 1280 --scene bookshelf-ur5:hap

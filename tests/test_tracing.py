@@ -24,7 +24,12 @@ from hap_gym.viz.robot import (
     shape_archetypes,
     tool_link,
 )
-from hap_gym.viz.screenshot import missing_requirements, screenshot
+from hap_gym.viz.screenshot import (
+    missing_requirements,
+    rerun_executable,
+    screenshot,
+    screenshot_at,
+)
 from hap_gym.viz.style import CURRENT, STATUS_CLASSES, TOOL_COLOR, subspace_labels
 from hap_gym.viz.trace import FAILURE_HOLD_S, STEP_METRICS, TraceWrapper, episode_timeline
 
@@ -195,8 +200,16 @@ def test_failure_markers(trace, rows):
                 d["Points3D:labels"][0]
                 for i in range(ep["steps"])
                 for _, _, d in _on(rows.get(f"/{name}/segments/{i}/failure", []), tl)
+                if "Points3D:labels" in d
             ]
             assert len(markers) == ep["failed_segments"]
+            hidden = [  # after the hold the marker stays, its label hidden
+                _seconds(t[tl])
+                for i in range(ep["steps"])
+                for _, t, d in _on(rows.get(f"/{name}/segments/{i}/cause", []), tl)
+                if d.get("Points3D:show_labels") in ([False], False)
+            ]
+            assert len(hidden) == ep["failed_segments"]
             assert all(" failed: " in m and not m.endswith(": ") for m in markers)
             warns = [
                 d["TextLog:text"]
@@ -412,6 +425,18 @@ def test_link_geometry_matches_pybullet(world_fixture, request):
 def test_unknown_shape_kind_is_an_error():
     with pytest.raises(ValueError, match="capsule"):
         shape_archetypes([Shape("capsule", (0.05, 0.2), np.eye(4))])
+
+
+def test_screenshot_at_a_time(trace, tmp_path):
+    """The headless viewer, driven through rerun.Viewer, renders the trace at a chosen time."""
+    if rerun_executable() is None:
+        pytest.skip("screenshot needs rerun-sdk (the rerun viewer)")
+    from PIL import Image
+
+    out = screenshot_at(trace[0], tmp_path / "at.png", seconds=1.0, size="960x540")
+    img = np.asarray(Image.open(out).convert("RGB"), dtype=float)
+    assert img.shape[:2] == (540, 960)
+    assert img.std() > 10
 
 
 def test_screenshot(trace, tmp_path):

@@ -6,6 +6,11 @@ software Vulkan (Debian: `apt-get install xvfb mesa-vulkan-drivers`).
 
 `--scene ENV:ROOT` replaces the trace's blueprint by one 3D view of ROOT and its legend.
 The PNG has the viewer's pixel density (2 pixels per point under Xvfb); `--width` resizes it.
+
+`rerun --screenshot-to` shows the first frames, at the start of the default timeline (the
+blueprint cannot place the time cursor). `--at SECONDS` instead drives a headless viewer
+through the SDK's (experimental) `rerun.Viewer`: open the trace, move the cursor of
+`--timeline` (default `episode 0`) to SECONDS, save the screenshot.
 """
 
 from __future__ import annotations
@@ -91,6 +96,57 @@ def screenshot(
     return out
 
 
+def screenshot_at(
+    rrd: Path,
+    out: Path,
+    seconds: float,
+    timeline: str = "episode 0",
+    size: str = "1920x1080",
+    width: int | None = None,
+    settle_s: float = 2.0,
+) -> Path:
+    """Like `screenshot`, with the time cursor of `timeline` at `seconds`: a headless viewer
+    (no X server needed) driven through `rerun.Viewer`."""
+    import socket
+    import time
+
+    import rerun as rr
+
+    exe = rerun_executable()
+    if exe is None:
+        raise RuntimeError("screenshot needs rerun-sdk (the rerun viewer)")
+    rrd, out = Path(rrd).resolve(), Path(out).resolve()
+    if not rrd.is_file():
+        raise FileNotFoundError(f"no trace at {rrd}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.unlink(missing_ok=True)
+    with socket.socket() as sock:  # a free port for the viewer's server
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    viewer = rr.Viewer.spawn(
+        headless=True,
+        port=port,
+        executable_path=str(exe),
+        extra_args=["--renderer", "vulkan", "--window-size", size],
+    )
+    try:
+        viewer.open(str(rrd))
+        time.sleep(settle_s)  # the blueprint and data arrive after open() returns
+        viewer.set_time(timeline, duration=float(seconds), play_state="paused")
+        time.sleep(settle_s)
+        viewer.save_screenshot(str(out))
+    finally:
+        viewer.quit()
+    if not out.is_file():
+        raise RuntimeError(f"the viewer saved no screenshot to {out}")
+    if width is not None:
+        from PIL import Image
+
+        img = Image.open(out)
+        img.resize((width, round(img.height * width / img.width)), Image.LANCZOS).save(out)
+    return out
+
+
 def scene_blueprint_file(rrd: Path, env: str, root: str, out: Path) -> Path:
     """A `.rbl` holding `scene_blueprint` for env spec `env` and entity root `root` of the
     trace `rrd` (its subspace count read from the trace's subspace annotation context)."""
@@ -120,7 +176,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--size", default="1920x1080", help="viewer window, logical points")
     p.add_argument("--width", type=int, help="resize the PNG to this many pixels wide")
     p.add_argument("--scene", metavar="ENV:ROOT", help="only ROOT's 3D view and legend")
+    p.add_argument("--at", type=float, metavar="SECONDS", help="time cursor (headless viewer)")
+    p.add_argument("--timeline", default="episode 0", help="the timeline --at refers to")
     args = p.parse_args(argv)
+    if args.at is not None:
+        if args.scene:
+            p.error("--at and --scene cannot be combined")
+        print(screenshot_at(args.rrd, args.out, args.at, args.timeline, args.size, args.width))
+        return 0
     blueprint = None
     if args.scene:
         env, sep, root = args.scene.partition(":")

@@ -12,7 +12,8 @@
 - `segments/<i>/seed`, `segments/<i>/path`: the tool-tip path of the seed (the straight
   C-space line when the action carried none) and of the executed trajectory of segment i of the
   episode; a failed segment draws its seed in red and adds `segments/<i>/failure`, a red marker
-  at the goal's tool pose labelled with the cause, and holds the timeline for `FAILURE_HOLD_S`;
+  at the goal's tool pose (the cause in its hover text), and `segments/<i>/cause`, the cause
+  in text under it while the timeline holds for `FAILURE_HOLD_S` (hidden afterwards);
 - `metrics/<name>`: per-step scalars; `metrics/planning_time_log10_ms` and
   `metrics/fallback` (a marker on the same value where the fallback planner ran);
   `episode/<name>`: per-episode summaries; `events`: a text log naming steps and failure causes.
@@ -39,7 +40,14 @@ import rerun as rr
 from scipy.spatial.transform import Rotation
 
 from hap_gym.viz.robot import LinkFrames, link_geometry, shape_archetypes, tool_link
-from hap_gym.viz.scene import log_objects, log_pedestal, log_static_scene, log_status, log_tasks
+from hap_gym.viz.scene import (
+    LABEL_OFFSET,
+    log_objects,
+    log_pedestal,
+    log_static_scene,
+    log_status,
+    log_tasks,
+)
 from hap_gym.viz.style import FAILURE_COLOR, PATH_COLOR, SEED_COLOR, TOOL_COLOR, subspace_labels
 
 FAILURE_HOLD_S = 1.0  # timeline seconds a failed segment takes (it executes nothing)
@@ -319,8 +327,8 @@ class EpisodeLogger:
                 [seed_xyz],
                 radii=0.002 if ok else 0.005,
                 colors=[SEED_COLOR if ok else FAILURE_COLOR],
-                labels=[f"seed {i} ({seed_kind})" if ok else f"{what} FAILED"],
-                show_labels=not ok,
+                labels=[f"seed {i} ({seed_kind})" + ("" if ok else f", {what} failed: {cause}")],
+                show_labels=False,
             ),
         )
         Q = np.asarray(traj["Q"], dtype=float)
@@ -338,19 +346,32 @@ class EpisodeLogger:
         elif ok:
             self.episode_time = t_start + float(seg["exec_time_s"])
         else:
-            self._segment_entities.append(self._path(*seg_path, "failure"))
-            rec.log(
+            text = f"{what} failed: {cause}"
+            self._segment_entities += [self._path(*seg_path, p) for p in ("failure", "cause")]
+            rec.log(  # the marker; its label is its hover text
                 self._path(*seg_path, "failure"),
                 rr.Points3D(
                     [seed_xyz[-1]],
                     radii=0.03,
                     colors=[FAILURE_COLOR],
-                    labels=[f"{what} failed: {cause}"],
+                    labels=[text],
+                    show_labels=False,
+                ),
+            )
+            rec.log(  # the cause in light text under the marker, while the timeline holds
+                self._path(*seg_path, "cause"),
+                rr.Points3D(
+                    [seed_xyz[-1] - LABEL_OFFSET],
+                    radii=0.001,
+                    colors=[(255, 235, 235)],
+                    labels=[text],
                     show_labels=True,
                 ),
             )
             self.episode_time = t_start + FAILURE_HOLD_S
         self._at(self.episode_time)
+        if not ok:  # after the hold the marker stays, the cause text goes
+            rec.log(self._path(*seg_path, "cause"), rr.Points3D.from_fields(show_labels=False))
         log_status(rec, self.root, u.ep.status[: self._n_tasks])
         planning_ms = float(seg["planning_time_s"]) * 1e3
         log_ms = float(np.log10(max(planning_ms, 1e-3)))
