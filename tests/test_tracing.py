@@ -30,6 +30,7 @@ from hap_gym.viz.screenshot import (
     screenshot,
     screenshot_at,
 )
+from hap_gym.viz.segments import densify, failure_cause, step_event
 from hap_gym.viz.style import CURRENT, STATUS_CLASSES, TOOL_COLOR, subspace_labels
 from hap_gym.viz.trace import FAILURE_HOLD_S, STEP_METRICS, TraceWrapper, episode_timeline
 
@@ -451,3 +452,24 @@ def test_screenshot(trace, tmp_path):
     img = np.asarray(Image.open(out).convert("RGB"), dtype=float)
     assert img.shape[0] >= 540 and img.shape[1] >= 960
     assert img.std() > 10  # not a blank frame
+
+
+def test_segment_helpers():
+    """The seed polyline keeps its waypoints; event text and cause follow the env's info."""
+    w = np.array([[0.0, 0.0], [1.0, 2.0], [1.0, 0.0]])
+    d = densify(w, per_edge=4)
+    assert d.shape == (9, 2)
+    assert np.allclose(d[[0, 4, 8]], w)
+    seg = {
+        "success": False,
+        "planning_time_s": 2.5,
+        "exec_time_s": 0.0,
+        "fallback_used": True,
+        "failure": "collision",
+    }
+    assert failure_cause(seg) == "collision"
+    assert failure_cause({"failure_reason": "old key"}) == "old key"
+    text, level = step_event("hap: step 3", seg)
+    assert (text, level) == ("hap: step 3 FAILED: collision (planning 2500.0 ms)", "WARN")
+    ok = {**seg, "success": True, "exec_time_s": 1.25, "failure": ""}
+    assert step_event("h", ok) == ("h ok, exec 1.250 s, planning 2500.0 ms, fallback", "INFO")

@@ -41,14 +41,21 @@ from scipy.spatial.transform import Rotation
 
 from hap_gym.viz.robot import LinkFrames, link_geometry, shape_archetypes, tool_link
 from hap_gym.viz.scene import (
-    LABEL_OFFSET,
     log_objects,
     log_pedestal,
     log_static_scene,
     log_status,
     log_tasks,
 )
-from hap_gym.viz.style import FAILURE_COLOR, PATH_COLOR, SEED_COLOR, TOOL_COLOR, subspace_labels
+from hap_gym.viz.segments import (
+    densify,
+    failure_cause,
+    hide_cause,
+    log_segment,
+    step_event,
+    step_values,
+)
+from hap_gym.viz.style import TOOL_COLOR, subspace_labels
 
 FAILURE_HOLD_S = 1.0  # timeline seconds a failed segment takes (it executes nothing)
 
@@ -304,102 +311,43 @@ class EpisodeLogger:
         task = int(seg["task"])
         what = "home" if task < 0 else f"t{task}"
         ok = bool(seg["success"])
+        base = self._path("segments", str(i))
         self._at(t_start)
         self._log_pedestal(int(seg["base"]))
         log_status(rec, self.root, u.ep.status[: self._n_tasks], current=task)
-        seg_path = ("segments", str(i))
         seed_path = traj.get("seed_path")
         if seed_path is None:
-            seed_c = np.vstack([q_before, self._goal_of(action)])
-            seed_kind = "straight"
+            seed_c, seed_kind = np.vstack([q_before, self._goal_of(action)]), "straight"
         else:
-            seed_c = np.asarray(seed_path, dtype=float)
-            seed_kind = "given"
-        k = np.linspace(0.0, 1.0, 12, endpoint=False)
-        dense = seed_c[:-1, None] + (seed_c[1:] - seed_c[:-1])[:, None] * k[None, :, None]
-        dense = np.vstack([dense.reshape(-1, seed_c.shape[1]), seed_c[-1:]])
-        seed_xyz = self._tool_path(dense)
-        cause = str(seg.get("failure") or seg.get("failure_reason") or "unknown cause")
-        self._segment_entities.append(self._path(*seg_path, "seed"))
-        rec.log(
-            self._path(*seg_path, "seed"),
-            rr.LineStrips3D(
-                [seed_xyz],
-                radii=0.002 if ok else 0.005,
-                colors=[SEED_COLOR if ok else FAILURE_COLOR],
-                labels=[f"seed {i} ({seed_kind})" + ("" if ok else f", {what} failed: {cause}")],
-                show_labels=False,
-            ),
-        )
+            seed_c, seed_kind = np.asarray(seed_path, dtype=float), "given"
         Q = np.asarray(traj["Q"], dtype=float)
         times = np.asarray(traj["times"], dtype=float)
-        if ok and len(Q):
-            self._segment_entities.append(self._path(*seg_path, "path"))
-            rec.log(
-                self._path(*seg_path, "path"),
-                rr.LineStrips3D([self._tool_path(Q)], radii=0.004, colors=[PATH_COLOR]),
-            )
+        moved = ok and len(Q) > 0
+        self._segment_entities += log_segment(
+            rec,
+            base,
+            self._tool_path(densify(seed_c)),
+            f"seed {i} ({seed_kind})",
+            self._tool_path(Q) if moved else None,
+            None if ok else f"{what} failed: {failure_cause(seg)}",
+        )
+        if moved:
             n = min(self.samples_per_segment, len(Q))
             idx = np.unique(np.round(np.linspace(0, len(Q) - 1, n)).astype(int))
             self._log_robot(Q[idx], t_start + times[idx] - times[0])
-            self.episode_time = t_start + float(seg["exec_time_s"])
-        elif ok:
-            self.episode_time = t_start + float(seg["exec_time_s"])
-        else:
-            text = f"{what} failed: {cause}"
-            self._segment_entities += [self._path(*seg_path, p) for p in ("failure", "cause")]
-            rec.log(  # the marker; its label is its hover text
-                self._path(*seg_path, "failure"),
-                rr.Points3D(
-                    [seed_xyz[-1]],
-                    radii=0.03,
-                    colors=[FAILURE_COLOR],
-                    labels=[text],
-                    show_labels=False,
-                ),
-            )
-            rec.log(  # the cause in light text under the marker, while the timeline holds
-                self._path(*seg_path, "cause"),
-                rr.Points3D(
-                    [seed_xyz[-1] - LABEL_OFFSET],
-                    radii=0.001,
-                    colors=[(255, 235, 235)],
-                    labels=[text],
-                    show_labels=True,
-                ),
-            )
-            self.episode_time = t_start + FAILURE_HOLD_S
+        self.episode_time = t_start + (float(seg["exec_time_s"]) if ok else FAILURE_HOLD_S)
         self._at(self.episode_time)
-        if not ok:  # after the hold the marker stays, the cause text goes
-            rec.log(self._path(*seg_path, "cause"), rr.Points3D.from_fields(show_labels=False))
+        if not ok:
+            hide_cause(rec, base)
         log_status(rec, self.root, u.ep.status[: self._n_tasks])
-        planning_ms = float(seg["planning_time_s"]) * 1e3
-        log_ms = float(np.log10(max(planning_ms, 1e-3)))
-        values = {
-            "reward": reward,
-            "exec_time_s": seg["exec_time_s"],
-            "max_jerk": seg["max_jerk"],
-            "planning_time_s": seg["planning_time_s"],
-            "planning_time_log10_ms": log_ms,
-            "optimizer_time_s": seg["optimizer_time_s"],
-            "fallback_time_s": seg["fallback_time_s"],
-            "fallback_used": float(seg["fallback_used"]),
-            "success": float(ok),
-            "path_length": seg["path_length"],
-        }
+        values = step_values(seg, reward)
         for name in STEP_METRICS:
-            rec.log(self._path("metrics", name), rr.Scalars(float(values[name])))
+            rec.log(self._path("metrics", name), rr.Scalars(values[name]))
         if seg["fallback_used"]:
+            log_ms = values["planning_time_log10_ms"]
             rec.log(self._path("metrics", "fallback"), rr.Scalars(log_ms))
         head = f"{self.root}: step {self.step_index} (episode {self.episode}, segment {i}): {what}"
-        if ok:
-            text = f"{head} ok, exec {seg['exec_time_s']:.3f} s, planning {planning_ms:.1f} ms" + (
-                ", fallback" if seg["fallback_used"] else ""
-            )
-            level = "INFO"
-        else:
-            text = f"{head} FAILED: {cause} (planning {planning_ms:.1f} ms)"
-            level = "WARN"
+        text, level = step_event(head, seg)
         rec.log(self._path("events"), rr.TextLog(text, level=level))
 
     def _log_episode_end(self, m: dict[str, Any], terminated: bool, truncated: bool) -> None:
