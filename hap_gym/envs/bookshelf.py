@@ -262,7 +262,7 @@ class BookshelfEnv(gym.Env):
         self._last_trajectory = None
         obs, info = self._obs(), self._info(reset=True)
         if self.render_mode == "human":
-            self._live_logger().after_reset()
+            self._live_logger().after_reset(obs, info)
         return obs, info
 
     def _candidates(self, poses: np.ndarray):
@@ -437,7 +437,6 @@ class BookshelfEnv(gym.Env):
         task, goal, base, seed = self._parse(action)  # raises before anything changes
         ep = self.ep
         assert ep is not None
-        q_before = ep.q.copy()
         if base != ep.base:
             self.world.set_base(base)  # only reachable at home (masked otherwise)
             ep.base = base
@@ -479,9 +478,10 @@ class BookshelfEnv(gym.Env):
         info["segment"] = seg
         if terminated or truncated:
             info["metrics"] = self.episode_metrics()
+        obs = self._obs()
         if self.render_mode == "human":
-            self._live_logger().after_step(action, q_before, reward, terminated, truncated, info)
-        return self._obs(), reward, terminated, truncated, info
+            self._live_logger().after_step(action, obs, reward, terminated, truncated, info)
+        return obs, reward, terminated, truncated, info
 
     # --- metrics and observation ----------------------------------------------------------------
     def episode_metrics(self) -> dict[str, Any]:

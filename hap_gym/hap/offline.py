@@ -36,7 +36,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from hap_gym.config.hap import with_overrides
 from hap_gym.config.spec import EnvSpec
