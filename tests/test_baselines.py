@@ -8,17 +8,15 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from hap_gym.sequencing.baselines import (
+from hap_gym.sequencing.cluster_rtsp import (
     CLUSTER_RTSP_WEIGHTS_6DOF,
-    _spherical_bic,
     best_fit_selection,
     cluster_rtsp_sequence,
     default_cluster_weights,
-    greedy_sequence,
-    robotsp_sequence,
-    weighted_max_distance,
-    xmeans,
 )
+from hap_gym.sequencing.clustering import _spherical_bic, xmeans
+from hap_gym.sequencing.greedy import greedy_sequence
+from hap_gym.sequencing.robotsp import robotsp_sequence, weighted_max_distance
 
 DOF = 6
 Q_HOME = np.deg2rad([0.0, -20.0, 130.0, 0.0, 70.0, 0.0])

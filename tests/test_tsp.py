@@ -235,3 +235,14 @@ def test_two_opt_rejects_bad_input() -> None:
         two_opt(np.ones((3, 3)), [0, 1, 1], True)
     with pytest.raises(ValueError, match="inf"):
         two_opt(np.full((3, 3), np.inf), [0, 1, 2], True)
+
+
+def test_ortools_budget_too_small_for_a_first_solution_still_gives_a_route():
+    """A wall-clock limit that ends before the first solution (seen under load with HAP's 10 ms)
+    falls back to the cheapest-arc route instead of failing."""
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(size=(60, 2))
+    cost = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    route, c = solve_tsp(cost, start=0, time_limit_s=1e-6, method="ortools")
+    assert sorted(route) == list(range(60)) and route[0] == 0
+    assert np.isfinite(c)

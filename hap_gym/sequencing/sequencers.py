@@ -7,13 +7,10 @@ import time
 
 import numpy as np
 
-from hap_gym.sequencing.baselines import (
-    cluster_rtsp_sequence,
-    default_cluster_weights,
-    greedy_sequence,
-    robotsp_sequence,
-)
+from hap_gym.sequencing.cluster_rtsp import cluster_rtsp_sequence, default_cluster_weights
+from hap_gym.sequencing.greedy import greedy_sequence
 from hap_gym.sequencing.problem import Plan, Problem, Step, finish_plan, home_step
+from hap_gym.sequencing.robotsp import robotsp_sequence
 
 
 def _ordered_steps(problem: Problem, order, configs) -> list[Step]:

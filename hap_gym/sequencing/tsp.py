@@ -200,6 +200,9 @@ def solve_tsp(
     is found whenever the solver can; the returned cost is recomputed from the float matrix and is
     then finite, or inf if no such route was found.
 
+    If the time limit runs out before OR-Tools' first solution, the first solution (cheapest arc)
+    is returned, found without a time limit.
+
     Determinism: the exact path and OR-Tools' move sequence are deterministic (OR-Tools routing
     has no random seed). GLS stops on the wall-clock limit, so on a loaded machine it may stop at
     a different iteration; pass ``solution_limit`` to also bound the number of search solutions
@@ -277,6 +280,13 @@ def _solve_ortools(
     if solution_limit is not None:
         params.solution_limit = int(solution_limit)
     solution = routing.SolveWithParameters(params)
+    if solution is None:
+        # the wall clock ran out before the first solution (a loaded machine, a tiny budget):
+        # PATH_CHEAPEST_ARC alone always completes on a full matrix, so take its route
+        params = pywrapcp.DefaultRoutingSearchParameters()
+        params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+        params.solution_limit = 1
+        solution = routing.SolveWithParameters(params)
     if solution is None:
         raise RuntimeError(f"OR-Tools found no route (status {routing.status()})")
     route: list[int] = []
