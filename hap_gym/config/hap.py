@@ -58,5 +58,5 @@ def with_overrides(where: str, hap: HAPSpec, overrides: dict[str, Any]) -> HAPSp
     try:
         return HAPSpec.model_validate({**hap.model_dump(), **overrides})
     except ValidationError as err:
-        head = f"{where}: invalid HAP parameter override {overrides}"
-        raise ValueError("\n".join([head, *hap_error_lines(err)])) from None
+        fields = "; ".join(line.strip() for line in hap_error_lines(err))
+        raise ValueError(f"{where}: invalid HAP parameter override {overrides}: {fields}") from None
