@@ -31,6 +31,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     elif args.what == "sequence":
         tasks = [int(x) for x in str(args.tasks).split(",")]
         result = bench.bench_sequence(args.env, tasks, args.trials, seed=args.seed)
+    elif args.what in ("policies", "train"):
+        from hap_gym.training.bench import run_bench
+
+        result = run_bench(args)
     else:
         raise SystemExit(f"unknown benchmark {args.what!r}")
     result["machine_reference_s"] = bench.machine_reference()
@@ -224,7 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hap-gym", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
     b = sub.add_parser("bench", help="benchmarks, printed as JSON with --json")
-    b.add_argument("what", choices=["kinematics", "motion", "sequence", "step"])
+    b.add_argument(
+        "what", choices=["kinematics", "motion", "sequence", "step", "policies", "train"]
+    )
     b.add_argument("env")
     b.add_argument("--json", action="store_true")
     b.add_argument("--seed", type=int, default=0)
@@ -242,6 +248,11 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["reachable", "any"],
         help="motion: only goals an RRT-Connect reaches from home (solvable pairs), or any",
     )
+    b.add_argument("--agents", help="policies: comma-separated agents (policy:DIR too)")
+    b.add_argument("--motion", default="fast", choices=["full", "fast"], help="policies: pipeline")
+    b.add_argument("--policy", default="pointer", choices=["pointer", "mlp"], help="train: policy")
+    b.add_argument("--envs", type=int, default=2, help="train: subprocess envs")
+    b.add_argument("--timesteps", type=int, default=8192, help="train: PPO env steps")
     b.set_defaults(func=_cmd_bench)
     ps = sub.add_parser(
         "poses", help="write a lattice of tool poses over the shelf (an .npy for --poses)"
@@ -286,6 +297,9 @@ def build_parser() -> argparse.ArgumentParser:
         r.set_defaults(func=_cmd_rollout if name == "rollout" else _cmd_compare)
     d = sub.add_parser("demo", help="the main job (what `make demo` runs)")
     d.set_defaults(func=_cmd_demo)
+    from hap_gym.training.train import add_parser as add_train_parser
+
+    add_train_parser(sub)
     return ap
 
 

@@ -26,7 +26,7 @@ from hap_gym.sequencing.sequencers import (
 )
 from hap_gym.util.paths import agents_dir
 
-KINDS = ("hap", "robotsp", "cluster-rtsp", "greedy", "random")
+KINDS = ("hap", "robotsp", "cluster-rtsp", "greedy", "random", "policy")
 
 
 def available_agents() -> list[str]:
@@ -180,8 +180,15 @@ class SequencerAgent:
         return action if action is not None else self._home_action()
 
 
-def make(name: str, env) -> SequencerAgent:
+def make(name: str, env):
     """Build the agent named by `agents/<name>.yaml` for `env`."""
+    if name.startswith("policy:") or load_agent_config(name)["kind"] == "policy":
+        from hap_gym.agents.policy import make_policy_agent
+
+        if name.startswith("policy:"):
+            return make_policy_agent(name.split(":", 1)[1], env, name=name)
+        cfg = load_agent_config(name)
+        return make_policy_agent(cfg["path"], env, seeds=cfg.get("seeds"), name=name)
     unwrapped = env.unwrapped
     seq = make_sequencer(name, getattr(unwrapped, "decomposition", None))
     return SequencerAgent(env, seq, name)

@@ -22,6 +22,10 @@ class MaskedDiscrete(spaces.Discrete):
         super().__init__(n)
         self._wrapper = wrapper
 
+    def __reduce__(self):
+        # pickles (e.g. through SubprocVecEnv's pipe) as a plain Discrete: the env stays behind
+        return (spaces.Discrete, (int(self.n),))
+
     def sample(self, mask: Any = None, probability: Any = None) -> np.int64:
         if mask is None and probability is None:
             mask = self._wrapper.action_masks().astype(np.int8)

@@ -1,0 +1,93 @@
+"""A learned policy as an agent: `make_policy_agent(path, env)` for `policy:DIR` names and
+`kind: policy` agent files.
+
+The agent acts from `obs` alone (plus the env's public `decomposition` for roadmap seeds and the
+optional subspace feature): the network's greedy masked choice, a (task, candidate) slot or home.
+Its motion seed is the roadmap path when it moves between mapped configurations of one HAP
+subspace (`seeds: roadmap`, the default), else a straight line (`seeds: straight`).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hap_gym.learning.inference import LoadedPolicy
+from hap_gym.learning.seeds import RoadmapSeeder, seed_waypoints
+from hap_gym.util.paths import data_root
+
+SEED_KINDS = ("roadmap", "straight")
+
+
+class PolicyAgent:
+    """Acts with a loaded policy; `decision_times_s` holds each step's own inference time."""
+
+    def __init__(self, policy: LoadedPolicy, env, name: str, seeds: str = "roadmap") -> None:
+        if seeds not in SEED_KINDS:
+            raise ValueError(f"{name}: seeds must be one of {SEED_KINDS}, got {seeds!r}")
+        u = env.unwrapped
+        self.policy, self.name, self.seeds = policy, name, seeds
+        self.T, self.C = int(u.max_tasks), int(u.max_candidates)
+        self.W, self.dof = int(u.max_seed_waypoints), int(u.dof)
+        self.q_home = np.asarray(u.q_home, dtype=float).copy()
+        self.seeder = RoadmapSeeder(u.decomposition) if seeds == "roadmap" else None
+        self.sequencing_time_s = 0.0
+        self.decision_times_s: list[float] = []
+
+    def reset(self, obs=None, info=None) -> None:
+        self.sequencing_time_s = 0.0
+        self.decision_times_s = []
+
+    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> dict:
+        t0 = time.perf_counter()
+        i = self.policy.index(obs)
+        action = self.to_action(i, obs)
+        dt = time.perf_counter() - t0
+        self.decision_times_s.append(dt)
+        self.sequencing_time_s += dt
+        return action
+
+    def to_action(self, i: int, obs: dict[str, np.ndarray]) -> dict[str, Any]:
+        """The env's Dict action for a flat index, with its motion seed."""
+        T, C = self.T, self.C
+        if not 0 <= i <= T * C:
+            raise ValueError(f"{self.name}: action index {i} out of range 0..{T * C}")
+        q = np.asarray(obs["q"], dtype=float)
+        at_home = bool(np.asarray(obs["at_home"]).reshape(-1)[0])
+        if i == T * C:
+            task, cand, goal = T, 0, self.q_home
+        else:
+            task, cand = divmod(i, C)
+            goal = np.asarray(obs["candidates"], dtype=float).reshape(T, C, -1)[task, cand]
+        path = None
+        if self.seeder is not None:
+            path = self.seeder.path(q, at_home, goal, to_home=task == T)
+        return {
+            "task": int(task),
+            "candidate": int(cand),
+            **seed_waypoints(path, self.W, self.dof, self.q_home),
+        }
+
+
+def resolve_policy_path(path: str | Path) -> Path:
+    """A policy directory: as given, else relative to the project's data root (agent files
+    say `path: assets/policies/NAME`)."""
+    p = Path(path)
+    if p.is_dir() or p.is_absolute():
+        return p
+    alt = data_root() / p
+    return alt if alt.is_dir() else p
+
+
+def make_policy_agent(
+    path: str | Path, env, seeds: str | None = None, name: str | None = None
+) -> PolicyAgent:
+    """The agent of a policy directory (refused with a clear error if built for another env).
+    `seeds` defaults to the manifest's setting (roadmap if none)."""
+    p = resolve_policy_path(path)
+    policy = LoadedPolicy.from_dir(p, env)
+    seeds = seeds or policy.manifest.get("seeds", "roadmap")
+    return PolicyAgent(policy, env, name or f"policy:{path}", seeds=seeds)

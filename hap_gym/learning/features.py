@@ -1,0 +1,242 @@
+"""Slot features for the pointer policy, from the env's observation.
+
+A slot is one (task, candidate) pair. Its features are: the candidate configuration, its
+L∞ and L2 distance from the current configuration and from home, the task pose, the task's status,
+the candidate's base pose and the at-home flag; optionally (an ablation) the HAP subspace of the
+candidate's nearest mapped roadmap node and the distance to it. The global features are the
+current configuration, the at-home flag, the current base and the fraction of tasks pending.
+
+Observations come flat (the `DiscreteActions` wrapper, each array 1-D) or structured (the env's
+own Dict); `structure` reshapes either to (B, T, C, ...) with T and C read from the arrays, so the
+same weights serve any task count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+from scipy.spatial import cKDTree
+
+SUBSPACE_KEY = "candidate_subspace"
+SUBSPACE_DIST_KEY = "candidate_subspace_dist"
+N_STATUS = 4  # padding, pending, done, failed (sequencing.problem)
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """What the feature builder needs to know about the env (stored in a checkpoint)."""
+
+    dof: int
+    n_bases: int
+    q_home: tuple[float, ...]
+    n_subspaces: int = 0  # > 0: the subspace feature is on (one-hot over K + 1, last = none)
+    q_scale: float = float(np.pi)
+
+    @property
+    def slot_dim(self) -> int:
+        """Features that vary per slot: cand, cand - q, L∞/L2 to q and to home, base one-hot
+        (+ subspace one-hot over K + 1 and the distance to that node)."""
+        n = 2 * self.dof + 4 + self.n_bases
+        if self.n_subspaces:
+            n += self.n_subspaces + 1 + 1
+        return n
+
+    @property
+    def task_dim(self) -> int:
+        """Features shared by a task's slots: the task pose and its status one-hot."""
+        return 7 + N_STATUS
+
+    @property
+    def global_dim(self) -> int:
+        """Features shared by every slot: q, at home, current base one-hot, fraction pending."""
+        return self.dof + 1 + self.n_bases + 1
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["q_home"] = list(d["q_home"])
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> FeatureSpec:
+        known = set(cls.__dataclass_fields__)
+        extra = set(d) - known
+        if extra:
+            raise ValueError(f"feature spec: unknown fields {sorted(extra)}")
+        return cls(**{**d, "q_home": tuple(float(x) for x in d["q_home"])})
+
+
+def feature_spec_for(env: gym.Env, subspace: bool = False) -> FeatureSpec:
+    """The feature spec of an env (its public attributes; the subspace count if asked)."""
+    u = env.unwrapped
+    return FeatureSpec(
+        dof=int(u.dof),
+        n_bases=int(u.n_bases),
+        q_home=tuple(float(x) for x in u.q_home),
+        n_subspaces=int(u.decomposition.n_subspaces) if subspace else 0,
+    )
+
+
+@dataclass
+class SubspaceLabeler:
+    """Labels configurations with the HAP subspace of their nearest mapped node (C-space L2).
+
+    A configuration farther than `threshold` from every mapped node (HAP's match threshold) gets
+    the label K (none). Built from the decomposition's public arrays."""
+
+    decomposition: Any
+    threshold: float = 0.7
+    _tree: cKDTree | None = field(default=None, repr=False)
+    _sub: np.ndarray | None = field(default=None, repr=False)
+    _node: np.ndarray | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        dec = self.decomposition
+        Q, S, N = [], [], []
+        for k in range(dec.n_subspaces):
+            nodes = dec.mapped(k)
+            Q.append(dec.configs[k, nodes])
+            S.append(np.full(len(nodes), k))
+            N.append(nodes)
+        self.K = int(dec.n_subspaces)
+        if Q:
+            self._tree = cKDTree(np.concatenate(Q))
+            self._sub, self._node = np.concatenate(S), np.concatenate(N)
+
+    def nearest(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(subspace or K, node or -1, distance) of each row of Q (..., dof)."""
+        Q = np.asarray(Q, dtype=np.float64)
+        shape = Q.shape[:-1]
+        if self._tree is None:
+            return np.full(shape, self.K), np.full(shape, -1), np.full(shape, np.inf)
+        dist, idx = self._tree.query(Q.reshape(-1, Q.shape[-1]))
+        sub = np.where(dist < self.threshold, self._sub[idx], self.K)
+        node = np.where(dist < self.threshold, self._node[idx], -1)
+        return sub.reshape(shape), node.reshape(shape), dist.reshape(shape)
+
+
+class SubspaceFeature(gym.ObservationWrapper):
+    """Adds `candidate_subspace` (T, C) and `candidate_subspace_dist` (T, C) to the env's Dict
+    observation: the HAP subspace of each candidate's nearest mapped node, from the env's public
+    `decomposition`. Wrap the raw env (before `DiscreteActions`)."""
+
+    def __init__(self, env: gym.Env, threshold: float = 0.7) -> None:
+        super().__init__(env)
+        u = env.unwrapped
+        self.labeler = SubspaceLabeler(u.decomposition, threshold)
+        T, C = u.max_tasks, u.max_candidates
+        self.observation_space = spaces.Dict(
+            {
+                **env.observation_space.spaces,
+                SUBSPACE_KEY: spaces.MultiDiscrete(np.full((T, C), self.labeler.K + 1)),
+                SUBSPACE_DIST_KEY: spaces.Box(0.0, 100.0, (T, C), dtype=np.float64),
+            }
+        )
+
+    def observation(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {**obs, **subspace_obs(self.labeler, obs["candidates"])}
+
+
+def subspace_obs(labeler: SubspaceLabeler, candidates: np.ndarray) -> dict[str, np.ndarray]:
+    """The two subspace observation arrays of a (T, C, dof) candidate array."""
+    sub, _, dist = labeler.nearest(candidates)
+    return {
+        SUBSPACE_KEY: sub.astype(np.int64),
+        SUBSPACE_DIST_KEY: np.minimum(dist, 100.0),
+    }
+
+
+def to_tensors(obs: dict[str, Any], device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:
+    """numpy (or tensor) observation, batched or not, to float32 tensors with a batch dim."""
+    out = {}
+    batched = np.ndim(obs["q"]) == 2
+    for k, v in obs.items():
+        t = torch.as_tensor(np.asarray(v) if not torch.is_tensor(v) else v, device=device)
+        t = t.to(torch.float32)
+        out[k] = t if batched else t.unsqueeze(0)
+    return out
+
+
+def structure(obs: dict[str, torch.Tensor], dof: int) -> dict[str, torch.Tensor]:
+    """Reshape a batched observation (flat or structured) to (B, T, C, ...) arrays."""
+    obs = {k: v.float() for k, v in obs.items()}
+    B = obs["q"].shape[0]
+    T = obs["task_poses"].reshape(B, -1).shape[1] // 7
+    C = obs["candidate_mask"].reshape(B, -1).shape[1] // T
+    out = {
+        "q": obs["q"].reshape(B, dof),
+        "at_home": obs["at_home"].reshape(B, 1),
+        "task_poses": obs["task_poses"].reshape(B, T, 7),
+        "task_status": obs["task_status"].reshape(B, T),
+        "pending": obs["pending"].reshape(B, T),
+        "candidates": obs["candidates"].reshape(B, T, C, dof),
+        "candidate_mask": obs["candidate_mask"].reshape(B, T, C),
+        "candidate_base": obs["candidate_base"].reshape(B, T, C),
+    }
+    for k in (SUBSPACE_KEY, SUBSPACE_DIST_KEY):
+        if k in obs:
+            out[k] = obs[k].reshape(B, T, C)
+    return out
+
+
+def slot_features(
+    s: dict[str, torch.Tensor], spec: FeatureSpec, q_home: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(per-slot features (B, T, C, Fs), per-task features (B, T, Ft), global features (B, G),
+    slot mask (B, T, C) bool) of a structured observation (`structure`). A slot's full feature
+    vector is the concatenation of its own, its task's and the global ones; the network's first
+    layer applies to that concatenation, computed by parts so nothing is broadcast to every
+    slot before it."""
+    cand = s["candidates"]
+    B, T, C, d = cand.shape
+    scale = spec.q_scale
+    diff = cand - s["q"][:, None, None, :]
+    dh = cand - q_home.view(1, 1, 1, d)
+    dist = torch.stack(
+        [diff.abs().amax(-1), diff.norm(dim=-1), dh.abs().amax(-1), dh.norm(dim=-1)], dim=-1
+    )
+    base = torch.nn.functional.one_hot(
+        s["candidate_base"].long().clamp(0, spec.n_bases - 1), spec.n_bases
+    ).float()
+    parts = [cand / scale, diff / scale, dist / scale, base]
+    if spec.n_subspaces:
+        if SUBSPACE_KEY not in s:
+            raise ValueError(
+                f"this policy uses the subspace feature: the observation needs {SUBSPACE_KEY!r} "
+                "(wrap the env in hap_gym.learning.features.SubspaceFeature)"
+            )
+        K = spec.n_subspaces
+        sub = torch.nn.functional.one_hot(s[SUBSPACE_KEY].long().clamp(0, K), K + 1).float()
+        parts += [sub, (s[SUBSPACE_DIST_KEY] / scale).clamp(max=2.0).unsqueeze(-1)]
+    F = torch.cat(parts, dim=-1)
+    status = torch.nn.functional.one_hot(s["task_status"].long().clamp(0, N_STATUS - 1), N_STATUS)
+    Ft = torch.cat([s["task_poses"], status.float()], dim=-1)
+    n_tasks = (s["task_status"] > 0).float().sum(1, keepdim=True).clamp(min=1.0)
+    G = torch.cat(
+        [
+            s["q"] / scale,
+            s["at_home"],
+            _base_onehot(s, spec),
+            s["pending"].sum(1, keepdim=True) / n_tasks,
+        ],
+        dim=-1,
+    )
+    return F, Ft, G, s["candidate_mask"] > 0.5
+
+
+def _base_onehot(s: dict[str, torch.Tensor], spec: FeatureSpec) -> torch.Tensor:
+    """One-hot of the current base, read from the valid slots' bases (at home: the home base
+    slots are not distinguishable, so zeros; away from home every valid slot has the current
+    base)."""
+    B = s["q"].shape[0]
+    base = torch.nn.functional.one_hot(
+        s["candidate_base"].long().clamp(0, spec.n_bases - 1), spec.n_bases
+    ).float()
+    m = (s["candidate_mask"] > 0.5).float().unsqueeze(-1)
+    away = 1.0 - s["at_home"].view(B, 1)
+    per = (base * m).amax(dim=(1, 2))  # bases present among valid slots
+    return per * away

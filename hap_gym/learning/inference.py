@@ -1,0 +1,124 @@
+"""A loaded policy: checkpoint → network → action index for an env observation.
+
+`LoadedPolicy.from_dir(path, env)` reads a policy directory (safetensors + manifest, see
+`checkpoint`), refuses one built for another env or shape, and rebuilds the network: the pointer
+net, or the flat-MLP baseline (sb3-contrib's MultiInput policy on `DiscreteActions` spaces, from
+its state dict: no SB3 `.zip`). `index(obs)` is the greedy (argmax) masked action.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from hap_gym.learning.checkpoint import check_compatible, load_policy
+from hap_gym.learning.features import (
+    SUBSPACE_KEY,
+    SubspaceLabeler,
+    subspace_obs,
+    to_tensors,
+)
+from hap_gym.learning.networks import PointerNet
+
+MLP_OBS_KEYS = (
+    "q",
+    "base",
+    "at_home",
+    "task_poses",
+    "task_status",
+    "pending",
+    "candidates",
+    "candidate_mask",
+    "candidate_base",
+    "candidate_count",
+)
+
+
+def build_mlp_policy(env, net_arch: list[int]):
+    """The flat-MLP baseline's SB3 policy for `DiscreteActions(env)`'s spaces."""
+    from gymnasium import spaces
+    from sb3_contrib.common.maskable.policies import MaskableMultiInputActorCriticPolicy
+
+    u = env.unwrapped
+    obs_space = _mlp_obs_space(u)
+
+    act = spaces.Discrete(u.max_tasks * u.max_candidates + 1)
+    return MaskableMultiInputActorCriticPolicy(
+        obs_space, act, lambda _: 0.0, net_arch=list(net_arch)
+    )
+
+
+def _mlp_obs_space(u):
+    import gymnasium as gym
+    from gymnasium import spaces
+
+    def flat(sp: gym.Space) -> gym.Space:
+        if isinstance(sp, spaces.Box):
+            return spaces.Box(sp.low.reshape(-1), sp.high.reshape(-1), dtype=sp.dtype)
+        if isinstance(sp, spaces.MultiDiscrete):
+            return spaces.MultiDiscrete(sp.nvec.reshape(-1))
+        if isinstance(sp, spaces.MultiBinary):
+            return spaces.MultiBinary(int(np.prod(sp.shape)))
+        return sp
+
+    return spaces.Dict({k: flat(u.observation_space[k]) for k in MLP_OBS_KEYS})
+
+
+class LoadedPolicy:
+    """A checkpoint's network, ready to act in a compatible env."""
+
+    def __init__(self, module: torch.nn.Module, manifest: dict[str, Any], env, where: str) -> None:
+        self.module, self.manifest, self.where = module.eval(), manifest, where
+        self.kind = manifest["policy"]
+        self.labeler: SubspaceLabeler | None = None
+        if self.kind == "pointer" and module.spec.n_subspaces:
+            dec = env.unwrapped.decomposition
+            if dec.n_subspaces != module.spec.n_subspaces:
+                raise ValueError(
+                    f"{where}: uses the subspace feature over {module.spec.n_subspaces} HAP "
+                    f"subspaces, but this env's decomposition has {dec.n_subspaces}"
+                )
+            self.labeler = SubspaceLabeler(dec)
+
+    @classmethod
+    def from_dir(cls, path: str | Path, env) -> LoadedPolicy:
+        state, man = load_policy(path)
+        where = f"policy {path}"
+        check_compatible(man, env, where)
+        if man["policy"] == "pointer":
+            module = PointerNet.from_config(man["net"])
+        else:
+            module = build_mlp_policy(env, man["net"]["net_arch"])
+        try:
+            module.load_state_dict(state, strict=True)
+        except RuntimeError as e:
+            raise ValueError(f"{where}: weights do not fit the network ({e})") from None
+        return cls(module, man, env, where)
+
+    def prepare(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The observation the network reads (adds the subspace feature if it uses it)."""
+        if self.labeler is not None and SUBSPACE_KEY not in obs:
+            obs = {**obs, **subspace_obs(self.labeler, np.asarray(obs["candidates"]))}
+        return obs
+
+    @torch.no_grad()
+    def logits(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Masked logits (−∞ on masked actions), flat `DiscreteActions` layout."""
+        obs = self.prepare(obs)
+        if self.kind == "pointer":
+            return self.module(to_tensors(obs))[0][0].numpy()
+        flat = {k: np.asarray(obs[k]).reshape(1, -1) for k in MLP_OBS_KEYS}
+        t, _ = self.module.obs_to_tensor(flat)
+        dist = self.module.get_distribution(t)
+        lg = dist.distribution.logits[0].numpy().copy()
+        slots = np.asarray(obs["candidate_mask"]).reshape(-1) > 0
+        at_home = bool(np.asarray(obs["at_home"]).reshape(-1)[0])
+        mask = np.r_[slots, not (at_home and slots.any())]
+        lg[~mask] = -np.inf
+        return lg
+
+    def index(self, obs: dict[str, np.ndarray]) -> int:
+        return int(np.argmax(self.logits(obs)))

@@ -1,0 +1,95 @@
+"""PPO with sb3-contrib's MaskablePPO: the pointer policy, or the flat-MLP baseline
+(`MultiInputPolicy` on `DiscreteActions`), on K subprocess envs in fast mode."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import torch
+from sb3_contrib import MaskablePPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
+from hap_gym.learning.networks import PointerPolicy
+from hap_gym.training.common import EnvFactory
+
+
+@dataclass
+class PPOSettings:
+    n_steps: int = 128  # per env, per rollout
+    batch_size: int = 64
+    n_epochs: int = 4
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    mlp_net_arch: tuple[int, ...] = (64, 64)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["mlp_net_arch"] = list(d["mlp_net_arch"])
+        return d
+
+
+def make_vec_env(factory: EnvFactory, n_envs: int, seed: int, subprocess: bool = True):
+    """K envs (SubprocVecEnv, or DummyVecEnv for K = 1 / subprocess=False), VecMonitor'd."""
+    fns = [factory] * n_envs
+    vec = SubprocVecEnv(fns) if subprocess and n_envs > 1 else DummyVecEnv(fns)
+    vec.seed(seed)
+    return VecMonitor(vec)
+
+
+def make_model(
+    vec, policy: str, settings: PPOSettings, seed: int, net_config: dict | None, tb_dir=None
+) -> MaskablePPO:
+    kw = dict(
+        n_steps=settings.n_steps,
+        batch_size=settings.batch_size,
+        n_epochs=settings.n_epochs,
+        learning_rate=settings.learning_rate,
+        gamma=settings.gamma,
+        gae_lambda=settings.gae_lambda,
+        clip_range=settings.clip_range,
+        ent_coef=settings.ent_coef,
+        vf_coef=settings.vf_coef,
+        max_grad_norm=settings.max_grad_norm,
+        seed=seed,
+        verbose=0,
+        device="cpu",
+        tensorboard_log=str(tb_dir) if tb_dir is not None else None,
+    )
+    if policy == "pointer":
+        return MaskablePPO(PointerPolicy, vec, policy_kwargs={"net_config": net_config}, **kw)
+    return MaskablePPO(
+        "MultiInputPolicy", vec, policy_kwargs={"net_arch": list(settings.mlp_net_arch)}, **kw
+    )
+
+
+def policy_module(model: MaskablePPO, policy: str) -> torch.nn.Module:
+    """The module whose state dict a checkpoint holds (pointer net, or the whole SB3 policy)."""
+    return model.policy.net if policy == "pointer" else model.policy
+
+
+class EveryN(BaseCallback):
+    """Calls `fn(num_timesteps)` every `every` env steps and updates a progress bar."""
+
+    def __init__(self, every: int, fn: Callable[[int], None], bar=None) -> None:
+        super().__init__()
+        self.every, self.fn, self.bar = int(every), fn, bar
+        self._next = None
+
+    def _on_training_start(self) -> None:
+        self._next = (self.num_timesteps // self.every + 1) * self.every
+
+    def _on_step(self) -> bool:
+        if self.bar is not None:
+            self.bar.update(self.training_env.num_envs)
+        if self.num_timesteps >= self._next:
+            self._next += self.every
+            self.fn(self.num_timesteps)
+        return True

@@ -1,0 +1,504 @@
+"""`hap-gym train ENV`: BC, DAgger, PPO or BC then PPO, into a policy directory.
+
+`--out DIR` becomes a policy directory (`policy:DIR`): `weights.safetensors` + `manifest.json`
+(env, policy kind, network, hyperparameters, the command, the code version, the validation
+figures), with `checkpoints/` (periodic, each with its optimizer state; a rerun of the same
+command resumes from the latest), `curve.csv` / `curve.png` (mean return on the validation
+seeds, with HAP's, greedy's and random's as reference lines), `reference.json`, the dataset
+(`dataset.npz`, BC/DAgger) and `tb/` (TensorBoard, if installed).
+
+`--timesteps N` counts env steps: PPO's training steps; BC's expert dataset size; DAgger's total
+over its iterations. For `bc+ppo`, `--bc-timesteps` sizes the BC dataset and `--timesteps` the PPO
+phase. Training episodes use the seeds of `common.train_seed`; validation `VALIDATION_SEEDS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shlex
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CHECKPOINTS = "checkpoints"
+ALGOS = ("bc", "dagger", "ppo", "bc+ppo")
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("train", help="train a sequencing policy (BC, DAgger, PPO, BC+PPO)")
+    p.add_argument("env")
+    p.add_argument("--algo", default="bc", choices=ALGOS)
+    p.add_argument("--policy", default="pointer", choices=["pointer", "mlp"])
+    p.add_argument("--timesteps", type=int, default=3000, help="env steps (see the docs)")
+    p.add_argument("--bc-timesteps", type=int, default=2000, help="bc+ppo: BC dataset steps")
+    p.add_argument("--tasks", type=int, default=10)
+    p.add_argument("--envs", type=int, default=2, help="subprocess envs (PPO)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--subspace", action="store_true", help="add the HAP-subspace slot feature")
+    p.add_argument("--hidden", type=int, default=32, help="pointer width")
+    p.add_argument("--epochs", type=int, default=20, help="BC epochs (DAgger: per iteration)")
+    p.add_argument("--dagger-iters", type=int, default=4)
+    p.add_argument("--dagger-decay", type=float, default=0.5, help="β_i = decay^i")
+    p.add_argument("--lr", type=float, default=None, help="learning rate (default per algo)")
+    p.add_argument("--eval-episodes", type=int, default=4, help="validation episodes per point")
+    p.add_argument(
+        "--checkpoint-every", type=int, default=0, help="PPO env steps / BC epochs; 0 = auto"
+    )
+    p.add_argument(
+        "--seeds",
+        default="roadmap",
+        choices=["roadmap", "straight"],
+        help="the policy's motion seeds when it acts as an agent",
+    )
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=run)
+    return p
+
+
+def _check(args) -> None:
+    for name in (
+        "timesteps",
+        "bc_timesteps",
+        "tasks",
+        "envs",
+        "epochs",
+        "dagger_iters",
+        "eval_episodes",
+        "hidden",
+    ):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if args.policy == "mlp" and args.algo != "ppo":
+        raise ValueError("--policy mlp is the flat PPO baseline: use it with --algo ppo")
+    if args.policy == "mlp" and args.subspace:
+        raise ValueError("--subspace is a pointer-policy feature")
+    if not 0.0 < args.dagger_decay <= 1.0:
+        raise ValueError(f"--dagger-decay must be in (0, 1], got {args.dagger_decay}")
+
+
+def run(args: argparse.Namespace) -> int:
+    _check(args)
+    import torch
+
+    torch.set_num_threads(1)
+    torch.manual_seed(args.seed)
+    trainer = Trainer(args, command="hap-gym " + shlex.join(sys.argv[1:]))
+    trainer.run()
+    return 0
+
+
+class Trainer:
+    """One `hap-gym train` run (resumable: its state is the latest checkpoint on disk)."""
+
+    def __init__(self, args: argparse.Namespace, command: str) -> None:
+        from hap_gym.learning.features import feature_spec_for
+        from hap_gym.learning.networks import PointerNet
+        from hap_gym.training.common import make_env
+
+        self.args, self.command = args, command
+        self.out = Path(args.out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.env = make_env(args.env, args.tasks, motion="fast")
+        self.spec = feature_spec_for(self.env, subspace=args.subspace)
+        self.net = PointerNet(self.spec, hidden=args.hidden) if args.policy == "pointer" else None
+        self.curve_path = self.out / "curve.csv"
+        self.tb = _tb_writer(self.out / "tb")
+        self.evaluation: dict[str, Any] = {}
+
+    def log(self, msg: str) -> None:
+        print(f"[train] {msg}", file=sys.stderr, flush=True)
+
+    # --- orchestration ----------------------------------------------------------------------
+    def run(self) -> None:
+        a = self.args
+        self.reference = self._reference()
+        if a.algo == "bc":
+            self._bc(a.timesteps)
+        elif a.algo == "dagger":
+            self._dagger()
+        elif a.algo == "ppo":
+            self._ppo(a.timesteps, init=None)
+        else:
+            self._bc(a.bc_timesteps)
+            self._ppo(a.timesteps, init="bc")
+        self._plot()
+        self.log(f"policy -> {self.out} (use it as policy:{self.out})")
+
+    # --- references and evaluation ----------------------------------------------------------
+    def _reference(self) -> dict[str, Any]:
+        """HAP's, greedy's and random's validation figures (computed once per out dir)."""
+        from hap_gym.agents import make as make_agent
+        from hap_gym.training.common import VALIDATION_SEEDS, run_agent_episode, summarize_episodes
+
+        path = self.out / "reference.json"
+        seeds = list(VALIDATION_SEEDS[: self.args.eval_episodes])
+        if path.is_file():
+            ref = json.loads(path.read_text())
+            if ref.get("seeds") == seeds and ref.get("tasks") == self.args.tasks:
+                return ref
+        self.log(f"reference agents on validation seeds {seeds}")
+        agents = {}
+        for name in ("hap", "greedy", "random"):
+            agent = make_agent(name, self.env)
+            eps = [run_agent_episode(self.env, agent, s) for s in seeds]
+            agents[name] = summarize_episodes(eps)
+        ref = {"seeds": seeds, "tasks": self.args.tasks, "motion": "fast", "agents": agents}
+        path.write_text(json.dumps(ref, indent=2) + "\n")
+        return ref
+
+    def evaluate(self, module, kind: str) -> dict[str, Any]:
+        from hap_gym.agents.policy import PolicyAgent
+        from hap_gym.learning.inference import LoadedPolicy
+        from hap_gym.training.common import VALIDATION_SEEDS, run_agent_episode, summarize_episodes
+
+        man = {"policy": kind}
+        policy = LoadedPolicy(module, man, self.env, "training")
+        agent = PolicyAgent(policy, self.env, "learner", seeds="straight")
+        seeds = VALIDATION_SEEDS[: self.args.eval_episodes]
+        s = summarize_episodes([run_agent_episode(self.env, agent, sd) for sd in seeds])
+        module.train(False)
+        return s
+
+    def curve_point(self, phase: str, x: int, figures: dict[str, Any], loss=None) -> None:
+        new = not self.curve_path.is_file()
+        with self.curve_path.open("a", newline="") as f:
+            w = csv.writer(f)
+            if new:
+                w.writerow(["phase", "x", "mean_return", "success_rate", "loss", "time"])
+            w.writerow(
+                [
+                    phase,
+                    x,
+                    figures["mean_return"],
+                    figures["success_rate"],
+                    "" if loss is None else loss,
+                    time.time(),
+                ]
+            )
+        if self.tb is not None:
+            self.tb.add_scalar(f"{phase}/val_mean_return", figures["mean_return"], x)
+            self.tb.add_scalar(f"{phase}/val_success_rate", figures["success_rate"], x)
+        self.log(
+            f"{phase} {x}: validation return {figures['mean_return']:.2f}, "
+            f"success {figures['success_rate']:.3f}"
+        )
+        self._plot()
+
+    # --- checkpoints ------------------------------------------------------------------------
+    def manifest(self, kind: str, hyper: dict[str, Any], progress: dict[str, Any]) -> dict:
+        from hap_gym.learning.checkpoint import code_version, env_shape
+
+        net = self.net.config() if kind == "pointer" else {"net_arch": hyper["mlp_net_arch"]}
+        return {
+            "env": self.env.unwrapped.spec_data.name,
+            "policy": kind,
+            "net": net,
+            "env_shape": env_shape(self.env),
+            "algo": self.args.algo,
+            "hyperparameters": hyper,
+            "training": progress,
+            "tasks": self.args.tasks,
+            "seeds": self.args.seeds,
+            "subspace_feature": bool(self.args.subspace),
+            "command": self.command,
+            "code_version": code_version(),
+            "evaluation": {"validation": self.evaluation, "reference": self.reference["agents"]},
+        }
+
+    def save_checkpoint(self, tag: str, module, opt, manifest: dict) -> None:
+        from safetensors.torch import save_file
+
+        from hap_gym.learning.checkpoint import optimizer_tensors, save_policy
+
+        d = self.out / CHECKPOINTS / tag
+        save_policy(d, module.state_dict(), manifest)
+        ot, meta = optimizer_tensors(opt)
+        save_file(ot or {"_empty": __import__("torch").zeros(0)}, str(d / "optimizer.safetensors"))
+        (d / "optimizer.json").write_text(json.dumps(meta))
+
+    def latest_checkpoint(self, phase: str) -> tuple[Path, dict] | None:
+        from hap_gym.learning.checkpoint import read_manifest
+
+        root = self.out / CHECKPOINTS
+        best = None
+        for d in sorted(root.glob(f"{phase}-*")) if root.is_dir() else []:
+            try:
+                man = read_manifest(d)
+            except ValueError:
+                continue
+            if (d / "optimizer.json").is_file():
+                best = (d, man)
+        return best
+
+    def load_checkpoint(self, d: Path, module, opt) -> None:
+        from safetensors.torch import load_file
+
+        from hap_gym.learning.checkpoint import check_compatible, load_policy, restore_optimizer
+
+        state, man = load_policy(d)
+        check_compatible(man, self.env, f"checkpoint {d}")
+        module.load_state_dict(state, strict=True)
+        restore_optimizer(
+            opt,
+            load_file(str(d / "optimizer.safetensors")),
+            json.loads((d / "optimizer.json").read_text()),
+        )
+        self.log(f"resumed from {d}")
+
+    def finish(self, module, kind: str, hyper: dict, progress: dict) -> None:
+        from hap_gym.learning.checkpoint import save_policy
+
+        self.evaluation = self.evaluate(module, kind)
+        save_policy(self.out, module.state_dict(), self.manifest(kind, hyper, progress))
+
+    # --- BC and DAgger ----------------------------------------------------------------------
+    def _expert(self):
+        from hap_gym.agents import make as make_agent
+
+        return make_agent("hap", self.env)
+
+    def _collect(self, seeds, steps, learner=None, beta=1.0, rng=None):
+        from hap_gym.training.dataset import collect
+
+        bar = _bar(steps, f"expert data (β={beta:.2f})", self.args.no_progress)
+        d = collect(
+            self.env,
+            self._expert(),
+            seeds,
+            learner=learner,
+            beta=beta,
+            rng=rng,
+            max_steps=steps,
+            progress=bar.update if bar else None,
+        )
+        if bar:
+            bar.close()
+        return d
+
+    def _bc_settings(self):
+        from hap_gym.training.imitation import BCSettings
+
+        return BCSettings(epochs=self.args.epochs, lr=self.args.lr or 1e-3)
+
+    def _bc(self, steps: int) -> None:
+        import torch
+
+        from hap_gym.training.common import train_seed
+        from hap_gym.training.dataset import Dataset
+        from hap_gym.training.imitation import bc_train
+
+        a = self.args
+        path = self.out / "dataset.npz"
+        if path.is_file():
+            data = Dataset.load_npz(path)
+            self.log(f"dataset {path}: {len(data)} rows (reused)")
+        else:
+            seeds = [train_seed(a.seed, i) for i in range(10 * steps)]
+            data = self._collect(seeds, steps)
+            data.save_npz(path)
+            self.log(f"dataset: {len(data)} rows from {data.meta['episodes']} expert episodes")
+        st = self._bc_settings()
+        opt = torch.optim.Adam(self.net.parameters(), lr=st.lr)
+        start = 0
+        ck = self.latest_checkpoint("bc")
+        if ck is not None:
+            self.load_checkpoint(ck[0], self.net, opt)
+            start = int(ck[1]["training"]["epochs_done"])
+        every = a.checkpoint_every or max(1, st.epochs // 5)
+        hyper = {"bc": st.__dict__, "hidden": a.hidden, "dataset_rows": len(data)}
+        for epoch in range(start, st.epochs):
+            _, losses = bc_train(
+                self.net,
+                data,
+                replace(st, epochs=epoch + 1),
+                seed=a.seed * 1000 + epoch,
+                optimizer=opt,
+                start_epoch=epoch,
+            )
+            if self.tb is not None:
+                self.tb.add_scalar("bc/loss", losses[-1], epoch + 1)
+            done = epoch + 1
+            if done % every == 0 or done == st.epochs:
+                figures = self.evaluate(self.net, "pointer")
+                self.curve_point("bc", done, figures, losses[-1])
+                self.save_checkpoint(
+                    f"bc-{done:05d}",
+                    self.net,
+                    opt,
+                    self.manifest("pointer", hyper, {"epochs_done": done}),
+                )
+        self.finish(self.net, "pointer", hyper, {"epochs_done": st.epochs})
+
+    def _dagger(self) -> None:
+        import torch
+
+        from hap_gym.learning.inference import LoadedPolicy
+        from hap_gym.training.common import train_seed
+        from hap_gym.training.dataset import Dataset
+        from hap_gym.training.imitation import bc_train, dagger_beta
+
+        a = self.args
+        st = self._bc_settings()
+        per_iter = max(1, a.timesteps // a.dagger_iters)
+        opt = torch.optim.Adam(self.net.parameters(), lr=st.lr)
+        path = self.out / "dataset.npz"
+        start, data = 0, None
+        ck = self.latest_checkpoint("dagger")
+        if ck is not None and path.is_file():
+            self.load_checkpoint(ck[0], self.net, opt)
+            start = int(ck[1]["training"]["iterations_done"])
+            data = Dataset.load_npz(path)
+        hyper = {
+            "bc": st.__dict__,
+            "hidden": a.hidden,
+            "dagger_iters": a.dagger_iters,
+            "dagger_decay": a.dagger_decay,
+            "steps_per_iter": per_iter,
+        }
+        policy = LoadedPolicy(self.net, {"policy": "pointer"}, self.env, "learner")
+        for it in range(start, a.dagger_iters):
+            beta = dagger_beta(it, 1.0, a.dagger_decay)
+            rng = np.random.default_rng([a.seed, it])
+            seeds = [train_seed(a.seed, 10_000 * it + i) for i in range(10 * per_iter)]
+            new = self._collect(
+                seeds, per_iter, learner=policy.index if it else None, beta=beta, rng=rng
+            )
+            data = new if data is None else data.concat(new)
+            data.save_npz(path)
+            _, losses = bc_train(self.net, data, st, seed=a.seed * 1000 + it, optimizer=opt)
+            figures = self.evaluate(self.net, "pointer")
+            self.curve_point("dagger", it + 1, figures, losses[-1])
+            self.save_checkpoint(
+                f"dagger-{it + 1:03d}",
+                self.net,
+                opt,
+                self.manifest("pointer", hyper, {"iterations_done": it + 1}),
+            )
+        self.finish(
+            self.net,
+            "pointer",
+            {**hyper, "dataset_rows": len(data)},
+            {"iterations_done": a.dagger_iters},
+        )
+
+    # --- PPO --------------------------------------------------------------------------------
+    def _ppo(self, timesteps: int, init: str | None) -> None:
+        from hap_gym.training.common import EnvFactory
+        from hap_gym.training.ppo import (
+            EveryN,
+            PPOSettings,
+            make_model,
+            make_vec_env,
+            policy_module,
+        )
+
+        a = self.args
+        st = PPOSettings()
+        if init == "bc":  # fine-tuning: gentler steps, so the cloned policy is not undone
+            st.learning_rate, st.clip_range, st.ent_coef = 1e-4, 0.1, 0.0
+        if a.lr:
+            st.learning_rate = a.lr
+        factory = EnvFactory(a.env, a.tasks, None, "fast", a.subspace)
+        vec = make_vec_env(factory, a.envs, seed=a.seed * 100_000 + 60_000 + 10_000)
+        tb = self.out / "tb" if self.tb is not None else None
+        net_cfg = self.net.config() if self.net is not None else None
+        model = make_model(vec, a.policy, st, a.seed, net_cfg, tb)
+        module = policy_module(model, a.policy)
+        done = 0
+        ck = self.latest_checkpoint("ppo")
+        if ck is not None:
+            self.load_checkpoint(ck[0], module, model.policy.optimizer)
+            done = int(ck[1]["training"]["timesteps_done"])
+        elif init == "bc":
+            module.load_state_dict(self.net.state_dict())
+            self.log("PPO starts from the BC weights")
+        hyper = {"ppo": st.to_dict(), "hidden": a.hidden, "envs": a.envs}
+        every = a.checkpoint_every or max(st.n_steps * a.envs, timesteps // 5)
+
+        def point(n: int) -> None:
+            figures = self.evaluate(module, a.policy)
+            self.curve_point("ppo", n, figures)
+            self.save_checkpoint(
+                f"ppo-{n:09d}",
+                module,
+                model.policy.optimizer,
+                self.manifest(a.policy, hyper, {"timesteps_done": n}),
+            )
+
+        if done == 0:
+            point(0)
+        bar = _bar(timesteps, "PPO env steps", a.no_progress, initial=done)
+        model.num_timesteps = done
+        t0 = time.perf_counter()
+        if timesteps > done:
+            model.learn(
+                timesteps - done, callback=EveryN(every, point, bar), reset_num_timesteps=False
+            )
+        dt = time.perf_counter() - t0
+        if bar:
+            bar.close()
+        n = model.num_timesteps
+        if n - done > 0:
+            self.log(f"PPO: {n - done} env steps in {dt:.0f} s ({(n - done) / dt:.0f} steps/s)")
+        vec.close()
+        if self.net is not None:
+            self.net.load_state_dict(module.state_dict())
+        self.finish(module, a.policy, hyper, {"timesteps_done": n, "from": init or "scratch"})
+
+    # --- learning curve plot ----------------------------------------------------------------
+    def _plot(self) -> None:
+        if not self.curve_path.is_file():
+            return
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        rows = list(csv.DictReader(self.curve_path.open()))
+        phases = list(dict.fromkeys(r["phase"] for r in rows))
+        fig, axes = plt.subplots(1, len(phases), figsize=(5 * len(phases), 3.6), squeeze=False)
+        xlabel = {"bc": "BC epoch", "dagger": "DAgger iteration", "ppo": "PPO env steps"}
+        colors = {"hap": "tab:green", "greedy": "tab:orange", "random": "tab:gray"}
+        for ax, ph in zip(axes[0], phases, strict=True):
+            pts = [r for r in rows if r["phase"] == ph]
+            ax.plot(
+                [float(r["x"]) for r in pts],
+                [float(r["mean_return"]) for r in pts],
+                "o-",
+                color="tab:blue",
+                label="policy",
+            )
+            for name, m in self.reference["agents"].items():
+                ax.axhline(m["mean_return"], ls="--", color=colors.get(name), label=name)
+            ax.set_xlabel(xlabel.get(ph, ph))
+            ax.set_ylabel("validation mean return")
+            ax.legend(fontsize=8)
+        fig.suptitle(
+            f"{self.args.env}, {self.args.tasks} tasks, {self.args.algo} ({self.args.policy})"
+        )
+        fig.tight_layout()
+        fig.savefig(self.out / "curve.png", dpi=90)
+        plt.close(fig)
+
+
+def _bar(total: int, desc: str, off: bool, initial: int = 0):
+    if off:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, unit="step", file=sys.stderr)
+
+
+def _tb_writer(path: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(path))
