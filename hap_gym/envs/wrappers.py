@@ -43,11 +43,12 @@ def _flat_space(sp: spaces.Space) -> spaces.Space:
     return sp
 
 
-class DiscreteActions(gym.Wrapper):
+class DiscreteActions(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Flat masked `Discrete` actions and SB3-friendly observations (see the module docstring)."""
 
     def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
         base = env.unwrapped
         self.T, self.C = base.max_tasks, base.max_candidates
         self.action_space = MaskedDiscrete(self.T * self.C + 1, self)

@@ -119,13 +119,14 @@ class SubspaceLabeler:
         return sub.reshape(shape), node.reshape(shape), dist.reshape(shape)
 
 
-class SubspaceFeature(gym.ObservationWrapper):
+class SubspaceFeature(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """Adds `candidate_subspace` (T, C) and `candidate_subspace_dist` (T, C) to the env's Dict
     observation: the HAP subspace of each candidate's nearest mapped node, from the env's public
     `decomposition`. Wrap the raw env (before `DiscreteActions`)."""
 
     def __init__(self, env: gym.Env, threshold: float = 0.7) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, threshold=threshold)
+        gym.ObservationWrapper.__init__(self, env)
         u = env.unwrapped
         self.labeler = SubspaceLabeler(u.decomposition, threshold)
         T, C = u.max_tasks, u.max_candidates

@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from hap_gym.config.spec import load_env_spec
 from hap_gym.envs.bookshelf import BookshelfEnv
 from hap_gym.envs.wrappers import DiscreteActions
 from hap_gym.learning.features import SubspaceFeature
@@ -51,8 +52,13 @@ def make_env(
     subspace: bool = False,
     discrete: bool = False,
 ) -> gym.Env:
-    """A bookshelf env (optionally with the subspace feature, optionally `DiscreteActions`)."""
-    env: gym.Env = BookshelfEnv(env_name, num_tasks=tasks, max_tasks=max_tasks, motion=motion)
+    """A bookshelf env by its registered gym id (so `env.spec` says it is nondeterministic: step
+    infos carry wall-clock timings), optionally with the subspace feature and `DiscreteActions`."""
+    gym_id = load_env_spec(env_name).gym_id
+    if gym_id in gym.registry:
+        env: gym.Env = gym.make(gym_id, num_tasks=tasks, max_tasks=max_tasks, motion=motion)
+    else:
+        env = BookshelfEnv(env_name, num_tasks=tasks, max_tasks=max_tasks, motion=motion)
     if subspace:
         env = SubspaceFeature(env)
     if discrete:
@@ -60,9 +66,13 @@ def make_env(
     return env
 
 
-class NoIdleHome(gym.Wrapper):
+class NoIdleHome(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """`DiscreteActions` masks without the zero-cost no-op "home from home" while a task can be
     chosen (the learner's masks: the env allows it, and PPO would learn to idle to truncation)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
 
     def action_masks(self) -> np.ndarray:
         m = self.env.action_masks()

@@ -82,7 +82,7 @@ def bc_train(
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
             opt.step()
-            ces.append(float(ce) * len(idx))
+            ces.append(float(ce.detach()) * len(idx))
             agrees.append(float(agree) * len(idx))
         losses.append(sum(ces) / len(data))
         if on_epoch is not None:

@@ -1,0 +1,191 @@
+"""The pointer policy and checkpoints, without an env: equivariance, masking, safe round trips."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("sb3_contrib")
+
+from gymnasium import spaces  # noqa: E402
+
+from hap_gym.learning.checkpoint import (  # noqa: E402
+    CheckpointError,
+    check_compatible,
+    load_policy,
+    read_manifest,
+    save_policy,
+)
+from hap_gym.learning.features import FeatureSpec  # noqa: E402
+from hap_gym.learning.networks import PointerNet, PointerPolicy  # noqa: E402
+
+T, C, D = 4, 6, 6
+
+
+def _obs(rng: np.random.Generator, at_home: int = 0, subspace: bool = False) -> dict:
+    status = np.array([1, 1, 2, 1])
+    mask = (rng.random((T, C)) < 0.7).astype(np.int8)
+    mask[status != 1] = 0
+    obs = {
+        "q": rng.uniform(-3, 3, D),
+        "base": np.zeros(4),
+        "at_home": np.array([at_home], dtype=np.int8),
+        "task_poses": rng.normal(size=(T, 7)),
+        "task_status": status,
+        "pending": (status == 1).astype(np.int8),
+        "candidates": rng.uniform(-3, 3, (T, C, D)),
+        "candidate_mask": mask,
+        "candidate_base": rng.integers(0, 2, (T, C)),
+        "candidate_count": np.full(T, float(C)),
+    }
+    if subspace:
+        obs["candidate_subspace"] = rng.integers(0, 4, (T, C))
+        obs["candidate_subspace_dist"] = rng.random((T, C))
+    return obs
+
+
+def _net(subspace: bool = False, seed: int = 0) -> PointerNet:
+    torch.manual_seed(seed)
+    spec = FeatureSpec(dof=D, n_bases=2, q_home=(0.1,) * D, n_subspaces=3 if subspace else 0)
+    return PointerNet(spec, hidden=16).eval()
+
+
+def _t(obs: dict) -> dict:
+    return {k: torch.as_tensor(np.asarray(v)).float().unsqueeze(0) for k, v in obs.items()}
+
+
+@pytest.mark.parametrize("subspace", [False, True])
+def test_pointer_is_permutation_equivariant_over_tasks(subspace):
+    rng = np.random.default_rng(1)
+    net = _net(subspace)
+    obs = _obs(rng, subspace=subspace)
+    perm = np.array([2, 0, 3, 1])
+    permuted = {
+        k: (np.asarray(v)[perm] if np.ndim(v) >= 1 and np.shape(v)[0] == T and k != "q" else v)
+        for k, v in obs.items()
+    }
+    with torch.no_grad():
+        a, va = net(_t(obs))
+        b, vb = net(_t(permuted))
+    a, b = a[0].numpy(), b[0].numpy()
+    slots_a, slots_b = a[:-1].reshape(T, C), b[:-1].reshape(T, C)
+    np.testing.assert_allclose(slots_b, slots_a[perm], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(b[-1], a[-1], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(vb.numpy(), va.numpy(), rtol=1e-5, atol=1e-5)
+    assert np.isfinite(slots_a[obs["candidate_mask"] > 0]).all()
+
+
+def test_pointer_same_weights_serve_other_task_counts():
+    rng = np.random.default_rng(2)
+    net = _net()
+    obs = _obs(rng)
+    big = {
+        k: (np.concatenate([v, np.zeros_like(v)]) if np.ndim(v) and np.shape(v)[0] == T else v)
+        for k, v in obs.items()
+        if k != "q"
+    }
+    big["q"] = obs["q"]
+    with torch.no_grad():
+        a, _ = net(_t(obs))
+        b, _ = net(_t(big))  # 8 tasks, the last 4 padding
+    assert b.shape[-1] == 2 * T * C + 1
+    np.testing.assert_allclose(b[0, : T * C].numpy(), a[0, :-1].numpy(), rtol=1e-5, atol=1e-5)
+    assert torch.isinf(b[0, T * C : 2 * T * C]).all()
+
+
+def test_masked_slots_get_zero_probability_in_net_and_maskableppo_policy():
+    rng = np.random.default_rng(3)
+    net = _net()
+    obs = _obs(rng, at_home=0)
+    mask = np.r_[obs["candidate_mask"].reshape(-1) > 0, True]
+    with torch.no_grad():
+        p = torch.softmax(net(_t(obs))[0], -1)[0].numpy()
+    assert (p[~mask] == 0).all() and p[mask].sum() == pytest.approx(1.0, abs=1e-5)
+    # at home with a valid task, home (a zero-cost no-op) is masked too
+    home = _obs(rng, at_home=1)
+    with torch.no_grad():
+        assert torch.softmax(net(_t(home))[0], -1)[0, -1] == 0
+    # the sb3-contrib policy: flat Dict observation, masks from the env's action_masks()
+    flat_space = spaces.Dict(
+        {k: spaces.Box(-10, 10, (int(np.size(v)),), dtype=np.float32) for k, v in obs.items()}
+    )
+    pol = PointerPolicy(
+        flat_space, spaces.Discrete(T * C + 1), lambda _: 1e-3, net_config=net.config()
+    )
+    flat = {k: torch.as_tensor(np.asarray(v).reshape(1, -1)).float() for k, v in obs.items()}
+    env_mask = mask.copy()
+    env_mask[np.flatnonzero(mask[:-1])[0]] = False  # the env may forbid more than the obs says
+    dist = pol.get_distribution(flat, action_masks=env_mask[None])
+    probs = dist.distribution.probs[0].detach().numpy()
+    assert (probs[~env_mask] == 0).all()
+    actions, values, logp = pol(flat, action_masks=env_mask[None])
+    assert env_mask[int(actions[0])] and values.shape == (1, 1)
+    v, lp, ent = pol.evaluate_actions(flat, actions, action_masks=env_mask[None])
+    assert torch.allclose(lp, logp) and torch.isfinite(ent).all()
+
+
+def _fake_env(name="bookshelf-ur5", tasks=4, cands=C):
+    u = SimpleNamespace(
+        spec_data=SimpleNamespace(name=name), dof=D, n_bases=2, max_tasks=tasks, max_candidates=cands
+    )
+    return SimpleNamespace(unwrapped=u)
+
+
+def _manifest(kind="pointer", env=None, net=None):
+    from hap_gym.learning.checkpoint import env_shape
+
+    env = env or _fake_env()
+    return {
+        "env": env.unwrapped.spec_data.name,
+        "policy": kind,
+        "net": net or {},
+        "env_shape": env_shape(env),
+    }
+
+
+def test_checkpoint_round_trips_bit_exactly_without_pickle(tmp_path):
+    net = _net(subspace=True, seed=5)
+    save_policy(tmp_path, net.state_dict(), _manifest(net=net.config()))
+    raw = (tmp_path / "weights.safetensors").read_bytes()
+    n = int.from_bytes(raw[:8], "little")  # safetensors: u64 header length, JSON header, data
+    assert raw[8:9] == b"{" and json.loads(raw[8 : 8 + n])
+    assert b"\x80\x04" not in raw[:2]  # not a pickle stream
+    state, man = load_policy(tmp_path)
+    ref = net.state_dict()
+    assert set(state) == set(ref)
+    for k, v in ref.items():
+        assert state[k].dtype == v.dtype and torch.equal(state[k], v), k
+    net2 = PointerNet.from_config(man["net"])
+    net2.load_state_dict(state)
+    obs = _t(_obs(np.random.default_rng(0), subspace=True))
+    with torch.no_grad():
+        assert torch.equal(net(obs)[0], net2.eval()(obs)[0])
+
+
+def test_mismatched_checkpoint_is_refused(tmp_path):
+    man = _manifest(env=_fake_env("bookshelf-sawyer"))
+    with pytest.raises(CheckpointError, match="trained on env 'bookshelf-sawyer'"):
+        check_compatible(man, _fake_env())
+    # a flat MLP built for a larger action space
+    big = _manifest("mlp", env=_fake_env(tasks=10))
+    with pytest.raises(CheckpointError, match="action space 61 vs 25 actions"):
+        check_compatible(big, _fake_env(tasks=4))
+    # the pointer serves any task count, but not another candidate layout
+    check_compatible(_manifest(env=_fake_env(tasks=10)), _fake_env(tasks=4))
+    with pytest.raises(CheckpointError, match="max_candidates = 12"):
+        check_compatible(_manifest(env=_fake_env(cands=12)), _fake_env())
+    # tampered weights and SB3 zips
+    net = _net()
+    save_policy(tmp_path / "p", net.state_dict(), _manifest(net=net.config()))
+    w = tmp_path / "p" / "weights.safetensors"
+    w.write_bytes(w.read_bytes()[:-4] + b"\0\0\0\1")
+    with pytest.raises(CheckpointError, match="sha256"):
+        load_policy(tmp_path / "p")
+    (tmp_path / "z").mkdir()
+    (tmp_path / "z" / "model.zip").write_bytes(b"PK")
+    with pytest.raises(CheckpointError, match="does not load SB3 .zip"):
+        read_manifest(tmp_path / "z")

@@ -1,0 +1,123 @@
+"""Training on the real env (3 tasks, fast mode): check_env on the wrapped envs, BC from the HAP
+expert, the policy agent, and `hap-gym train` resuming from its checkpoint."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("sb3_contrib")
+
+from hap_gym.agents import make as make_agent  # noqa: E402
+from hap_gym.learning.checkpoint import env_shape, save_policy  # noqa: E402
+from hap_gym.learning.features import feature_spec_for  # noqa: E402
+from hap_gym.learning.networks import PointerNet  # noqa: E402
+from hap_gym.training.common import (  # noqa: E402
+    VALIDATION_SEEDS,
+    NoIdleHome,
+    make_env,
+    run_agent_episode,
+    train_seed,
+)
+from hap_gym.training.dataset import Dataset, collect  # noqa: E402
+from hap_gym.training.imitation import BCSettings, agreement, bc_train  # noqa: E402
+
+ENV = "bookshelf-ur5"
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = make_env(ENV, 3, motion="fast")
+    yield e
+    e.close()
+
+
+@pytest.fixture(scope="module")
+def data(env):
+    return collect(env, make_agent("hap", env), [train_seed(0, i) for i in range(24)])
+
+
+def test_wrapped_envs_pass_gymnasium_and_sb3_check_env():
+    from gymnasium.utils.env_checker import check_env as gym_check
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    e = make_env(ENV, 2, motion="fast", subspace=True, discrete=True)
+    try:
+        gym_check(e, skip_render_check=True)
+        sb3_check(NoIdleHome(e), warn=False)
+        obs, _ = e.reset(seed=5)
+        assert "candidate_subspace" in obs and obs["candidate_subspace"].ndim == 1
+    finally:
+        e.close()
+
+
+def test_bc_drives_loss_down_and_agrees_with_expert_on_held_out_episodes(env, data, tmp_path):
+    data.save_npz(tmp_path / "d.npz")
+    data = Dataset.load_npz(tmp_path / "d.npz")  # the .npz round trip (no pickle)
+    held = collect(env, make_agent("hap", env), list(VALIDATION_SEEDS[:4]))
+    torch.manual_seed(0)
+    net = PointerNet(feature_spec_for(env, subspace=True), hidden=32)
+    before = agreement(net, held)
+    _, losses = bc_train(net, data, BCSettings(epochs=20, batch_size=16, lr=3e-3), seed=0)
+    assert losses[-1] < 0.5 * losses[0]
+    rate = agreement(net, held)
+    assert rate >= 0.7, f"agreement with the expert on held-out states {rate:.2f} (before {before})"
+
+
+def test_policy_agent_from_a_directory_acts_and_seeds_along_the_roadmap(env, data, tmp_path):
+    torch.manual_seed(0)
+    net = PointerNet(feature_spec_for(env, subspace=True), hidden=32)
+    bc_train(net, data, BCSettings(epochs=6), seed=0)
+    man = {"env": ENV, "policy": "pointer", "net": net.config(), "env_shape": env_shape(env)}
+    save_policy(tmp_path / "pol", net.state_dict(), man)
+    agent = make_agent(f"policy:{tmp_path / 'pol'}", env)
+    ep = run_agent_episode(env, agent, VALIDATION_SEEDS[0])
+    assert ep["tasks"] == 3 and ep["tasks_done"] + ep["tasks_failed"] == 3
+    assert len(agent.decision_times_s) == ep["steps"]
+    obs, _ = env.reset(seed=VALIDATION_SEEDS[1])
+    agent.reset(obs, {})
+    seeded = 0
+    done = False
+    while not done:
+        a = agent.act(obs, {})
+        seeded += a["seed_length"] > 0
+        obs, _, term, trunc, _ = env.step(a)
+        done = term or trunc
+    straight = make_agent(f"policy:{tmp_path / 'pol'}", env)
+    straight.seeds, straight.seeder = "straight", None
+    obs, _ = env.reset(seed=VALIDATION_SEEDS[1])
+    assert straight.act(obs, {})["seed_length"] == 0
+    assert seeded >= 1  # a learned agent moving inside a subspace follows the roadmap
+    other = {**man, "env": "bookshelf-sawyer"}
+    save_policy(tmp_path / "other", net.state_dict(), other)
+    with pytest.raises(ValueError, match="trained on env 'bookshelf-sawyer'"):
+        make_agent(f"policy:{tmp_path / 'other'}", env)
+
+
+def test_train_ppo_resumes_from_its_checkpoint(tmp_path, capsys):
+    from hap_gym.cli import main
+
+    out = tmp_path / "ppo"
+    common = [
+        "train", ENV, "--algo", "ppo", "--tasks", "2", "--envs", "1", "--eval-episodes", "1",
+        "--no-progress", "--out", str(out), "--checkpoint-every", "128",
+    ]  # fmt: skip
+    assert main([*common, "--timesteps", "128"]) == 0
+    first = json.loads((out / "manifest.json").read_text())
+    assert first["training"]["timesteps_done"] == 128
+    assert (out / "checkpoints" / "ppo-000000128" / "optimizer.safetensors").is_file()
+    capsys.readouterr()
+    assert main([*common, "--timesteps", "256"]) == 0
+    err = capsys.readouterr().err
+    assert "resumed from" in err and "ppo-000000128" in err
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["training"]["timesteps_done"] == 256
+    assert man["command"].startswith("hap-gym ") and man["code_version"]
+    rows = (out / "curve.csv").read_text().splitlines()
+    assert rows[0].startswith("phase,x,mean_return") and len(rows) >= 4
+    assert (out / "curve.png").stat().st_size > 0
+    assert set(man["evaluation"]["reference"]) == {"hap", "greedy", "random"}
+    assert np.isfinite(man["evaluation"]["validation"]["mean_return"])
