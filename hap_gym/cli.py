@@ -189,7 +189,7 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
     return _cmd_compare(args)
 
 
-DEMO_AGENTS = ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy"]
+DEMO_AGENTS = ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy", "bc-ur5"]
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:

@@ -121,3 +121,20 @@ def test_train_ppo_resumes_from_its_checkpoint(tmp_path, capsys):
     assert (out / "curve.png").stat().st_size > 0
     assert set(man["evaluation"]["reference"]) == {"hap", "greedy", "random"}
     assert np.isfinite(man["evaluation"]["validation"]["mean_return"])
+
+
+def test_shipped_policy_is_an_agent_in_compare_and_traces(tmp_path, capsys):
+    from hap_gym.cli import main
+
+    rrd = tmp_path / "cmp.rrd"
+    argv = [
+        "compare", ENV, "--agents", "greedy,bc-ur5,policy:assets/policies/bc-ur5", "--episodes",
+        "1", "--tasks", "2", "--motion", "fast", "--rrd", str(rrd), "--json",
+    ]  # fmt: skip
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    for name in ("bc-ur5", "policy:assets/policies/bc-ur5"):
+        assert out["agents"][name]["episodes"] == 1
+    assert rrd.stat().st_size > 0
+    man = json.loads(open("assets/policies/bc-ur5/manifest.json").read())
+    assert man["command"].startswith("hap-gym train bookshelf-ur5 --algo bc")
