@@ -130,7 +130,11 @@ def test_masked_slots_get_zero_probability_in_net_and_maskableppo_policy():
 
 def _fake_env(name="bookshelf-ur5", tasks=4, cands=C):
     u = SimpleNamespace(
-        spec_data=SimpleNamespace(name=name), dof=D, n_bases=2, max_tasks=tasks, max_candidates=cands
+        spec_data=SimpleNamespace(name=name),
+        dof=D,
+        n_bases=2,
+        max_tasks=tasks,
+        max_candidates=cands,
     )
     return SimpleNamespace(unwrapped=u)
 

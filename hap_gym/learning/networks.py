@@ -5,8 +5,8 @@ context of the episode (mean and max of the valid slots' embeddings, plus global
 attention/pointer routing models (Kool et al. 2019): the weights do not depend on the number of
 tasks or candidates. The home action gets its own score from the context; so does the value.
 Masked slots get −∞ (probability zero), and so does home when the robot is at home and a
-task can be chosen (a zero-cost no-op the env allows). The action index layout is `DiscreteActions`'s:
-`task * C + candidate`, and `T * C` for home.
+task can be chosen (a zero-cost no-op the env allows). The action index layout is
+`DiscreteActions`'s: `task * C + candidate`, and `T * C` for home.
 """
 
 from __future__ import annotations

@@ -95,9 +95,7 @@ class EnvFactory:
     def __call__(self) -> gym.Env:
         torch.set_num_threads(1)
         return NoIdleHome(
-            make_env(
-                self.env_name, self.tasks, self.max_tasks, self.motion, self.subspace, True
-            )
+            make_env(self.env_name, self.tasks, self.max_tasks, self.motion, self.subspace, True)
         )
 
 
