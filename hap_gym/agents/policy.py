@@ -87,6 +87,9 @@ def make_policy_agent(
 ) -> PolicyAgent:
     """The agent of a policy directory (refused with a clear error if built for another env).
     `seeds` defaults to the manifest's setting (roadmap if none)."""
+    import torch
+
+    torch.set_num_threads(1)  # a small net: one thread is fastest, above all on a shared CPU
     p = resolve_policy_path(path)
     policy = LoadedPolicy.from_dir(p, env)
     seeds = seeds or policy.manifest.get("seeds", "roadmap")

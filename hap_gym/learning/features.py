@@ -177,6 +177,11 @@ def structure(obs: dict[str, torch.Tensor], dof: int) -> dict[str, torch.Tensor]
         "candidates": obs["candidates"].reshape(B, T, C, dof),
         "candidate_mask": obs["candidate_mask"].reshape(B, T, C),
         "candidate_base": obs["candidate_base"].reshape(B, T, C),
+        "candidate_count": (
+            obs["candidate_count"].reshape(B, T)
+            if "candidate_count" in obs
+            else obs["q"].new_full((B, T), float(C))
+        ),
     }
     for k in (SUBSPACE_KEY, SUBSPACE_DIST_KEY):
         if k in obs:
@@ -184,24 +189,42 @@ def structure(obs: dict[str, torch.Tensor], dof: int) -> dict[str, torch.Tensor]
     return out
 
 
+def unique_slots(s: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(unique valid slot mask (B, T, C), each slot's source slot (B, T, C), multiplicity of each
+    slot (B, T, C)). The env fills a task's C slots by repeating its `candidate_count` distinct
+    candidates cyclically, so slot c holds the candidate of slot c mod count: only those are
+    scored, and repeats take their source's score (they have identical features)."""
+    mask = s["candidate_mask"] > 0.5
+    B, T, C = mask.shape
+    count = s["candidate_count"].round().long().clamp(1, C)[:, :, None]
+    c = torch.arange(C, device=mask.device).view(1, 1, C)
+    source = c % count
+    mult = C // count + (c < C % count).long()
+    return mask & (c < count), source, mult
+
+
 def slot_features(
-    s: dict[str, torch.Tensor], spec: FeatureSpec, q_home: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(per-slot features (B, T, C, Fs), per-task features (B, T, Ft), global features (B, G),
-    slot mask (B, T, C) bool) of a structured observation (`structure`). A slot's full feature
+    s: dict[str, torch.Tensor],
+    spec: FeatureSpec,
+    q_home: torch.Tensor,
+    idx: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(per-slot features (N, Fs) of the slots idx = (b, t, c), per-task features (B, T, Ft),
+    global features (B, G)) of a structured observation (`structure`). A slot's full feature
     vector is the concatenation of its own, its task's and the global ones; the network's first
     layer applies to that concatenation, computed by parts so nothing is broadcast to every
     slot before it."""
-    cand = s["candidates"]
-    B, T, C, d = cand.shape
+    b, t, c = idx
+    cand = s["candidates"][b, t, c]  # (N, d)
+    d = cand.shape[-1]
     scale = spec.q_scale
-    diff = cand - s["q"][:, None, None, :]
-    dh = cand - q_home.view(1, 1, 1, d)
+    diff = cand - s["q"][b]
+    dh = cand - q_home.view(1, d)
     dist = torch.stack(
         [diff.abs().amax(-1), diff.norm(dim=-1), dh.abs().amax(-1), dh.norm(dim=-1)], dim=-1
     )
     base = torch.nn.functional.one_hot(
-        s["candidate_base"].long().clamp(0, spec.n_bases - 1), spec.n_bases
+        s["candidate_base"][b, t, c].long().clamp(0, spec.n_bases - 1), spec.n_bases
     ).float()
     parts = [cand / scale, diff / scale, dist / scale, base]
     if spec.n_subspaces:
@@ -211,8 +234,9 @@ def slot_features(
                 "(wrap the env in hap_gym.learning.features.SubspaceFeature)"
             )
         K = spec.n_subspaces
-        sub = torch.nn.functional.one_hot(s[SUBSPACE_KEY].long().clamp(0, K), K + 1).float()
-        parts += [sub, (s[SUBSPACE_DIST_KEY] / scale).clamp(max=2.0).unsqueeze(-1)]
+        sub = s[SUBSPACE_KEY][b, t, c].long().clamp(0, K)
+        dist_node = (s[SUBSPACE_DIST_KEY][b, t, c] / scale).clamp(max=2.0).unsqueeze(-1)
+        parts += [torch.nn.functional.one_hot(sub, K + 1).float(), dist_node]
     F = torch.cat(parts, dim=-1)
     status = torch.nn.functional.one_hot(s["task_status"].long().clamp(0, N_STATUS - 1), N_STATUS)
     Ft = torch.cat([s["task_poses"], status.float()], dim=-1)
@@ -226,7 +250,7 @@ def slot_features(
         ],
         dim=-1,
     )
-    return F, Ft, G, s["candidate_mask"] > 0.5
+    return F, Ft, G
 
 
 def _base_onehot(s: dict[str, torch.Tensor], spec: FeatureSpec) -> torch.Tensor:

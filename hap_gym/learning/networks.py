@@ -20,7 +20,7 @@ from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 from stable_baselines3.common.torch_layers import CombinedExtractor
 from torch import nn
 
-from hap_gym.learning.features import FeatureSpec, slot_features, structure
+from hap_gym.learning.features import FeatureSpec, slot_features, structure, unique_slots
 
 
 def _mlp(sizes: list[int], last_act: bool = True) -> nn.Sequential:
@@ -53,24 +53,32 @@ class PointerNet(nn.Module):
         self.home = _mlp([h, h, 1], last_act=False)
         self.value = _mlp([h, h, 1], last_act=False)
 
-    def scores(
-        self, obs: dict[str, torch.Tensor]
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(raw logits (B, T*C + 1), action mask (B, T*C + 1) bool, value (B,))."""
+    def scores(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, ...]:
+        """(raw logits (B, T*C + 1), action mask (B, T*C + 1) bool, value (B,)). Only the
+        distinct valid slots are computed; masked slots' raw logits are 0 (the mask says)."""
         s = structure(obs, self.spec.dof)
-        F, Ft, G, mask = slot_features(s, self.spec, self.q_home)
-        B, T, C, _ = F.shape
-        pre = self.enc_slot(F) + self.enc_task(Ft)[:, :, None, :]
-        pre = pre + self.enc_global(G)[:, None, None, :]
-        E = torch.relu(self.enc2(torch.relu(pre)))  # (B, T, C, h)
-        m = mask.unsqueeze(-1)
-        n = m.float().sum(dim=(1, 2)).clamp(min=1.0)
-        mean = (E * m).sum(dim=(1, 2)) / n
-        mx = E.masked_fill(~m, float("-inf")).amax(dim=(1, 2))
+        mask = s["candidate_mask"] > 0.5
+        B, T, C = mask.shape
+        uniq, source, mult = unique_slots(s)
+        b, t, c = uniq.nonzero(as_tuple=True)
+        F, Ft, G = slot_features(s, self.spec, self.q_home, (b, t, c))
+        pre = self.enc_slot(F) + self.enc_task(Ft)[b, t] + self.enc_global(G)[b]
+        E = torch.relu(self.enc2(torch.relu(pre)))  # (N, h)
+        h = self.hidden
+        # pooled context over every valid slot (a repeated candidate counts as often as it is
+        # repeated): mean and max of the slot embeddings
+        w = mult[b, t, c].to(E.dtype).unsqueeze(-1)
+        total = E.new_zeros(B, h).index_add_(0, b, E * w)
+        n = E.new_zeros(B, 1).index_add_(0, b, w).clamp(min=1.0)
+        mx = E.new_full((B, h), float("-inf")).scatter_reduce_(
+            0, b[:, None].expand(-1, h), E, reduce="amax", include_self=True
+        )
         mx = torch.where(torch.isfinite(mx), mx, torch.zeros_like(mx))
-        ctx = self.context(torch.cat([mean, mx, G], dim=-1))  # (B, h)
-        hid = torch.relu(self.score_slot(E) + self.score_ctx(ctx)[:, None, None, :])
-        slot_logits = self.score_out(hid).squeeze(-1).reshape(B, T * C)
+        ctx = self.context(torch.cat([total / n, mx, G], dim=-1))  # (B, h)
+        hid = torch.relu(self.score_slot(E) + self.score_ctx(ctx)[b])
+        grid = E.new_zeros(B, T, C)
+        grid[b, t, c] = self.score_out(hid).squeeze(-1)
+        slot_logits = grid.gather(2, source).reshape(B, T * C)
         logits = torch.cat([slot_logits, self.home(ctx)], dim=-1)
         # home from home is a zero-cost no-op the env allows: the learner may take it only when
         # nothing else is valid (else it could idle to truncation with a return of 0)
