@@ -28,7 +28,12 @@ T, C, D = 4, 6, 6
 
 def _obs(rng: np.random.Generator, at_home: int = 0, subspace: bool = False) -> dict:
     status = np.array([1, 1, 2, 1])
-    mask = (rng.random((T, C)) < 0.7).astype(np.int8)
+    # as the env fills slots: each task's `count` distinct candidates repeated cyclically
+    count = np.array([C, 4, C, 3])
+    idx = np.arange(C)[None, :] % count[:, None]
+    cands = np.take_along_axis(rng.uniform(-3, 3, (T, C, D)), idx[:, :, None], axis=1)
+    base = np.take_along_axis(rng.integers(0, 2, (T, C)), idx, axis=1)
+    mask = np.take_along_axis((rng.random((T, C)) < 0.7).astype(np.int8), idx, axis=1)
     mask[status != 1] = 0
     obs = {
         "q": rng.uniform(-3, 3, D),
@@ -37,14 +42,14 @@ def _obs(rng: np.random.Generator, at_home: int = 0, subspace: bool = False) -> 
         "task_poses": rng.normal(size=(T, 7)),
         "task_status": status,
         "pending": (status == 1).astype(np.int8),
-        "candidates": rng.uniform(-3, 3, (T, C, D)),
+        "candidates": cands,
         "candidate_mask": mask,
-        "candidate_base": rng.integers(0, 2, (T, C)),
-        "candidate_count": np.full(T, float(C)),
+        "candidate_base": base,
+        "candidate_count": count.astype(float),
     }
     if subspace:
-        obs["candidate_subspace"] = rng.integers(0, 4, (T, C))
-        obs["candidate_subspace_dist"] = rng.random((T, C))
+        obs["candidate_subspace"] = np.take_along_axis(rng.integers(0, 4, (T, C)), idx, axis=1)
+        obs["candidate_subspace_dist"] = np.take_along_axis(rng.random((T, C)), idx, axis=1)
     return obs
 
 
@@ -77,6 +82,9 @@ def test_pointer_is_permutation_equivariant_over_tasks(subspace):
     np.testing.assert_allclose(b[-1], a[-1], rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(vb.numpy(), va.numpy(), rtol=1e-5, atol=1e-5)
     assert np.isfinite(slots_a[obs["candidate_mask"] > 0]).all()
+    valid = np.flatnonzero(obs["candidate_mask"][1] > 0)  # task 1 repeats 4 candidates
+    assert len(valid) > 0
+    np.testing.assert_array_equal(slots_a[1][valid], slots_a[1][valid % 4])
 
 
 def test_pointer_same_weights_serve_other_task_counts():
