@@ -195,7 +195,7 @@ class Trainer:
     def manifest(self, kind: str, hyper: dict[str, Any], progress: dict[str, Any]) -> dict:
         from hap_gym.learning.checkpoint import code_version, env_shape
 
-        net = self.net.config() if kind == "pointer" else {"net_arch": hyper["mlp_net_arch"]}
+        net = self.net.config() if kind == "pointer" else {"net_arch": hyper["ppo"]["mlp_net_arch"]}
         return {
             "env": self.env.unwrapped.spec_data.name,
             "policy": kind,
