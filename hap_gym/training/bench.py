@@ -133,10 +133,12 @@ def bench_train(
 
 
 def run_bench(args) -> dict[str, Any]:
-    """The CLI's `bench policies|train` dispatch."""
+    """The CLI's `bench policies|train` dispatch (report learned policies on test seeds:
+    `--seed 2000000`, `common.TEST_SEED_BASE`; training and validation never use them)."""
     if args.what == "policies":
         agents = [a.strip() for a in (args.agents or "").split(",") if a.strip()]
-        seed = TEST_SEED_BASE if args.seed == 0 else args.seed
-        return bench_policies(args.env, agents, args.episodes, int(args.tasks), seed, args.motion)
+        return bench_policies(
+            args.env, agents, args.episodes, int(args.tasks), args.seed, args.motion
+        )
     tasks = 10 if str(args.tasks) == "30" else int(args.tasks)
     return bench_train(args.env, args.policy, args.envs, args.timesteps, tasks, args.seed)
