@@ -138,3 +138,22 @@ def test_shipped_policy_is_an_agent_in_compare_and_traces(tmp_path, capsys):
     assert rrd.stat().st_size > 0
     man = json.loads(open("assets/policies/bc-ur5/manifest.json").read())
     assert man["command"].startswith("hap-gym train bookshelf-ur5 --algo bc")
+
+
+def test_bench_policies_json_shape(capsys):
+    from hap_gym.cli import main
+
+    argv = [
+        "bench", "policies", ENV, "--agents", "greedy,bc-ur5", "--episodes", "1", "--tasks", "2",
+        "--seed", "2000000", "--motion", "fast", "--json",
+    ]  # fmt: skip
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"env", "episodes", "tasks", "seed", "motion", "agents"} <= set(out)
+    for name in ("greedy", "bc-ur5"):
+        m = out["agents"][name]
+        assert set(m) >= {
+            "mean_return", "success_rate", "exec_time_per_task_s", "max_jerk_mean",
+            "decision_time_ms",
+        }  # fmt: skip
+        assert m["decision_time_ms"] > 0
