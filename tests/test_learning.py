@@ -201,3 +201,28 @@ def test_mismatched_checkpoint_is_refused(tmp_path):
     (tmp_path / "z" / "model.zip").write_bytes(b"PK")
     with pytest.raises(CheckpointError, match="does not load SB3 .zip"):
         read_manifest(tmp_path / "z")
+
+
+def test_subspace_feature_labels_nearest_mapped_node_and_skips_repeats():
+    from hap_gym.learning.features import SubspaceLabeler, subspace_obs
+
+    rng = np.random.default_rng(4)
+    configs = rng.uniform(-3, 3, (2, 5, D))  # 2 subspaces x 5 nodes
+    sol = np.array([[0, 0, -1, 0, 0], [-1, 0, 0, 0, -1]])
+    dec = SimpleNamespace(
+        n_subspaces=2, configs=configs, mapped=lambda k: np.flatnonzero(sol[k] >= 0)
+    )
+    lab = SubspaceLabeler(dec, threshold=0.7)
+    obs = _obs(rng)
+    cands = obs["candidates"].copy()
+    cands[1, 0] = configs[1, 2] + 0.01  # near subspace 1's node 2 (task 1 repeats 4 candidates)
+    cands[1, 1] = configs[0, 2]  # subspace 0's node 2 is not mapped
+    sub, node, _ = lab.nearest(cands[1, :2])
+    assert sub[0] == 1 and node[0] == 2 and node[1] != 2
+    cyc = np.take_along_axis(
+        cands, (np.arange(C)[None] % obs["candidate_count"][:, None].astype(int))[:, :, None], 1
+    )  # noqa: E501
+    full = subspace_obs(lab, cyc)
+    fast = subspace_obs(lab, cyc, obs["candidate_count"])
+    for k in full:
+        np.testing.assert_array_equal(full[k], fast[k])

@@ -139,12 +139,27 @@ class SubspaceFeature(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         )
 
     def observation(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        return {**obs, **subspace_obs(self.labeler, obs["candidates"])}
+        return {
+            **obs,
+            **subspace_obs(self.labeler, obs["candidates"], obs.get("candidate_count")),
+        }
 
 
-def subspace_obs(labeler: SubspaceLabeler, candidates: np.ndarray) -> dict[str, np.ndarray]:
-    """The two subspace observation arrays of a (T, C, dof) candidate array."""
-    sub, _, dist = labeler.nearest(candidates)
+def subspace_obs(
+    labeler: SubspaceLabeler, candidates: np.ndarray, count: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """The two subspace observation arrays of a (T, C, dof) candidate array. With the env's
+    `candidate_count` (the slots repeat each task's distinct candidates cyclically), only the
+    distinct candidates are looked up."""
+    if count is None:
+        sub, _, dist = labeler.nearest(candidates)
+    else:
+        T, C, _ = candidates.shape
+        n = np.clip(np.rint(np.asarray(count)).astype(np.int64), 1, C)
+        rows = np.concatenate([np.arange(k) + t * C for t, k in enumerate(n)])
+        s1, _, d1 = labeler.nearest(candidates.reshape(T * C, -1)[rows])
+        src = (np.arange(C)[None, :] % n[:, None]) + np.r_[0, np.cumsum(n)[:-1]][:, None]
+        sub, dist = s1[src], d1[src]
     return {
         SUBSPACE_KEY: sub.astype(np.int64),
         SUBSPACE_DIST_KEY: np.minimum(dist, 100.0),

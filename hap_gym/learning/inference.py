@@ -101,7 +101,8 @@ class LoadedPolicy:
     def prepare(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The observation the network reads (adds the subspace feature if it uses it)."""
         if self.labeler is not None and SUBSPACE_KEY not in obs:
-            obs = {**obs, **subspace_obs(self.labeler, np.asarray(obs["candidates"]))}
+            cands = np.asarray(obs["candidates"])
+            obs = {**obs, **subspace_obs(self.labeler, cands, obs.get("candidate_count"))}
         return obs
 
     @torch.no_grad()

@@ -145,7 +145,7 @@ def collect(
         expert.reset(obs, info)
         done, total = False, 0.0
         while not done:
-            full = {**obs, **subspace_obs(labeler, obs["candidates"])}
+            full = {**obs, **subspace_obs(labeler, obs["candidates"], obs["candidate_count"])}
             a = expert.expert_action(obs, info)
             i = action_index(a, T, C)
             for k in OBS_DTYPES:
