@@ -62,6 +62,17 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench.bench_step(
             env, episodes=args.episodes, tasks=args.tasks, seed=args.seed, agent_name=args.agent
         )
+    elif args.what in ("policies", "train"):
+        from hap_gym.training.bench import bench_policies, bench_train
+
+        if args.what == "policies":
+            result = bench_policies(
+                env, args.agent_list, args.episodes, args.tasks, args.seed, args.motion
+            )
+        else:
+            result = bench_train(
+                env, args.policy, args.envs, args.timesteps, args.tasks, args.seed
+            )
     else:
         result = bench.bench_sequence(env, args.tasks, args.trials, seed=args.seed)
     result["machine_reference_s"] = bench.machine_reference()
@@ -235,7 +246,7 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
     return _cmd_compare(args)
 
 
-DEMO_AGENTS = ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy"]
+DEMO_AGENTS = ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy", "bc-ur5"]
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -297,6 +308,11 @@ def _check_bench(args: argparse.Namespace) -> None:
     elif args.what == "step":
         task_count(args.spec, args.tasks)
         resolve_agents(args.agent, "--agent")
+    elif args.what == "policies":
+        task_count(args.spec, args.tasks)
+        args.agent_list = resolve_agents(args.agents)
+    elif args.what == "train":
+        task_count(args.spec, args.tasks)
 
 
 def _check_poses(args: argparse.Namespace) -> None:
@@ -384,7 +400,11 @@ def _bench_parsers(sub: Any) -> None:
         "sequence", epilog=_known(), help="sequencing time of HAP and the baselines"
     )
     stp = which.add_parser("step", epilog=_known(), help="env reset and step times with an agent")
-    for p in (kin, mot, seq, stp):
+    pol = which.add_parser(
+        "policies", epilog=_known(), help="learned policies beside HAP and the baselines"
+    )
+    trn = which.add_parser("train", epilog=_known(), help="PPO training throughput")
+    for p in (kin, mot, seq, stp, pol, trn):
         _env_arg(p)
         p.add_argument("--json", action="store_true", help="print the result as JSON")
         p.add_argument("--seed", type=seed, default=0, help="seed of every random draw")
@@ -410,6 +430,18 @@ def _bench_parsers(sub: Any) -> None:
         "--tasks", type=count, default=10, help="tasks per episode, up to the env's max_tasks"
     )
     stp.add_argument("--agent", default="hap", help="the agent that acts")
+    pol.add_argument(
+        "--agents",
+        default="hap,bc-ur5,greedy,random",
+        help="comma-separated agents (agent files or policy:DIR)",
+    )
+    pol.add_argument("--episodes", type=count, default=50, help="episodes per agent")
+    pol.add_argument("--tasks", type=count, default=10, help="tasks per episode")
+    pol.add_argument("--motion", default="fast", choices=["full", "fast"], help="pipeline")
+    trn.add_argument("--policy", default="pointer", choices=["pointer", "mlp"], help="policy")
+    trn.add_argument("--envs", type=count, default=2, help="subprocess envs")
+    trn.add_argument("--timesteps", type=count, default=8192, help="PPO env steps")
+    trn.add_argument("--tasks", type=count, default=10, help="tasks per episode")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -475,6 +507,9 @@ def build_parser() -> argparse.ArgumentParser:
         r.set_defaults(check=_check_compare)
     d = sub.add_parser("demo", help="the main job (what `make demo` runs)")
     d.set_defaults(func=_cmd_demo)
+    from hap_gym.training.train import add_parser as add_train_parser
+
+    add_train_parser(sub)
     return p
 
 

@@ -22,7 +22,7 @@ import numpy as np
 import yaml
 
 from hap_gym.config.spec import EnvSpec, SpecError, available_envs, load_env_spec
-from hap_gym.util.paths import agents_dir, envs_dir
+from hap_gym.util.paths import agents_dir, data_root, envs_dir
 from hap_gym.util.status import lines_through
 
 #: the array an `.npz` given to `--poses` must hold (a decomposition's npz has it too), unless
@@ -135,7 +135,8 @@ def env_reference(spec: EnvSpec) -> str:
 
 
 def resolve_agents(text: str, argument: str = "--agents") -> list[str]:
-    """Comma-separated agent names (or agent YAML paths), each existing, none twice."""
+    """Comma-separated agent names (or agent YAML paths, or `policy:DIR`), each existing, none
+    twice."""
     names = [a.strip() for a in text.split(",")]
     if not all(names):
         raise UsageError(argument, f"expected comma-separated agent names, got {text!r}")
@@ -143,7 +144,13 @@ def resolve_agents(text: str, argument: str = "--agents") -> list[str]:
         raise UsageError(argument, f"an agent is named twice in {text!r}")
     known = agent_names()
     for name in names:
-        if name.endswith((".yaml", ".yml")):
+        if name.startswith("policy:"):
+            d = Path(name[len("policy:") :])
+            if not (d / "manifest.json").is_file() and not d.is_absolute():
+                d = data_root() / d
+            if not (d / "manifest.json").is_file():
+                raise UsageError(argument, f"{name}: no policy directory (manifest.json) at {d}")
+        elif name.endswith((".yaml", ".yml")):
             if not Path(name).is_file():
                 raise UsageError(argument, f"no such agent file: {name}")
         elif name not in known:

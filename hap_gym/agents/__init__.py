@@ -27,7 +27,7 @@ def make(name: str, env) -> Any:
         path = name[len(POLICY_PREFIX) :]
         if not path:
             raise AgentConfigError(f"agent {name!r}: give the policy directory, policy:DIR")
-        return _make_policy(path, env)
+        return _make_policy(path, env, name=name)
     return make_from_config(load_agent_config(name), env, name)
 
 
@@ -35,14 +35,14 @@ def make_from_config(cfg: AgentConfig, env, name: str | None = None) -> Any:
     """The agent of a validated agent file for `env`."""
     name = name or cfg.kind
     if isinstance(cfg, PolicyAgentConfig):
-        return _make_policy(str(resolve_data_path(cfg.path)), env)
+        return _make_policy(str(resolve_data_path(cfg.path)), env, cfg.seeds, name)
     if isinstance(cfg, PLANNER_CONFIGS):
         decomposition = getattr(env.unwrapped, "decomposition", None)
         return SequencerAgent(env, make_sequencer(cfg, decomposition, name=name), name)
     raise AgentConfigError(f"{cfg.source}: kind {cfg.kind!r} has no agent")
 
 
-def _make_policy(path: str, env) -> Any:
+def _make_policy(path: str, env, seeds: str | None = None, name: str | None = None) -> Any:
     try:  # learned policies need torch: imported only when one is asked for
         from hap_gym.agents.policy import make_policy_agent
     except ModuleNotFoundError as e:
@@ -51,7 +51,7 @@ def _make_policy(path: str, env) -> Any:
         raise AgentConfigError(
             f"policy agent {path!r}: this hap-gym has no learned-policy support"
         ) from None
-    return make_policy_agent(path, env)
+    return make_policy_agent(path, env, seeds=seeds, name=name)
 
 
 __all__ = [

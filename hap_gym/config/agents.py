@@ -88,6 +88,9 @@ class PolicyAgentConfig(_Agent):
 
     kind: Literal["policy"]
     path: str = Field(min_length=1)
+    seeds: Seeds | None = Field(
+        None, description="motion seeds: roadmap or straight (default: the manifest's)"
+    )
 
 
 AgentConfig = Annotated[
