@@ -70,9 +70,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 env, args.agent_list, args.episodes, args.tasks, args.seed, args.motion
             )
         else:
-            result = bench_train(
-                env, args.policy, args.envs, args.timesteps, args.tasks, args.seed
-            )
+            result = bench_train(env, args.policy, args.envs, args.timesteps, args.tasks, args.seed)
     else:
         result = bench.bench_sequence(env, args.tasks, args.trials, seed=args.seed)
     result["machine_reference_s"] = bench.machine_reference()
@@ -172,7 +170,8 @@ def _compare(
     from hap_gym.rollout import rollout, summarize
 
     for name in agents:  # every agent file read before the first episode
-        load_agent_config(name)
+        if not name.startswith("policy:"):
+            load_agent_config(name)
     per_agent: dict[str, list[dict]] = {}
     if rrd is not None:
         from hap_gym.rollout import record_comparison

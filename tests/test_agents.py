@@ -172,13 +172,16 @@ def test_unknown_agent_names_the_known_ones():
 def test_policy_agents_dispatch_to_the_policy_hook(env, tmp_path, monkeypatch):
     calls = []
     fake = types.ModuleType("hap_gym.agents.policy")
-    fake.make_policy_agent = lambda path, e: calls.append((path, e)) or "agent"
+    fake.make_policy_agent = lambda path, e, seeds=None, name=None: (
+        calls.append((path, e, seeds, name)) or "agent"
+    )
     monkeypatch.setitem(sys.modules, "hap_gym.agents.policy", fake)
     assert make("policy:runs/bc", env) == "agent"
     f = tmp_path / "learned.yaml"
-    f.write_text("kind: policy\npath: assets/policies/bc-ur5\n")
+    f.write_text("kind: policy\npath: assets/policies/bc-ur5\nseeds: straight\n")
     assert make(str(f), env) == "agent"
-    assert calls == [("runs/bc", env), (str(data_root() / "assets/policies/bc-ur5"), env)]
+    shipped = str(data_root() / "assets/policies/bc-ur5")
+    assert calls == [("runs/bc", env, None, "policy:runs/bc"), (shipped, env, "straight", str(f))]
     with pytest.raises(AgentConfigError, match="policy:DIR"):
         make("policy:", env)
 
