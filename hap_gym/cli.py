@@ -152,6 +152,7 @@ COMPARE_COLUMNS = [
     "exec_time_per_task_s",
     "max_jerk_mean",
     "max_jerk_std",
+    "max_jerk_toppra_mean",
     "sequencing_time_s",
     "subspaces_used",
     "fallback_segments",

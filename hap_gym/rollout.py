@@ -58,8 +58,10 @@ def rollout(
 
 
 def summarize(episodes: list[dict]) -> dict[str, Any]:
-    """The paper's metrics over episodes (jerk over all successful trajectories)."""
+    """The paper's metrics over episodes (jerk over all successful trajectories): max_jerk_* in
+    the paper's measure (`motion.measure`), max_jerk_toppra_* of the TOPP-RA samples beside it."""
     jerk = [j for e in episodes for j in e["max_jerk"]]
+    jerk_toppra = [j for e in episodes for j in e.get("max_jerk_toppra", [])]
     tasks = sum(e["tasks"] for e in episodes)
     return {
         "episodes": len(episodes),
@@ -68,6 +70,8 @@ def summarize(episodes: list[dict]) -> dict[str, Any]:
         "exec_time_per_task_s": float(np.mean([e["exec_time_per_task_s"] for e in episodes])),
         "max_jerk_mean": float(np.mean(jerk)) if jerk else None,
         "max_jerk_std": float(np.std(jerk)) if jerk else None,
+        "max_jerk_toppra_mean": float(np.mean(jerk_toppra)) if jerk_toppra else None,
+        "max_jerk_toppra_std": float(np.std(jerk_toppra)) if jerk_toppra else None,
         "sequencing_time_s": float(np.mean([e["sequencing_time_s"] for e in episodes])),
         "subspaces_used": float(np.mean([e.get("subspaces_used", 0) for e in episodes])),
         "failed_segments": int(sum(e["failed_segments"] for e in episodes)),
@@ -94,7 +98,7 @@ def run_episode(
         total += float(reward)
         steps += 1
     return {
-        **info["episode"],
+        **info.get("metrics", info.get("episode")),
         "seed": int(seed),
         "return": total,
         "steps": steps,

@@ -44,7 +44,8 @@ from hap_gym.config.spec import EnvSpec, load_env_spec
 from hap_gym.hap.offline import run_decomposition
 from hap_gym.hap.roadmap import Decomposition
 from hap_gym.hap.sequencer import HAPOnlineSettings, HAPSequencer
-from hap_gym.motion.pipeline import MotionSettings, SegmentResult, plan_segment
+from hap_gym.motion.measure import paper_measure
+from hap_gym.motion.pipeline import MotionSettings, SegmentResult, check_path, plan_segment
 from hap_gym.motion.rrt import warm_up as rrt_warm_up
 from hap_gym.scene.taskspace import sample_objects, sample_tasks, task_candidates
 from hap_gym.scene.world import World
@@ -405,11 +406,13 @@ class BookshelfEnv(gym.Env):
         if base != ep.base:
             self.world.set_base(base)  # only reachable at home (masked otherwise)
             ep.base = base
+        seed_kind = "agent" if seed is not None else "none"
         if seed is not None:
             seed_path = np.vstack([ep.q, seed, goal])
         elif task < 0 and ep.since_home:
             # home without a seed: back along the validated way the robot came
             seed_path = np.vstack(ep.since_home)[::-1]
+            seed_kind = "return"
         else:
             seed_path = None
         res = plan_segment(
@@ -435,6 +438,7 @@ class BookshelfEnv(gym.Env):
                 ep.status[task] = FAILED
         ep.steps += 1
         seg = _segment_info(res, task, base, seed_path)
+        seg.update(self._measure_columns(res, seed_path, seed_kind))
         ep.segments.append(seg)
         terminated = not (ep.status == PENDING).any() and self.at_home
         truncated = not terminated and ep.steps >= 3 * self.max_tasks + 5
@@ -469,12 +473,34 @@ class BookshelfEnv(gym.Env):
             "exec_time_s": float(sum(s["exec_time_s"] for s in ok)),
             "exec_time_per_task_s": float(np.mean([s["exec_time_s"] for s in ok])) if ok else 0.0,
             "max_jerk": [float(s["max_jerk"]) for s in ok],
+            "max_jerk_toppra": [float(s["max_jerk_toppra"]) for s in ok],
+            "exec_time_vmax_per_task_s": (
+                float(np.mean([s["exec_time_vmax_s"] for s in ok])) if ok else 0.0
+            ),
             "fallback_segments": sum(bool(s["fallback_used"]) for s in segs),
             "base_moves": sum(
                 1 for a, b in zip(segs[:-1], segs[1:], strict=False) if a["base"] != b["base"]
             ),
             "ik_time_s": ep.ik_time_s,
         }
+
+    def _measure_columns(self, res: SegmentResult, seed_path, seed_kind: str) -> dict[str, Any]:
+        """The paper's measures of the executed waypoints (`motion.measure`, on the optimiser's
+        grid of `n_waypoints`), and how the seed fared: who gave it (agent / return / none),
+        whether it was collision-free as given (compiled geometry) and its own max jerk."""
+        vmax = self.motion.velocity_limit or self.robot.vmax
+        n = self.motion.n_waypoints
+        out: dict[str, Any] = {"seed_kind": seed_kind, "seed_valid": None, "seed_max_jerk": None}
+        out["max_jerk"], out["exec_time_vmax_s"] = float("nan"), 0.0
+        if res.success:
+            m = paper_measure(res.waypoints, vmax, n)
+            out["max_jerk"], out["exec_time_vmax_s"] = m.max_jerk, m.exec_time_s
+        if seed_path is not None:
+            checker = getattr(self.world, "fast_checker", None) or self.world
+            res_m = self.motion.validation_resolution
+            out["seed_valid"] = bool(check_path(checker, seed_path, res_m))
+            out["seed_max_jerk"] = paper_measure(seed_path, vmax, n).max_jerk
+        return out
 
     def _obs(self) -> dict[str, np.ndarray]:
         ep = self._require_episode()
@@ -566,7 +592,8 @@ def _segment_info(res: SegmentResult, task: int, base: int, seed_path) -> dict[s
         "fallback_used": bool(res.fallback_used),
         "optimizer_success": bool(res.optimizer_success),
         "exec_time_s": float(res.exec_time_s) if res.success else 0.0,
-        "max_jerk": float(res.max_jerk) if res.success else float("nan"),
+        "max_jerk_toppra": float(res.max_jerk) if res.success else float("nan"),
+        "source": res.source,
         "path_length": float(res.path_length) if res.success else float("nan"),
         "seeded": seed_path is not None,
         "failure_reason": res.failure_reason,
