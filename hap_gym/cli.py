@@ -287,6 +287,9 @@ def build_parser() -> argparse.ArgumentParser:
         r.set_defaults(func=_cmd_rollout if name == "rollout" else _cmd_compare)
     d = sub.add_parser("demo", help="the main job (what `make demo` runs)")
     d.set_defaults(func=_cmd_demo)
+    from hap_gym import bench, experiments
+
+    experiments.add_parsers(sub, machine_reference=bench.machine_reference)
     return ap
 
 

@@ -1,0 +1,244 @@
+"""`hap-gym benchmark ENV`: the paper's sweep (agents × task counts × trials), resumable.
+
+Layout of `--out DIR`:
+- `sweep.json`: the sweep's settings (a resumed run must match them) and its runs' wall times;
+- `rows/<agent>__<tasks>__<trial>.json`: one finished trial each, written to a temporary file and
+  renamed, so a row is on disk whole or not at all; a resumed sweep skips the rows present;
+- `rows.parquet` and `rows.csv`: all rows, consolidated at the end of each run (list columns:
+  native lists in Parquet, JSON text in the CSV);
+- the report (`hap-gym report DIR`), regenerated at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from hap_gym.experiments.executors import make_executor
+from hap_gym.experiments.trial import LIST_COLUMNS, SweepConfig, TrialKey
+
+PAPER_TASKS = (5, 10, 15, 20, 25, 30)
+SETTINGS = ("env", "agents", "tasks", "trials", "seed", "motion")
+
+
+def parse_list(text: str, name: str, cast: Callable[[str], Any] = str) -> list:
+    """A comma-separated CLI list; an empty or malformed item names the flag."""
+    items = [x.strip() for x in str(text).split(",")]
+    if not items or any(not x for x in items):
+        raise ValueError(f"{name}: expected a comma-separated list, got {text!r}")
+    try:
+        out = [cast(x) for x in items]
+    except ValueError:
+        raise ValueError(
+            f"{name}: expected a comma-separated list of integers, got {text!r}"
+        ) from None
+    if len(set(out)) != len(out):
+        raise ValueError(f"{name}: duplicate entries in {text!r}")
+    return out
+
+
+def sweep_keys(agents: Sequence[str], tasks: Sequence[int], trials: int) -> list[TrialKey]:
+    """Trial-major order (trial 0 of every setting first), so a partial sweep covers every
+    setting evenly."""
+    return [TrialKey(a, n, t) for t in range(trials) for n in tasks for a in agents]
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def load_rows(out: Path) -> list[dict[str, Any]]:
+    """Every finished row under `out/rows` (sorted by agent, task count, trial)."""
+    rows = []
+    for p in sorted((out / "rows").glob("*.json")):
+        try:
+            rows.append(json.loads(p.read_text()))
+        except json.JSONDecodeError as e:  # cannot happen with atomic writes; say so if it does
+            raise ValueError(f"{p}: not a complete row ({e})") from None
+    return rows
+
+
+def consolidate(out: Path) -> int:
+    """rows/*.json -> rows.parquet + rows.csv (atomically replaced). Returns the row count."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    rows = load_rows(out)
+    if not rows:
+        return 0
+    cols: list[str] = []
+    for r in rows:
+        cols += [k for k in r if k not in cols]
+    full = [{c: r.get(c) for c in cols} for r in rows]
+    table = pa.Table.from_pylist(full)
+    tmp = out / ".rows.parquet.tmp"
+    pq.write_table(table, tmp)
+    os.replace(tmp, out / "rows.parquet")
+    flat = [
+        {
+            c: (json.dumps(v) if c in LIST_COLUMNS and not isinstance(v, str) else v)
+            for c, v in r.items()
+        }
+        for r in full
+    ]
+    tmp = out / ".rows.csv.tmp"
+    pacsv.write_csv(pa.Table.from_pylist(flat), tmp)
+    os.replace(tmp, out / "rows.csv")
+    return len(rows)
+
+
+def _check_settings(out: Path, settings: dict[str, Any]) -> dict[str, Any]:
+    path = out / "sweep.json"
+    if path.exists():
+        old = json.loads(path.read_text())
+        for k in SETTINGS:
+            if k == "trials" and settings[k] >= old.get(k, 0):
+                continue  # more trials extend the sweep (the keys are a superset)
+            if old.get(k) != settings[k]:
+                raise ValueError(
+                    f"{path}: {k} = {old.get(k)!r} differs from this run's {settings[k]!r}; "
+                    "use another --out or the same settings to resume"
+                )
+        old["trials"] = settings["trials"]
+        return old
+    return {**settings, "runs": []}
+
+
+def _fmt_s(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+def run_benchmark(
+    env: str,
+    agents: Sequence[str],
+    tasks: Sequence[int],
+    trials: int,
+    seed: int,
+    motion: str,
+    out: Path,
+    workers: int | None = None,
+    ray: str | None = None,
+    machine_reference: Callable[[], float] | None = None,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Run (or resume) the sweep into `out`; returns sweep.json's content. Rows already in
+    `out/rows` are skipped; every finished trial is written at once."""
+    from hap_gym.agents import available_agents
+    from hap_gym.config.spec import load_env_spec
+
+    log = log or (lambda m: print(m, file=sys.stderr, flush=True))
+    spec = load_env_spec(env)
+    known = available_agents()
+    bad = [a for a in agents if a not in known]
+    if bad:
+        raise ValueError(f"--agents: unknown agent(s) {bad}; known: {known}")
+    if trials < 1:
+        raise ValueError(f"--trials must be >= 1, got {trials}")
+    if motion not in ("full", "fast"):
+        raise ValueError(f"--motion must be full or fast, got {motion!r}")
+    bad_n = [n for n in tasks if not 1 <= n <= spec.tasks.max_tasks]
+    if bad_n:
+        raise ValueError(f"--tasks: {bad_n} outside 1..{spec.tasks.max_tasks} ({spec.source})")
+    settings = {
+        "env": spec.name, "agents": list(agents), "tasks": [int(n) for n in tasks],
+        "trials": int(trials), "seed": int(seed), "motion": motion,
+    }  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "rows").mkdir(exist_ok=True)
+    state = _check_settings(out, settings)
+    keys = sweep_keys(agents, tasks, trials)
+    have = {p.stem for p in (out / "rows").glob("*.json")}
+    todo = [k for k in keys if k.row_id not in have]
+    log(
+        f"benchmark {spec.name}: {len(keys)} trials, {len(keys) - len(todo)} done, "
+        f"{len(todo)} to run"
+    )
+    run: dict[str, Any] = {
+        "started_at": time.time(),
+        "trials_run": 0,
+        "failed": 0,
+        "machine_reference_s_start": machine_reference() if machine_reference else None,
+    }
+    config = SweepConfig(spec.name, motion, max(tasks))
+    t0 = time.perf_counter()
+    interrupted = False
+    executor = None
+    try:
+        if todo:
+            executor = make_executor(config, seed, workers, ray)
+            run["executor"] = type(executor).__name__
+            run["workers"] = executor.workers
+            for i, (key, row) in enumerate(executor.run(todo), 1):
+                _write_atomic(out / "rows" / f"{key.row_id}.json", json.dumps(row))
+                run["trials_run"] = i
+                run["failed"] += row["status"] != "ok"
+                el = time.perf_counter() - t0
+                eta = el / i * (len(todo) - i)
+                status = "ok" if row["status"] == "ok" else f"FAILED ({row['error'][:120]})"
+                log(
+                    f"[{i}/{len(todo)}] {key.agent} {key.tasks} tasks trial {key.trial}: "
+                    f"{status}, {row.get('wall_time_s', 0.0):.1f} s | elapsed {_fmt_s(el)}, "
+                    f"ETA {_fmt_s(eta)}"
+                )
+    except KeyboardInterrupt:
+        interrupted = True
+        log("interrupted: finished rows are kept; run the same command to resume")
+    finally:
+        if executor is not None:
+            executor.close()
+        run["wall_time_s"] = time.perf_counter() - t0
+        run["interrupted"] = interrupted
+        run["machine_reference_s_end"] = machine_reference() if machine_reference and todo else None
+        state["runs"].append(run)
+        _write_atomic(out / "sweep.json", json.dumps(state, indent=2))
+        n = consolidate(out)
+        log(f"{n} rows -> {out / 'rows.parquet'} and rows.csv")
+    if interrupted:
+        raise KeyboardInterrupt
+    return state
+
+
+def add_parser(subparsers: Any, machine_reference: Callable[[], float] | None = None) -> None:
+    """Register `benchmark` (the CLI passes bench.machine_reference to record the load)."""
+    b = subparsers.add_parser(
+        "benchmark", help="the paper's sweep: agents x task counts x trials, resumable, to Parquet"
+    )
+    b.add_argument("env")
+    b.add_argument("--agents", default="hap,hap-noprior,robotsp,cluster-rtsp")
+    b.add_argument("--tasks", default=",".join(map(str, PAPER_TASKS)))
+    b.add_argument("--trials", type=int, default=50)
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--motion", default="full", choices=["full", "fast"])
+    b.add_argument("--out", type=Path, required=True)
+    b.add_argument("--workers", type=int, help="local worker processes (default 2; 0: inline)")
+    b.add_argument("--ray", metavar="auto|ADDRESS", help="run the trials on a Ray cluster")
+    b.add_argument("--no-report", action="store_true", help="skip `report` at the end")
+    b.set_defaults(func=lambda a: run_cli(a, machine_reference))
+
+
+def run_cli(args: argparse.Namespace, machine_reference: Callable[[], float] | None) -> int:
+    agents = parse_list(args.agents, "--agents")
+    tasks = parse_list(args.tasks, "--tasks", int)
+    try:
+        run_benchmark(
+            args.env, agents, tasks, args.trials, args.seed, args.motion, args.out,
+            workers=args.workers, ray=args.ray, machine_reference=machine_reference,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        return 130
+    if not args.no_report:
+        from hap_gym.experiments.report import write_report
+
+        md = write_report(args.out)
+        print(f"report: {md}", file=sys.stderr)
+    return 0
