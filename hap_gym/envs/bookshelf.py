@@ -487,7 +487,7 @@ class BookshelfEnv(gym.Env):
     def _measure_columns(self, res: SegmentResult, seed_path, seed_kind: str) -> dict[str, Any]:
         """The paper's measures of the executed waypoints (`motion.measure`, on the optimiser's
         grid of `n_waypoints`), and how the seed fared: who gave it (agent / return / none),
-        whether it was collision-free as given (compiled geometry) and its own max jerk."""
+        whether it and the straight line were collision-free (compiled geometry), its own jerk."""
         vmax = self.motion.velocity_limit or self.robot.vmax
         n = self.motion.n_waypoints
         out: dict[str, Any] = {"seed_kind": seed_kind, "seed_valid": None, "seed_max_jerk": None}
@@ -495,9 +495,11 @@ class BookshelfEnv(gym.Env):
         if res.success:
             m = paper_measure(res.waypoints, vmax, n)
             out["max_jerk"], out["exec_time_vmax_s"] = m.max_jerk, m.exec_time_s
+        checker = getattr(self.world, "fast_checker", None) or self.world
+        res_m = self.motion.validation_resolution
         if seed_path is not None:
-            checker = getattr(self.world, "fast_checker", None) or self.world
-            res_m = self.motion.validation_resolution
+            straight = seed_path[[0, -1]]
+            out["straight_valid"] = bool(check_path(checker, straight, res_m))
             out["seed_valid"] = bool(check_path(checker, seed_path, res_m))
             out["seed_max_jerk"] = paper_measure(seed_path, vmax, n).max_jerk
         return out

@@ -225,11 +225,23 @@ def _jerk_breakdown(rows, agent: str, by: str) -> list[tuple[str, int, float, fl
             continue
         for s in _segments(r):
             if s["success"]:
-                groups.setdefault(str(s.get(by)), []).append(float(s["max_jerk"]))
+                g = _duration_bin(s["exec_time_vmax_s"]) if by == "duration" else str(s.get(by))
+                groups.setdefault(g, []).append(float(s["max_jerk"]))
     return sorted(
         ((g, len(v), float(np.mean(v)), float(np.median(v))) for g, v in groups.items()),
         key=lambda t: -t[1],
     )
+
+
+def _median(x: list[float]) -> float:
+    return float(np.median(x)) if x else float("nan")
+
+
+def _duration_bin(t: float) -> str:
+    for hi in (0.1, 0.2, 0.4):
+        if t < hi:
+            return f"< {hi} s"
+    return "≥ 0.4 s"
 
 
 def _seed_stats(rows, agent: str) -> dict[str, Any]:
@@ -244,6 +256,20 @@ def _seed_stats(rows, agent: str) -> dict[str, Any]:
         "seed_valid": sum(bool(s.get("seed_valid")) for s in agent_seeded),
         "seeded_optimizer_ok": sum(bool(s["optimizer_success"]) for s in agent_seeded),
         "seeded_fallback": sum(bool(s["fallback_used"]) for s in agent_seeded),
+        "straight_valid": sum(bool(s.get("straight_valid")) for s in agent_seeded),
+        "seed_valid_straight_valid": sum(
+            bool(s.get("straight_valid")) and bool(s.get("seed_valid")) for s in agent_seeded
+        ),
+        "jerk_seeded_straight_free": _median(
+            [s["max_jerk"] for s in agent_seeded if s["success"] and s.get("straight_valid")]
+        ),
+        "jerk_seeded_straight_blocked": _median(
+            [
+                s["max_jerk"]
+                for s in agent_seeded
+                if s["success"] and s.get("straight_valid") is False
+            ]
+        ),
         "seed_jerk_median": float(np.median([s["seed_max_jerk"] for s in agent_seeded]))
         if agent_seeded else float("nan"),
     }  # fmt: skip
@@ -400,9 +426,16 @@ def _where_jerk(rows, tab, env: str) -> list[str]:
             f"{s['agent_seeded']} segments in all; of those the seed was collision-free as given "
             f"in {s['seed_valid']}, the optimiser succeeded from it in {s['seeded_optimizer_ok']}, "
             f"the fallback ran in {s['seeded_fallback']}; the seeds' own max jerk (paper's "
-            f"measure) median {_f(s['seed_jerk_median'])}.\n"
+            f"measure) median {_f(s['seed_jerk_median'])}. The straight line was collision-free "
+            f"in {s['straight_valid']} of the seeded segments; median jerk of seeded segments "
+            f"where it was free {_f(s['jerk_seeded_straight_free'])}, where it was blocked "
+            f"{_f(s['jerk_seeded_straight_blocked'])}.\n"
         )
     groups = (
+        (
+            "duration",
+            "move duration at max joint velocity (the law's time scale: jerk ∝ 1/T³ for one shape)",
+        ),
         ("seed_kind", "seed (agent = roadmap path, return = the way back home, none = straight)"),
         ("source", "path source"),
         ("subspace", "HAP subspace of the task (-1: home or outside every subspace)"),
