@@ -89,7 +89,7 @@ def summary_table(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Per agent over its ok rows: jerk (both measures) over all successful trajectories, and
     per-episode means of the time and success metrics."""
     out: dict[str, dict[str, Any]] = {}
-    for a in dict.fromkeys(r["agent"] for r in rows):
+    for a in agent_order(rows):
         ok = [r for r in rows if r["agent"] == a and r["status"] == "ok"]
         jp = [j for r in ok for j in r["max_jerk"]]
         jt = [j for r in ok for j in r["max_jerk_toppra"]]
@@ -109,9 +109,19 @@ def summary_table(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def agent_order(rows: list[dict[str, Any]]) -> list[str]:
+    """The sweep's agents, the paper's methods first (HAP, HAP-no-prior, RoboTSP, Cluster-RTSP)."""
+    seen = list(dict.fromkeys(r["agent"] for r in rows))
+    return sorted(seen, key=lambda a: (list(LABELS).index(a) if a in LABELS else len(LABELS), a))
+
+
+def _color(a: str) -> str:
+    return f"C{list(LABELS).index(a)}" if a in LABELS else "C9"
+
+
 def per_count(rows: list[dict[str, Any]], key: str) -> dict[str, dict[int, list[float]]]:
-    """agent -> task count -> values of `key` over ok trials."""
-    out: dict[str, dict[int, list[float]]] = {}
+    """agent -> task count -> values of `key` over ok trials (agents in `agent_order`)."""
+    out: dict[str, dict[int, list[float]]] = {a: {} for a in agent_order(rows)}
     for r in rows:
         if r["status"] == "ok":
             out.setdefault(r["agent"], {}).setdefault(int(r["tasks"]), []).append(float(r[key]))
@@ -135,8 +145,8 @@ def _plot_times(rows, env: str, path: Path) -> None:
             n = sorted(by)
             mean = np.array([np.mean(by[x]) for x in n])
             std = np.array([np.std(by[x]) for x in n])
-            (ln,) = ax.plot(n, mean, "o-", label=label(a, env))
-            ax.fill_between(n, mean - std, mean + std, color=ln.get_color(), alpha=0.15)
+            ax.plot(n, mean, "o-", label=label(a, env), color=_color(a))
+            ax.fill_between(n, mean - std, mean + std, color=_color(a), alpha=0.15)
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("number of tasks")
         ax.grid(alpha=0.3)
@@ -165,7 +175,7 @@ def _plot_success(rows, env: str, path: Path) -> None:
         data = [np.array(by[a].get(c, [np.nan])) * 100 for c in counts]
         bp = ax.boxplot(data, positions=pos, widths=width * 4.5, patch_artist=True,
                         showmeans=True, manage_ticks=False)  # fmt: skip
-        color = f"C{i}"
+        color = _color(a)
         for b in bp["boxes"]:
             b.set_facecolor(color)
             b.set_alpha(0.5)
@@ -187,7 +197,7 @@ def _plot_jerk(rows, env: str, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    agents = list(dict.fromkeys(r["agent"] for r in rows))
+    agents = agent_order(rows)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     for ax, k, title in ((axes[0], "max_jerk", "paper's measure (max-velocity law, waypoints)"),
                          (axes[1], "max_jerk_toppra", "TOPP-RA at 250 Hz")):  # fmt: skip
@@ -196,14 +206,14 @@ def _plot_jerk(rows, env: str, path: Path) -> None:
         data = [d if d else [np.nan] for d in data]
         ax.boxplot(data, showmeans=True, showfliers=False)
         ax.set_xticks(range(1, len(agents) + 1), [label(a, env) for a in agents], fontsize=8)
-        for i, a in enumerate(agents, 1):
-            if a in PAPER_JERK.get(env, {}) and k == "max_jerk":
-                ax.plot(i, PAPER_JERK[env][a][0], "r*", ms=10,
-                        label="paper's mean" if i == 1 else None)  # fmt: skip
+        paper = [(i, PAPER_JERK[env][a][0]) for i, a in enumerate(agents, 1)
+                 if k == "max_jerk" and a in PAPER_JERK.get(env, {})]  # fmt: skip
+        if paper:
+            ax.plot(*zip(*paper, strict=True), "r*", ms=10, label="the paper's mean")
+            ax.legend(fontsize=8)
         ax.set_title(f"max jerk per trajectory, {title}", fontsize=10)
         ax.set_ylabel("rad/s³")
         ax.grid(alpha=0.3, axis="y")
-    axes[0].legend(fontsize=8)
     fig.suptitle(f"{env}: max trajectory jerk (boxes without outliers; means as triangles)")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
@@ -313,7 +323,7 @@ def write_report(out: Path) -> Path:
         L.append(f"**{len(failed)} failed trial(s)** (not in the metrics):\n")
         for r in failed[:10]:
             L.append(f"- {label(r['agent'], env)}, {r['tasks']} tasks, trial {r['trial']}: "
-                     f"`{r['error'][:160]}`")  # fmt: skip
+                     f"`{r['error'].split(' | ')[0][:160]}`")  # fmt: skip
         L.append("")
     L.append("![times](times.png)\n\n![success](success.png)\n\n![jerk](jerk.png)\n")
     L.append(
@@ -368,7 +378,8 @@ def _orderings(rows, tab, env: str, counts: list[int]) -> list[str]:
     )
     L.append("| check | per task count (" + ", ".join(map(str, counts)) + ") | holds |")
     L.append("| --- | --- | --- |")
-    for b in [x for x in tab if x != "hap"]:
+    others = [x for x in tab if x != "hap"]
+    for b in others:
         vals, ok = [], True
         for n in counts:
             h, o = succ["hap"].get(n), succ.get(b, {}).get(n)
@@ -377,11 +388,8 @@ def _orderings(rows, tab, env: str, counts: list[int]) -> list[str]:
                 continue
             vals.append(f"{100 * np.mean(h):.0f}/{100 * np.mean(o):.0f}")
             ok &= np.mean(h) >= np.mean(o)
-        L.append(
-            f"| success {hap} ≥ {label(b, env)} (%) | {', '.join(vals)} | "
-            f"{'yes' if ok else '**no**'} |"
-        )
-    for b in [x for x in tab if x != "hap"]:
+        L.append(f"| success {hap} ≥ {label(b, env)} (%) | {', '.join(vals)} | {_holds(ok, b)} |")
+    for b in others:
         vals, ok = [], True
         for n in counts:
             h, o = plan["hap"].get(n), plan.get(b, {}).get(n)
@@ -392,7 +400,7 @@ def _orderings(rows, tab, env: str, counts: list[int]) -> list[str]:
             vals.append(f"{r:.2f}×")
             ok &= r > 1
         L.append(f"| motion planning time, {label(b, env)} / {hap} | "
-                 f"{', '.join(vals)} | {'yes' if ok else '**no**'} |")  # fmt: skip
+                 f"{', '.join(vals)} | {_holds(ok, b)} |")  # fmt: skip
     L.append("")
     L.append(
         "| jerk ratio, method / HAP (paper's measure; abstract: up to 5×) | ours | the paper |"
@@ -414,6 +422,13 @@ def _orderings(rows, tab, env: str, counts: list[int]) -> list[str]:
             f"min(baselines) {_f(min(base)) if base else '–'}: {'yes' if between else '**no**'}."
         )
     return L + [""]
+
+
+def _holds(ok: bool, agent: str) -> str:
+    """A claim about the baselines must hold; against HAP-no-prior it is shown, not claimed."""
+    if agent not in BASELINES:
+        return "yes" if ok else "no (not claimed)"
+    return "yes" if ok else "**no**"
 
 
 def _where_jerk(rows, tab, env: str) -> list[str]:
