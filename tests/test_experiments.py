@@ -17,7 +17,8 @@ from pathlib import Path
 import pytest
 
 from hap_gym.experiments import sweep as sweep_mod
-from hap_gym.experiments.sweep import consolidate, load_rows, parse_list, run_benchmark
+from hap_gym.experiments.store import consolidate, load_rows
+from hap_gym.experiments.sweep import parse_list, run_benchmark
 from hap_gym.experiments.trial import TrialKey, TrialRunner, deterministic_view, trial_seed
 
 ENV, AGENTS, TASKS = "bookshelf-ur5", ["hap", "robotsp"], [2, 3]
@@ -231,7 +232,7 @@ def test_ray_two_node_loopback_cluster_matches_local(inline_sweep, tmp_path, mon
 
 
 def test_report_from_rows(inline_sweep, tmp_path):
-    from hap_gym.experiments.report import summary_table, write_report
+    from hap_gym.experiments.report import load, summary_table, write_report
 
     for p in inline_sweep.iterdir():
         if p.is_file():
@@ -241,7 +242,8 @@ def test_report_from_rows(inline_sweep, tmp_path):
     assert "Tables I-II" in text and "TOPP-RA 250 Hz (ours)" in text
     for name in ("times.png", "success.png", "jerk.png"):
         assert (tmp_path / "report" / name).stat().st_size > 5000
-    rows = load_rows(tmp_path)
+    rows = load(tmp_path)  # from rows.parquet: no rows/ copied
+    assert len(rows) == len(load_rows(inline_sweep))
     tab = summary_table(rows)
     hap = tab["hap"]
     jerk = [j for r in rows if r["agent"] == "hap" for j in r["max_jerk"]]

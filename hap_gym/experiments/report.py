@@ -65,7 +65,7 @@ def load(out: Path) -> list[dict[str, Any]]:
     """The sweep's rows: rows/*.json if present (the live state), else rows.parquet."""
     out = Path(out)
     if (out / "rows").is_dir() and any((out / "rows").glob("*.json")):
-        from hap_gym.experiments.sweep import load_rows
+        from hap_gym.experiments.store import load_rows
 
         return load_rows(out)
     pq_path = out / "rows.parquet"
@@ -300,7 +300,13 @@ def write_report(out: Path) -> Path:
     tab = summary_table(rows)
     settings = json.loads((out / "sweep.json").read_text()) if (out / "sweep.json").exists() else {}
     counts = sorted({int(r["tasks"]) for r in rows})
-    trials = sorted({int(r["trial"]) for r in rows})
+    per_setting: dict[tuple[str, int], int] = {}
+    for r in rows:
+        per_setting[(r["agent"], int(r["tasks"]))] = (
+            per_setting.get((r["agent"], int(r["tasks"])), 0) + 1
+        )
+    lo, hi = min(per_setting.values()), max(per_setting.values())
+    trials = f"{lo}" if lo == hi else f"{lo}-{hi}"
     L: list[str] = []
     L.append(f"# {env}: the paper's experiment ({PAPER_FIGURE.get(env, '')})\n")
     runs = settings.get("runs", [])
@@ -311,7 +317,7 @@ def write_report(out: Path) -> Path:
     refs = [x for x in refs if x]
     L.append(
         f"{len(rows)} rows: agents {', '.join(label(a, env) for a in tab)}; task counts "
-        f"{', '.join(map(str, counts))}; trials {len(trials)} per setting (the paper: 50); "
+        f"{', '.join(map(str, counts))}; {trials} trials per setting (the paper: 50); "
         f"motion `{rows[0]['motion']}`; sweep seed {rows[0]['sweep_seed']}. Wall time of the "
         f"runs: {wall / 60:.1f} min"
         + (f", workers {', '.join(str(r['workers']) for r in runs if r.get('workers'))}")

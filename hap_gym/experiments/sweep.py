@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -21,7 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from hap_gym.experiments.executors import make_executor
-from hap_gym.experiments.trial import LIST_COLUMNS, SweepConfig, TrialKey
+from hap_gym.experiments.store import consolidate, write_atomic
+from hap_gym.experiments.trial import SweepConfig, TrialKey
 
 PAPER_TASKS = (5, 10, 15, 20, 25, 30)
 SETTINGS = ("env", "agents", "tasks", "trials", "seed", "motion")
@@ -47,53 +47,6 @@ def sweep_keys(agents: Sequence[str], tasks: Sequence[int], trials: int) -> list
     """Trial-major order (trial 0 of every setting first), so a partial sweep covers every
     setting evenly."""
     return [TrialKey(a, n, t) for t in range(trials) for n in tasks for a in agents]
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def load_rows(out: Path) -> list[dict[str, Any]]:
-    """Every finished row under `out/rows` (sorted by agent, task count, trial)."""
-    rows = []
-    for p in sorted((out / "rows").glob("*.json")):
-        try:
-            rows.append(json.loads(p.read_text()))
-        except json.JSONDecodeError as e:  # cannot happen with atomic writes; say so if it does
-            raise ValueError(f"{p}: not a complete row ({e})") from None
-    return rows
-
-
-def consolidate(out: Path) -> int:
-    """rows/*.json -> rows.parquet + rows.csv (atomically replaced). Returns the row count."""
-    import pyarrow as pa
-    import pyarrow.csv as pacsv
-    import pyarrow.parquet as pq
-
-    rows = load_rows(out)
-    if not rows:
-        return 0
-    cols: list[str] = []
-    for r in rows:
-        cols += [k for k in r if k not in cols]
-    full = [{c: r.get(c) for c in cols} for r in rows]
-    table = pa.Table.from_pylist(full)
-    tmp = out / ".rows.parquet.tmp"
-    pq.write_table(table, tmp)
-    os.replace(tmp, out / "rows.parquet")
-    flat = [
-        {
-            c: (json.dumps(v) if c in LIST_COLUMNS and not isinstance(v, str) else v)
-            for c, v in r.items()
-        }
-        for r in full
-    ]
-    tmp = out / ".rows.csv.tmp"
-    pacsv.write_csv(pa.Table.from_pylist(flat), tmp)
-    os.replace(tmp, out / "rows.csv")
-    return len(rows)
 
 
 def _check_settings(out: Path, settings: dict[str, Any]) -> dict[str, Any]:
@@ -179,7 +132,7 @@ def run_benchmark(
             run["executor"] = type(executor).__name__
             run["workers"] = executor.workers
             for i, (key, row) in enumerate(executor.run(todo), 1):
-                _write_atomic(out / "rows" / f"{key.row_id}.json", json.dumps(row))
+                write_atomic(out / "rows" / f"{key.row_id}.json", json.dumps(row))
                 run["trials_run"] = i
                 run["failed"] += row["status"] != "ok"
                 el = time.perf_counter() - t0
@@ -200,7 +153,7 @@ def run_benchmark(
         run["interrupted"] = interrupted
         run["machine_reference_s_end"] = machine_reference() if machine_reference and todo else None
         state["runs"].append(run)
-        _write_atomic(out / "sweep.json", json.dumps(state, indent=2))
+        write_atomic(out / "sweep.json", json.dumps(state, indent=2))
         n = consolidate(out)
         log(f"{n} rows -> {out / 'rows.parquet'} and rows.csv")
     if interrupted:
