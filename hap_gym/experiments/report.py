@@ -237,10 +237,10 @@ def _jerk_breakdown(rows, agent: str, by: str) -> list[tuple[str, int, float, fl
             if s["success"]:
                 g = _duration_bin(s["exec_time_vmax_s"]) if by == "duration" else str(s.get(by))
                 groups.setdefault(g, []).append(float(s["max_jerk"]))
-    return sorted(
-        ((g, len(v), float(np.mean(v)), float(np.median(v))) for g, v in groups.items()),
-        key=lambda t: -t[1],
-    )
+    out = [(g, len(v), float(np.mean(v)), float(np.median(v))) for g, v in groups.items()]
+    if by in ("duration", "subspace"):
+        return sorted(out, key=lambda t: int(t[0]) if by == "subspace" else t[0])
+    return sorted(out, key=lambda t: -t[1])
 
 
 def _median(x: list[float]) -> float:
@@ -248,9 +248,11 @@ def _median(x: list[float]) -> float:
 
 
 def _duration_bin(t: float) -> str:
+    lo = 0.0
     for hi in (0.1, 0.2, 0.4):
         if t < hi:
-            return f"< {hi} s"
+            return f"{lo:.1f}-{hi:.1f} s"
+        lo = hi
     return "≥ 0.4 s"
 
 
@@ -441,6 +443,9 @@ def _where_jerk(rows, tab, env: str) -> list[str]:
     L = ["## Where the jerk comes from\n"]
     for a in [x for x in ("hap", "hap-noprior") if x in tab]:
         s = _seed_stats(rows, a)
+        if not s["agent_seeded"]:
+            L.append(f"**{label(a, env)}**: {s['segments']} segments, none with an agent's seed.\n")
+            continue
         L.append(
             f"**{label(a, env)}**: {s['segments']} segments, {s['task_segments']} to tasks; "
             f"{s['task_segments_agent_seed']} task segments carry the agent's seed (roadmap), "
