@@ -29,6 +29,7 @@ TIMING_COLUMNS = (
     "worker",
     "host",
     "started_at",
+    "worker_trial_index",
 )
 SEGMENT_TIMING_KEYS = ("planning_time_s", "optimizer_time_s", "fallback_time_s")
 LIST_COLUMNS = ("max_jerk", "max_jerk_toppra", "segments_json")
@@ -77,6 +78,7 @@ class TrialRunner:
         self.config = config
         self._env: Any = None
         self._agents: dict[str, Any] = {}
+        self._trials = 0
 
     def _get_env(self) -> Any:
         if self._env is None:
@@ -89,6 +91,9 @@ class TrialRunner:
             self._env = gym.make(
                 gym_id(c.env), num_tasks=c.max_tasks, max_tasks=c.max_tasks, motion=c.motion
             )
+            from hap_gym.motion.pipeline import warm_up
+
+            warm_up()  # toppra's and OMPL's imports (~2 s), not charged to the first segment
         return self._env
 
     def _get_agent(self, name: str) -> Any:
@@ -118,7 +123,9 @@ class TrialRunner:
             "worker": os.getpid(),
             "host": socket.gethostname(),
             "started_at": time.time(),
+            "worker_trial_index": self._trials,
         }
+        self._trials += 1
         t0 = time.perf_counter()
         try:
             row.update(self._episode(key, seed))
