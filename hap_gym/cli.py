@@ -212,6 +212,7 @@ COMPARE_COLUMNS = [
     "exec_time_per_task_s",
     "max_jerk_mean",
     "max_jerk_std",
+    "max_jerk_toppra_mean",
     "sequencing_time_s",
     "subspaces_used",
     "fallback_segments",
@@ -506,9 +507,11 @@ def build_parser() -> argparse.ArgumentParser:
         r.set_defaults(check=_check_compare)
     d = sub.add_parser("demo", help="the main job (what `make demo` runs)")
     d.set_defaults(func=_cmd_demo)
+    from hap_gym import bench, experiments
     from hap_gym.training.train import add_parser as add_train_parser
 
     add_train_parser(sub)
+    experiments.add_parsers(sub, machine_reference=bench.machine_reference)
     return p
 
 
