@@ -507,12 +507,19 @@ def build_parser() -> argparse.ArgumentParser:
         r.set_defaults(check=_check_compare)
     d = sub.add_parser("demo", help="the main job (what `make demo` runs)")
     d.set_defaults(func=_cmd_demo)
-    from hap_gym import bench, experiments
+    from hap_gym import experiments
     from hap_gym.training.train import add_parser as add_train_parser
 
     add_train_parser(sub)
-    experiments.add_parsers(sub, machine_reference=bench.machine_reference)
+    experiments.add_parsers(sub, machine_reference=_machine_reference)
     return p
+
+
+def _machine_reference() -> float:
+    """`bench.machine_reference`, imported when a command runs (bench loads PyBullet)."""
+    from hap_gym import bench
+
+    return bench.machine_reference()
 
 
 def _one_line_warning(message, category, filename, lineno, line=None) -> str:  # noqa: ANN001
