@@ -1,0 +1,5 @@
+# Behaviour clone of HAP on bookshelf-sawyer: the pointer policy with the HAP-subspace slot feature,
+# trained by the command in assets/policies/bc-sawyer/manifest.json (README: "Learned policies").
+kind: policy
+path: assets/policies/bc-sawyer
+seeds: straight           # fast mode: straight seeds score better; full mode: the same either way

@@ -1,0 +1,6 @@
+# Behaviour clone of HAP on bookshelf-ur5-mobile: the pointer policy with the HAP-subspace slot
+# feature, trained by the command in assets/policies/bc-mobile/manifest.json (README: "Learned
+# policies").
+kind: policy
+path: assets/policies/bc-mobile
+seeds: straight
