@@ -35,7 +35,7 @@ class MaskedDiscrete(spaces.Discrete):
         return super().sample(mask=mask, probability=probability)
 
 
-def _flat_space(sp: spaces.Space) -> spaces.Space:
+def flat_space(sp: spaces.Space) -> spaces.Space:
     """The same space with every array flattened to 1-D (what SB3's MultiInputPolicy expects)."""
     if isinstance(sp, spaces.Box):
         return spaces.Box(sp.low.reshape(-1), sp.high.reshape(-1), dtype=sp.dtype)
@@ -58,7 +58,7 @@ class DiscreteActions(gym.Wrapper, gym.utils.RecordConstructorArgs):
         source = base.action_space if isinstance(base.action_space, MaskedDict) else None
         self.action_space = MaskedDiscrete(self.T * self.C + 1, source)
         self.observation_space = spaces.Dict(
-            {k: _flat_space(sp) for k, sp in env.observation_space.spaces.items()}
+            {k: flat_space(sp) for k, sp in env.observation_space.spaces.items()}
         )
 
     def _obs(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

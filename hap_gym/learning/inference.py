@@ -52,19 +52,11 @@ def build_mlp_policy(env, net_arch: list[int]):
 
 
 def _mlp_obs_space(u):
-    import gymnasium as gym
     from gymnasium import spaces
 
-    def flat(sp: gym.Space) -> gym.Space:
-        if isinstance(sp, spaces.Box):
-            return spaces.Box(sp.low.reshape(-1), sp.high.reshape(-1), dtype=sp.dtype)
-        if isinstance(sp, spaces.MultiDiscrete):
-            return spaces.MultiDiscrete(sp.nvec.reshape(-1))
-        if isinstance(sp, spaces.MultiBinary):
-            return spaces.MultiBinary(int(np.prod(sp.shape)))
-        return sp
+    from hap_gym.envs.wrappers import flat_space
 
-    return spaces.Dict({k: flat(u.observation_space[k]) for k in MLP_OBS_KEYS})
+    return spaces.Dict({k: flat_space(u.observation_space[k]) for k in MLP_OBS_KEYS})
 
 
 class LoadedPolicy:
