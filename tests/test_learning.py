@@ -50,12 +50,19 @@ def _obs(rng: np.random.Generator, at_home: int = 0, subspace: bool = False) -> 
     if subspace:
         obs["candidate_subspace"] = np.take_along_axis(rng.integers(0, 4, (T, C)), idx, axis=1)
         obs["candidate_subspace_dist"] = np.take_along_axis(rng.random((T, C)), idx, axis=1)
+        obs["q_subspace"] = np.array([rng.integers(0, 4)])
     return obs
 
 
 def _net(subspace: bool = False, seed: int = 0) -> PointerNet:
     torch.manual_seed(seed)
-    spec = FeatureSpec(dof=D, n_bases=2, q_home=(0.1,) * D, n_subspaces=3 if subspace else 0)
+    spec = FeatureSpec(
+        dof=D,
+        n_bases=2,
+        q_home=(0.1,) * D,
+        n_subspaces=3 if subspace else 0,
+        current_subspace=subspace,
+    )
     return PointerNet(spec, hidden=16).eval()
 
 
@@ -222,7 +229,49 @@ def test_subspace_feature_labels_nearest_mapped_node_and_skips_repeats():
     cyc = np.take_along_axis(
         cands, (np.arange(C)[None] % obs["candidate_count"][:, None].astype(int))[:, :, None], 1
     )  # noqa: E501
-    full = subspace_obs(lab, cyc)
-    fast = subspace_obs(lab, cyc, obs["candidate_count"])
+    every = {k: v for k, v in obs.items() if k != "candidate_count"}
+    full = subspace_obs(lab, {**every, "candidates": cyc})
+    fast = subspace_obs(lab, {**obs, "candidates": cyc})
     for k in full:
         np.testing.assert_array_equal(full[k], fast[k])
+    # the robot's own subspace: its nearest mapped node's, and none (K) at home
+    away = {**obs, "candidates": cyc, "q": configs[1, 3] + 0.01, "at_home": np.array([0])}
+    assert subspace_obs(lab, away)["q_subspace"].tolist() == [1]
+    home = {**away, "at_home": np.array([1])}
+    assert subspace_obs(lab, home)["q_subspace"].tolist() == [2]
+
+
+def test_roadmap_seeds_change_subspace_through_home_and_hybrid_goes_straight_inside_one():
+    from hap_gym.learning.seeds import RoadmapSeeder
+
+    # two subspaces of a chain of 4 nodes each, in 2-D: subspace 0 along +x, 1 along +y
+    home = np.zeros(2)
+    configs = np.zeros((2, 4, 2))
+    configs[0, :, 0] = configs[1, :, 1] = [1.0, 2.0, 3.0, 4.0]
+    chain = [[0, 1, 2, 3]] * 2
+
+    def route(k, u, v):
+        i, j = chain[k].index(u), chain[k].index(v)
+        step = 1 if j >= i else -1
+        return chain[k][i : j + step : step]
+
+    dec = SimpleNamespace(
+        n_subspaces=2,
+        configs=configs,
+        home=home,
+        mapped=lambda k: np.arange(4),
+        entry_node=lambda k: 0,
+        multi_source_paths=lambda k, src: (None, [(k, int(src[0]))]),
+        reconstruct_path=lambda pred, u, v: route(pred[0], u, v),
+    )
+    seeder = RoadmapSeeder(dec, threshold=0.3)
+    a, b = configs[0, 3], configs[1, 2]
+    path = seeder.path(a, False, b, to_home=False)  # subspace 0 → 1: back, home, out
+    np.testing.assert_allclose(path, np.vstack([configs[0, ::-1], home, configs[1, :3]]))
+    inside = seeder.path(configs[0, 3], False, configs[0, 1], to_home=False)
+    np.testing.assert_allclose(inside, configs[0, [3, 2, 1]])
+    np.testing.assert_allclose(seeder.path(a, False, home, to_home=True)[-2:], [[1, 0], [0, 0]])
+    assert seeder.path(a, False, np.array([9.0, 9.0]), to_home=False) is None  # unmapped: straight
+    hybrid = RoadmapSeeder(dec, threshold=0.3, within_subspace=False)
+    assert hybrid.path(configs[0, 3], False, configs[0, 1], to_home=False) is None
+    np.testing.assert_allclose(hybrid.path(a, False, b, to_home=False), path)

@@ -86,3 +86,43 @@ def test_plans_are_deterministic(setup, method):
     assert a.task_order() == b.task_order()
     for sa, sb in zip(a.steps, b.steps, strict=True):
         assert np.array_equal(sa.goal, sb.goal)
+
+
+def test_hap_replans_from_mid_tour_within_its_subspace_then_home(setup):
+    """A replan away from home (the expert's view mid-episode) finishes the robot's own
+    subspace from where it is, and changes subspace only through home; with nothing left in
+    its subspace, its first step is home."""
+    from dataclasses import replace
+
+    _, dec, _, prob = setup
+    seq = make_sequencer("hap", dec)
+    full = seq.plan(prob)
+    groups = {s.subspace for s in full.steps if s.task != HOME and s.subspace >= 0}
+    assert len(groups) >= 2, "the fixture needs tasks in two subspaces"
+    first = full.steps[0]
+    assert seq.locate(prob) is None  # at home
+    # the robot has done the first task of the first subspace: the rest of it comes first
+    done = [first.task]
+    keep = [t for t in range(prob.n_tasks) if t not in done]
+    mid = replace(
+        prob,
+        poses=prob.poses[keep],
+        candidates=[[c[t] for t in keep] for c in prob.candidates],
+        q_start=first.goal.copy(),
+    )
+    assert seq.locate(mid)[0] == first.subspace
+    plan = seq.plan(mid)
+    order = [s.subspace for s in plan.steps]
+    home_at = next(i for i, s in enumerate(plan.steps) if s.task == HOME)
+    assert home_at > 0 and set(order[:home_at]) == {first.subspace}
+    same = [t for t in keep if full.info["matched"][t] == first.subspace]
+    assert sorted(keep[s.task] for s in plan.steps[:home_at]) == sorted(same)
+    assert np.allclose(plan.steps[0].seed[0], first.goal), "the seed starts where the robot is"
+    # nothing left of its subspace: home first
+    others = [t for t in keep if t not in same]
+    away = replace(
+        mid,
+        poses=prob.poses[others],
+        candidates=[[c[t] for t in others] for c in prob.candidates],
+    )
+    assert seq.plan(away).steps[0].task == HOME

@@ -3,8 +3,9 @@
 
 The agent acts from `obs` alone (plus the env's public `decomposition` for roadmap seeds and the
 optional subspace feature): the network's greedy masked choice, a (task, candidate) slot or home.
-Its motion seed is the roadmap path when it moves between mapped configurations of one HAP
-subspace (`seeds: roadmap`, the default), else a straight line (`seeds: straight`).
+Its motion seed follows the HAP roadmap (`seeds: roadmap`, the default; through home between
+subspaces), or does so except within one subspace (`seeds: hybrid`), or is a straight line
+(`seeds: straight`): `hap_gym.learning.seeds`.
 """
 
 from __future__ import annotations
@@ -16,10 +17,8 @@ from typing import Any
 import numpy as np
 
 from hap_gym.learning.inference import LoadedPolicy
-from hap_gym.learning.seeds import RoadmapSeeder, seed_waypoints
+from hap_gym.learning.seeds import SEED_KINDS, RoadmapSeeder, seed_waypoints
 from hap_gym.util.paths import data_root
-
-SEED_KINDS = ("roadmap", "straight")
 
 
 class PolicyAgent:
@@ -33,7 +32,11 @@ class PolicyAgent:
         self.T, self.C = int(u.max_tasks), int(u.max_candidates)
         self.W, self.dof = int(u.max_seed_waypoints), int(u.dof)
         self.q_home = np.asarray(u.q_home, dtype=float).copy()
-        self.seeder = RoadmapSeeder(u.decomposition) if seeds == "roadmap" else None
+        self.seeder = (
+            None
+            if seeds == "straight"
+            else RoadmapSeeder(u.decomposition, within_subspace=seeds == "roadmap")
+        )
         self.sequencing_time_s = 0.0
         self.decision_times_s: list[float] = []
 

@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 from hap_gym.util.paths import agents_dir
 
 Seeds = Literal["roadmap", "straight"]
+PolicySeeds = Literal["roadmap", "hybrid", "straight"]  # hap_gym.learning.seeds.SEED_KINDS
 
 
 class AgentConfigError(ValueError):
@@ -88,8 +89,8 @@ class PolicyAgentConfig(_Agent):
 
     kind: Literal["policy"]
     path: str = Field(min_length=1)
-    seeds: Seeds | None = Field(
-        None, description="motion seeds: roadmap or straight (default: the manifest's)"
+    seeds: PolicySeeds | None = Field(
+        None, description="motion seeds: roadmap, hybrid or straight (default: the manifest's)"
     )
 
 

@@ -53,6 +53,7 @@ class HAPSequencer:
         self.subspaces = sorted(keep)  # in the order they were found
         self._nodes = {k: dec.mapped(k) for k in self.subspaces}
         self._trees = {k: cKDTree(dec.positions[self._nodes[k]]) for k in self.subspaces}
+        self._ctrees: dict[int, cKDTree] = {}  # C-space trees of the mapped nodes, for `locate`
 
     def match(self, problem: Problem) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
         """Per task: subspace (-1 = none), matched node, and chosen configuration (q_t*)."""
@@ -81,7 +82,30 @@ class HAPSequencer:
                     sub[t], node[t], q_star[t] = k, nn[j], cands[i]
         return sub, node, q_star
 
+    def locate(self, problem: Problem) -> tuple[int, int] | None:
+        """Where the robot starts: None at home, else (subspace, node) of its nearest mapped
+        configuration (C-space L2, the match's metric) among the subspaces of its base within
+        the match threshold, or (-1, -1) outside every subspace."""
+        q = np.asarray(problem.q_start, dtype=float)
+        if np.abs(q - problem.q_home).max() <= 1e-9:
+            return None
+        best, where = np.inf, (-1, -1)
+        for k in self.subspaces:
+            if int(self.dec.base_index[k]) != int(problem.base_start):
+                continue
+            if k not in self._ctrees:
+                self._ctrees[k] = cKDTree(self.dec.configs[k, self._nodes[k]])
+            d, i = self._ctrees[k].query(q)
+            if d < best:
+                best, where = float(d), (k, int(self._nodes[k][i]))
+        return where if best < self.s.match_threshold else (-1, -1)
+
     def plan(self, problem: Problem) -> Plan:
+        """The plan from the problem's start. From home: every subspace's tour through home.
+        Away from home (a replan mid-episode, as `expert_action` does): the tasks left in the
+        robot's own subspace first, from where it is, then home, then the other subspaces; if
+        none is left there (or the robot is outside every subspace), home first: subspaces
+        meet only at home."""
         t0 = time.perf_counter()
         dec = self.dec
         sub, node, q_star = self.match(problem)
@@ -90,44 +114,16 @@ class HAPSequencer:
         steps: list[Step] = []
         qh = problem.q_home
         groups = sorted({int(k) for k in sub[sub >= 0]}, key=lambda k: (dec.base_index[k], k))
+        here = self.locate(problem)
+        if here is not None:
+            k0, n0 = here
+            if k0 in groups:
+                groups.remove(k0)
+                steps += self._tour(problem, k0, sub, node, q_star, (problem.q_start, n0))
+            else:
+                steps.append(self._leave(problem, k0, n0))
         for k in groups:
-            b = int(dec.base_index[k])
-            tasks = np.flatnonzero(sub == k)
-            q = np.array([q_star[t] for t in tasks])
-            # home reaches the subspace by a straight line to its mapped configuration nearest
-            # home (the entry), then along the roadmap
-            entry = dec.entry_node(k, qh)
-            d_entry = float(dec.config_distance(qh, dec.configs[k, entry]))
-            src = np.unique(np.r_[node[tasks], entry])
-            dist, pred = dec.multi_source_paths(k, src)
-            row_of = {int(n): i for i, n in enumerate(src)}
-            m = len(tasks)
-            attach = dec.config_distance(q, dec.configs[k, node[tasks]])  # q_t* to its mapped node
-            C = np.zeros((m + 1, m + 1))
-            C[0, 1:] = C[1:, 0] = d_entry + dist[row_of[entry], node[tasks]] + attach
-            for a in range(m):
-                ra = row_of[int(node[tasks[a]])]
-                C[a + 1, 1:] = attach[a] + dist[ra, node[tasks]] + attach
-            np.fill_diagonal(C, 0.0)
-            route, _ = solve_tsp(
-                C, start=0, time_limit_s=self.s.tsp_time_limit_s, exact_max_n=EXACT_TSP_MAX_N
-            )
-
-            def roadmap_seed(q_from, n_from, n_to, q_to, pred=pred, row_of=row_of, k=k):
-                if not self.s.roadmap_seeds:
-                    return None
-                path = dec.reconstruct_path(pred[row_of[n_from]], n_from, n_to)
-                return dedupe_path(np.vstack([q_from, dec.configs[k, path], q_to]))
-
-            q_prev, n_prev = qh, entry
-            for r in route[1:]:
-                a = r - 1
-                t = int(tasks[a])
-                n_t = int(node[t])
-                steps.append(Step(t, q[a].copy(), b, roadmap_seed(q_prev, n_prev, n_t, q[a]), k))
-                q_prev, n_prev = q[a], n_t
-            back = roadmap_seed(qh, entry, n_prev, q_prev)
-            steps.append(Step(HOME, qh.copy(), b, None if back is None else back[::-1].copy(), k))
+            steps += self._tour(problem, k, sub, node, q_star)
         for t in outside:
             b, q = closest_candidate(problem, t, qh)
             steps += [Step(t, q, b), Step(HOME, qh.copy(), b)]
@@ -139,6 +135,76 @@ class HAPSequencer:
             steps,
             unreachable,
             t0,
-            subspaces_used=len(groups),
+            subspaces_used=len({int(k) for k in sub[sub >= 0]}),
             info={"outside": outside, "matched": {int(t): int(sub[t]) for t in range(len(sub))}},
         )
+
+    def _tour(self, problem, k, sub, node, q_star, start=None) -> list[Step]:
+        """Subspace k's tasks as one TSP: from home back home, or (`start` = (q, node)) a path
+        from the robot's configuration to home. Home reaches the subspace by a straight line to
+        its mapped configuration nearest home (the entry), then along the roadmap."""
+        dec, qh = self.dec, problem.q_home
+        b = int(dec.base_index[k])
+        tasks = np.flatnonzero(sub == k)
+        q = np.array([q_star[t] for t in tasks])
+        entry = dec.entry_node(k, qh)
+        d_entry = float(dec.config_distance(qh, dec.configs[k, entry]))
+        extra = [] if start is None else [start[1]]
+        src = np.unique(np.r_[node[tasks], entry, extra]).astype(np.int64)
+        dist, pred = dec.multi_source_paths(k, src)
+        row_of = {int(n): i for i, n in enumerate(src)}
+        m = len(tasks)
+        attach = dec.config_distance(q, dec.configs[k, node[tasks]])  # q_t* to its mapped node
+        to_home = d_entry + dist[row_of[entry], node[tasks]] + attach
+        n = m + 1 if start is None else m + 2
+        C = np.zeros((n, n))
+        C[0, 1 : m + 1] = C[1 : m + 1, 0] = to_home
+        for a in range(m):
+            ra = row_of[int(node[tasks[a]])]
+            C[a + 1, 1 : m + 1] = attach[a] + dist[ra, node[tasks]] + attach
+        if start is not None:  # node 0 is the robot, node m + 1 home
+            q0, n0 = start
+            a0 = float(dec.config_distance(q0, dec.configs[k, n0]))
+            C[0, 1 : m + 1] = C[1 : m + 1, 0] = a0 + dist[row_of[n0], node[tasks]] + attach
+            C[m + 1, 1 : m + 1] = C[1 : m + 1, m + 1] = to_home
+            C[0, m + 1] = C[m + 1, 0] = a0 + dist[row_of[n0], entry] + d_entry
+        np.fill_diagonal(C, 0.0)
+        route, _ = solve_tsp(
+            C,
+            start=0,
+            end=None if start is None else m + 1,
+            time_limit_s=self.s.tsp_time_limit_s,
+            exact_max_n=EXACT_TSP_MAX_N,
+        )
+
+        def roadmap_seed(q_from, n_from, n_to, q_to):
+            if not self.s.roadmap_seeds:
+                return None
+            path = dec.reconstruct_path(pred[row_of[n_from]], n_from, n_to)
+            return dedupe_path(np.vstack([q_from, dec.configs[k, path], q_to]))
+
+        steps = []
+        q_prev, n_prev = (qh, entry) if start is None else start
+        for r in route[1:] if start is None else route[1:-1]:
+            a = r - 1
+            t = int(tasks[a])
+            n_t = int(node[t])
+            steps.append(Step(t, q[a].copy(), b, roadmap_seed(q_prev, n_prev, n_t, q[a]), k))
+            q_prev, n_prev = q[a], n_t
+        back = roadmap_seed(qh, entry, n_prev, q_prev)
+        steps.append(Step(HOME, qh.copy(), b, None if back is None else back[::-1].copy(), k))
+        return steps
+
+    def _leave(self, problem: Problem, k: int, n: int) -> Step:
+        """Home from the robot's configuration: back along subspace k's roadmap to its entry
+        (a straight line from outside every subspace)."""
+        qh, b = problem.q_home, int(problem.base_start)
+        if k < 0 or not self.s.roadmap_seeds:
+            return Step(HOME, qh.copy(), b)
+        entry = self.dec.entry_node(k, qh)
+        _, pred = self.dec.multi_source_paths(k, np.array([entry]))
+        path = self.dec.reconstruct_path(pred[0], entry, n)
+        if not path:
+            return Step(HOME, qh.copy(), b, None, k)
+        seed = dedupe_path(np.vstack([qh, self.dec.configs[k, path], problem.q_start]))
+        return Step(HOME, qh.copy(), b, seed[::-1].copy(), k)

@@ -3,8 +3,11 @@
 A slot is one (task, candidate) pair. Its features are: the candidate configuration, its
 L∞ and L2 distance from the current configuration and from home, the task pose, the task's status,
 the candidate's base pose and the at-home flag; optionally (an ablation) the HAP subspace of the
-candidate's nearest mapped roadmap node and the distance to it. The global features are the
-current configuration, the at-home flag, the current base and the fraction of tasks pending.
+candidate's nearest mapped roadmap node and the distance to it, and (with it) whether that is the
+subspace the robot is in. The global features are the current configuration, the at-home flag,
+the current base, the fraction of tasks pending and (with the subspace feature) the robot's
+subspace: HAP's subspaces meet only at home, so "is this slot in my subspace" is what a move
+that leaves one without going home turns on.
 
 Observations come flat (the `DiscreteActions` wrapper, each array 1-D) or structured (the env's
 own Dict); `structure` reshapes either to (B, T, C, ...) with T and C read from the arrays, so the
@@ -24,6 +27,7 @@ from scipy.spatial import cKDTree
 
 SUBSPACE_KEY = "candidate_subspace"
 SUBSPACE_DIST_KEY = "candidate_subspace_dist"
+CURRENT_SUBSPACE_KEY = "q_subspace"
 N_STATUS = 4  # padding, pending, done, failed (sequencing.problem)
 
 
@@ -36,6 +40,7 @@ class FeatureSpec:
     q_home: tuple[float, ...]
     n_subspaces: int = 0  # > 0: the subspace feature is on (one-hot over K + 1, last = none)
     q_scale: float = float(np.pi)
+    current_subspace: bool = False  # with n_subspaces: the robot's subspace and "same as mine"
 
     @property
     def slot_dim(self) -> int:
@@ -43,7 +48,7 @@ class FeatureSpec:
         (+ subspace one-hot over K + 1 and the distance to that node)."""
         n = 2 * self.dof + 4 + self.n_bases
         if self.n_subspaces:
-            n += self.n_subspaces + 1 + 1
+            n += self.n_subspaces + 1 + 1 + int(self.current_subspace)
         return n
 
     @property
@@ -53,8 +58,12 @@ class FeatureSpec:
 
     @property
     def global_dim(self) -> int:
-        """Features shared by every slot: q, at home, current base one-hot, fraction pending."""
-        return self.dof + 1 + self.n_bases + 1
+        """Features shared by every slot: q, at home, current base one-hot, fraction pending
+        (+ the robot's subspace one-hot over K + 1)."""
+        n = self.dof + 1 + self.n_bases + 1
+        if self.n_subspaces and self.current_subspace:
+            n += self.n_subspaces + 1
+        return n
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -78,6 +87,7 @@ def feature_spec_for(env: gym.Env, subspace: bool = False) -> FeatureSpec:
         n_bases=int(u.n_bases),
         q_home=tuple(float(x) for x in u.q_home),
         n_subspaces=int(u.decomposition.n_subspaces) if subspace else 0,
+        current_subspace=bool(subspace),
     )
 
 
@@ -135,22 +145,21 @@ class SubspaceFeature(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 **env.observation_space.spaces,
                 SUBSPACE_KEY: spaces.MultiDiscrete(np.full((T, C), self.labeler.K + 1)),
                 SUBSPACE_DIST_KEY: spaces.Box(0.0, 100.0, (T, C), dtype=np.float64),
+                CURRENT_SUBSPACE_KEY: spaces.MultiDiscrete(np.array([self.labeler.K + 1])),
             }
         )
 
     def observation(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        return {
-            **obs,
-            **subspace_obs(self.labeler, obs["candidates"], obs.get("candidate_count")),
-        }
+        return {**obs, **subspace_obs(self.labeler, obs)}
 
 
-def subspace_obs(
-    labeler: SubspaceLabeler, candidates: np.ndarray, count: np.ndarray | None = None
-) -> dict[str, np.ndarray]:
-    """The two subspace observation arrays of a (T, C, dof) candidate array. With the env's
-    `candidate_count` (the slots repeat each task's distinct candidates cyclically), only the
-    distinct candidates are looked up."""
+def subspace_obs(labeler: SubspaceLabeler, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The subspace observation arrays of an env observation: each candidate's subspace and
+    distance to its nearest mapped node, (T, C), and the robot's own subspace, (1,) (K, none,
+    at home: subspaces meet there). With the env's `candidate_count` (the slots repeat each
+    task's distinct candidates cyclically), only the distinct candidates are looked up."""
+    candidates = np.asarray(obs["candidates"])
+    count = obs.get("candidate_count")
     if count is None:
         sub, _, dist = labeler.nearest(candidates)
     else:
@@ -160,9 +169,12 @@ def subspace_obs(
         s1, _, d1 = labeler.nearest(candidates.reshape(T * C, -1)[rows])
         src = (np.arange(C)[None, :] % n[:, None]) + np.r_[0, np.cumsum(n)[:-1]][:, None]
         sub, dist = s1[src], d1[src]
+    at_home = bool(np.asarray(obs["at_home"]).reshape(-1)[0])
+    own = labeler.K if at_home else int(labeler.nearest(np.asarray(obs["q"])[None])[0][0])
     return {
         SUBSPACE_KEY: sub.astype(np.int64),
         SUBSPACE_DIST_KEY: np.minimum(dist, 100.0),
+        CURRENT_SUBSPACE_KEY: np.array([own], dtype=np.int64),
     }
 
 
@@ -201,6 +213,8 @@ def structure(obs: dict[str, torch.Tensor], dof: int) -> dict[str, torch.Tensor]
     for k in (SUBSPACE_KEY, SUBSPACE_DIST_KEY):
         if k in obs:
             out[k] = obs[k].reshape(B, T, C)
+    if CURRENT_SUBSPACE_KEY in obs:
+        out[CURRENT_SUBSPACE_KEY] = obs[CURRENT_SUBSPACE_KEY].reshape(B)
     return out
 
 
@@ -252,6 +266,9 @@ def slot_features(
         sub = s[SUBSPACE_KEY][b, t, c].long().clamp(0, K)
         dist_node = (s[SUBSPACE_DIST_KEY][b, t, c] / scale).clamp(max=2.0).unsqueeze(-1)
         parts += [torch.nn.functional.one_hot(sub, K + 1).float(), dist_node]
+        if spec.current_subspace:
+            own = _current_subspace(s, spec)
+            parts.append(((sub == own[b]) & (own[b] < K)).float().unsqueeze(-1))
     F = torch.cat(parts, dim=-1)
     status = torch.nn.functional.one_hot(s["task_status"].long().clamp(0, N_STATUS - 1), N_STATUS)
     Ft = torch.cat([s["task_poses"], status.float()], dim=-1)
@@ -265,7 +282,20 @@ def slot_features(
         ],
         dim=-1,
     )
+    if spec.n_subspaces and spec.current_subspace:
+        own = torch.nn.functional.one_hot(_current_subspace(s, spec), spec.n_subspaces + 1)
+        G = torch.cat([G, own.float()], dim=-1)
     return F, Ft, G
+
+
+def _current_subspace(s: dict[str, torch.Tensor], spec: FeatureSpec) -> torch.Tensor:
+    """The robot's subspace (B,) long, K = none or at home."""
+    if CURRENT_SUBSPACE_KEY not in s:
+        raise ValueError(
+            f"this policy uses the robot's subspace: the observation needs "
+            f"{CURRENT_SUBSPACE_KEY!r} (wrap the env in hap_gym.learning.features.SubspaceFeature)"
+        )
+    return s[CURRENT_SUBSPACE_KEY].long().clamp(0, spec.n_subspaces)
 
 
 def _base_onehot(s: dict[str, torch.Tensor], spec: FeatureSpec) -> torch.Tensor:

@@ -93,8 +93,7 @@ class LoadedPolicy:
     def prepare(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The observation the network reads (adds the subspace feature if it uses it)."""
         if self.labeler is not None and SUBSPACE_KEY not in obs:
-            cands = np.asarray(obs["candidates"])
-            obs = {**obs, **subspace_obs(self.labeler, cands, obs.get("candidate_count"))}
+            obs = {**obs, **subspace_obs(self.labeler, obs)}
         return obs
 
     @torch.no_grad()

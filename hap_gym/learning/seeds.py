@@ -1,9 +1,17 @@
-"""Motion seeds for a learned agent: the roadmap path when it moves between mapped
-configurations of one HAP subspace, else a straight line (None).
+"""Motion seeds for a learned agent, along the env's HAP roadmap.
 
 A configuration is "mapped" when its nearest roadmap node (C-space L2, over every subspace) lies
-within HAP's match threshold. From home, the path enters the goal's subspace at its mapped node
-nearest home (as HAP does); going home, it leaves the same way, reversed.
+within HAP's match threshold. Subspaces meet only at home: from home a path enters the goal's
+subspace at its entry node (`Decomposition.entry_node`, as HAP does), going home it leaves the
+same way reversed, and a move from one subspace to another goes through home (the two routes
+joined), as HAP's tour does in two steps. A move from or to an unmapped configuration is a
+straight line (None).
+
+Seed kinds (`PolicyAgent`'s `seeds`):
+- `roadmap`: every move between mapped configurations follows the roadmap;
+- `hybrid`: moves within one subspace are straight lines (short, mostly free; the roadmap path
+  is a detour the fast mode executes as it is), every other move follows the roadmap;
+- `straight`: every move is a straight line (no seeder).
 """
 
 from __future__ import annotations
@@ -13,23 +21,24 @@ import numpy as np
 from hap_gym.learning.features import SubspaceLabeler
 from hap_gym.motion.timing import dedupe_path
 
+SEED_KINDS = ("roadmap", "hybrid", "straight")
+
 
 class RoadmapSeeder:
-    """Seed paths along the env's HAP roadmap (public `decomposition`)."""
+    """Seed paths along the env's HAP roadmap (public `decomposition`); `within_subspace`
+    False makes moves inside one subspace straight lines (the `hybrid` kind)."""
 
-    def __init__(self, decomposition, threshold: float = 0.7) -> None:
+    def __init__(self, decomposition, threshold: float = 0.7, within_subspace: bool = True) -> None:
         self.dec = decomposition
         self.labeler = SubspaceLabeler(decomposition, threshold)
-        linf = decomposition.params.get("metric_c", "linf") == "linf"
-        q_home = np.asarray(decomposition.home, dtype=float)
-        self.entry: dict[int, int] = {}
-        for k in range(decomposition.n_subspaces):
-            nodes = decomposition.mapped(k)
-            if len(nodes) == 0 or not np.isfinite(q_home).all():
-                continue
-            D = decomposition.configs[k, nodes] - q_home
-            d = np.abs(D).max(axis=1) if linf else np.linalg.norm(D, axis=1)
-            self.entry[k] = int(nodes[int(np.argmin(d))])
+        self.within_subspace = bool(within_subspace)
+        homed = np.isfinite(np.asarray(decomposition.home, dtype=float)).all()
+        self.entry: dict[int, int] = {
+            k: decomposition.entry_node(k)
+            for k in range(decomposition.n_subspaces)
+            if homed and len(decomposition.mapped(k))
+        }
+        self.q_home = np.asarray(decomposition.home, dtype=float)
 
     def _node(self, q: np.ndarray) -> tuple[int, int]:
         sub, node, _ = self.labeler.nearest(np.asarray(q, dtype=float)[None])
@@ -39,32 +48,45 @@ class RoadmapSeeder:
         """The full seed path q_from → q_to along the roadmap (None: straight line)."""
         if to_home:
             k, n_from = self._node(q_from)
-            if k >= self.labeler.K or k not in self.entry:
-                return None
-            nodes = self._route(k, self.entry[k], n_from)
-            return None if nodes is None else self._join(q_from, nodes[::-1], q_to)
+            out = self._leave(k, n_from)
+            return None if out is None else self._join(q_from, [out], q_to)
         k, n_to = self._node(q_to)
-        if k >= self.labeler.K:
+        into = self._enter(k, n_to)
+        if into is None:
             return None
         if at_home:
-            if k not in self.entry:
+            return self._join(q_from, [into], q_to)
+        k_from, n_from = self._node(q_from)
+        if k_from == k:
+            if not self.within_subspace:
                 return None
-            n_from = self.entry[k]
-        else:
-            k_from, n_from = self._node(q_from)
-            if k_from != k:
-                return None
-        nodes = self._route(k, n_from, n_to)
-        return None if nodes is None else self._join(q_from, nodes, q_to)
+            nodes = self._route(k, n_from, n_to)
+            return None if nodes is None else self._join(q_from, [self.dec.configs[k, nodes]], q_to)
+        out = self._leave(k_from, n_from)
+        if out is None:
+            return None
+        return self._join(q_from, [out, self.q_home[None], into], q_to)
+
+    def _enter(self, k: int, node: int) -> np.ndarray | None:
+        """Configurations from subspace k's entry node to `node` (None: no route)."""
+        if k >= self.labeler.K or k not in self.entry:
+            return None
+        nodes = self._route(k, self.entry[k], node)
+        return None if nodes is None else self.dec.configs[k, nodes]
+
+    def _leave(self, k: int, node: int) -> np.ndarray | None:
+        """Configurations from `node` back to subspace k's entry node (None: no route)."""
+        into = self._enter(k, node)
+        return None if into is None else into[::-1]
 
     def _route(self, k: int, u: int, v: int) -> list[int] | None:
         _, pred = self.dec.multi_source_paths(k, np.array([u]))
         nodes = self.dec.reconstruct_path(pred[0], u, v)
         return nodes or None
 
-    def _join(self, q_from, nodes, q_to) -> np.ndarray | None:
-        k = self._node(q_to if len(nodes) else q_from)[0]
-        path = dedupe_path(np.vstack([q_from, self.dec.configs[k, nodes], q_to]))
+    @staticmethod
+    def _join(q_from, parts: list[np.ndarray], q_to) -> np.ndarray | None:
+        path = dedupe_path(np.vstack([q_from, *parts, q_to]))
         return path if len(path) > 2 else None
 
 

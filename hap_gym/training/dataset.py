@@ -32,8 +32,9 @@ OBS_DTYPES = {
     "candidate_count": np.float32,
     "candidate_subspace": np.int8,
     "candidate_subspace_dist": np.float32,
+    "q_subspace": np.int8,
 }
-FORMAT = "hap-gym-dataset/1"
+FORMAT = "hap-gym-dataset/2"  # 2: q_subspace
 
 
 @dataclass
@@ -145,7 +146,7 @@ def collect(
         expert.reset(obs, info)
         done, total = False, 0.0
         while not done:
-            full = {**obs, **subspace_obs(labeler, obs["candidates"], obs["candidate_count"])}
+            full = {**obs, **subspace_obs(labeler, obs)}
             a = expert.expert_action(obs, info)
             i = action_index(a, T, C)
             for k in OBS_DTYPES:

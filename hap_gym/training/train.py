@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from hap_gym.learning.seeds import SEED_KINDS
+
 CHECKPOINTS = "checkpoints"
 ALGOS = ("bc", "dagger", "ppo", "bc+ppo")
 
@@ -54,7 +56,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--seeds",
         default="roadmap",
-        choices=["roadmap", "straight"],
+        choices=list(SEED_KINDS),
         help="the policy's motion seeds when it acts as an agent",
     )
     p.add_argument("--no-progress", action="store_true")
