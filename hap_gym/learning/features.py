@@ -236,15 +236,16 @@ def slot_features(
     s: dict[str, torch.Tensor],
     spec: FeatureSpec,
     q_home: torch.Tensor,
-    idx: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+    idx: tuple[torch.Tensor, torch.Tensor],
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(per-slot features (N, Fs) of the slots idx = (b, t, c), per-task features (B, T, Ft),
-    global features (B, G)) of a structured observation (`structure`). A slot's full feature
-    vector is the concatenation of its own, its task's and the global ones; the network's first
-    layer applies to that concatenation, computed by parts so nothing is broadcast to every
-    slot before it."""
-    b, t, c = idx
-    cand = s["candidates"][b, t, c]  # (N, d)
+    """(per-slot features (N, Fs) of the slots idx = (flat slot index into (B·T·C), batch
+    index), per-task features (B, T, Ft), global features (B, G)) of a structured observation
+    (`structure`). A slot's full feature vector is the concatenation of its own, its task's and
+    the global ones; the network's first layer applies to that concatenation, computed by parts
+    so nothing is broadcast to every slot before it."""
+    lin, b = idx
+    B, T, C = s["candidate_mask"].shape
+    cand = s["candidates"].reshape(B * T * C, -1)[lin]  # (N, d)
     d = cand.shape[-1]
     scale = spec.q_scale
     diff = cand - s["q"][b]
@@ -252,9 +253,8 @@ def slot_features(
     dist = torch.stack(
         [diff.abs().amax(-1), diff.norm(dim=-1), dh.abs().amax(-1), dh.norm(dim=-1)], dim=-1
     )
-    base = torch.nn.functional.one_hot(
-        s["candidate_base"][b, t, c].long().clamp(0, spec.n_bases - 1), spec.n_bases
-    ).float()
+    slot_base = s["candidate_base"].reshape(-1)[lin].long().clamp(0, spec.n_bases - 1)
+    base = torch.nn.functional.one_hot(slot_base, spec.n_bases).float()
     parts = [cand / scale, diff / scale, dist / scale, base]
     if spec.n_subspaces:
         if SUBSPACE_KEY not in s:
@@ -263,8 +263,8 @@ def slot_features(
                 "(wrap the env in hap_gym.learning.features.SubspaceFeature)"
             )
         K = spec.n_subspaces
-        sub = s[SUBSPACE_KEY][b, t, c].long().clamp(0, K)
-        dist_node = (s[SUBSPACE_DIST_KEY][b, t, c] / scale).clamp(max=2.0).unsqueeze(-1)
+        sub = s[SUBSPACE_KEY].reshape(-1)[lin].long().clamp(0, K)
+        dist_node = (s[SUBSPACE_DIST_KEY].reshape(-1)[lin] / scale).clamp(max=2.0).unsqueeze(-1)
         parts += [torch.nn.functional.one_hot(sub, K + 1).float(), dist_node]
         if spec.current_subspace:
             own = _current_subspace(s, spec)
@@ -277,7 +277,7 @@ def slot_features(
         [
             s["q"] / scale,
             s["at_home"],
-            _base_onehot(s, spec),
+            _base_onehot(s, spec, b, slot_base),
             s["pending"].sum(1, keepdim=True) / n_tasks,
         ],
         dim=-1,
@@ -298,15 +298,15 @@ def _current_subspace(s: dict[str, torch.Tensor], spec: FeatureSpec) -> torch.Te
     return s[CURRENT_SUBSPACE_KEY].long().clamp(0, spec.n_subspaces)
 
 
-def _base_onehot(s: dict[str, torch.Tensor], spec: FeatureSpec) -> torch.Tensor:
-    """One-hot of the current base, read from the valid slots' bases (at home: the home base
+def _base_onehot(
+    s: dict[str, torch.Tensor], spec: FeatureSpec, b: torch.Tensor, slot_base: torch.Tensor
+) -> torch.Tensor:
+    """One-hot of the current base, read from the bases of the scored slots (b: their batch
+    index; they are valid, and every valid slot repeats one of them): at home the home base
     slots are not distinguishable, so zeros; away from home every valid slot has the current
-    base)."""
+    base."""
     B = s["q"].shape[0]
-    base = torch.nn.functional.one_hot(
-        s["candidate_base"].long().clamp(0, spec.n_bases - 1), spec.n_bases
-    ).float()
-    m = (s["candidate_mask"] > 0.5).float().unsqueeze(-1)
+    per = s["q"].new_zeros(B, spec.n_bases)
+    per[b, slot_base] = 1.0  # bases present among valid slots
     away = 1.0 - s["at_home"].view(B, 1)
-    per = (base * m).amax(dim=(1, 2))  # bases present among valid slots
     return per * away

@@ -60,14 +60,17 @@ class PointerNet(nn.Module):
         mask = s["candidate_mask"] > 0.5
         B, T, C = mask.shape
         uniq, source, mult = unique_slots(s)
-        b, t, c = uniq.nonzero(as_tuple=True)
-        F, Ft, G = slot_features(s, self.spec, self.q_home, (b, t, c))
-        pre = self.enc_slot(F) + self.enc_task(Ft)[b, t] + self.enc_global(G)[b]
-        E = torch.relu(self.enc2(torch.relu(pre)))  # (N, h)
+        lin = uniq.reshape(-1).nonzero().squeeze(1)  # flat (b, t, c) index of each scored slot
+        bt = lin // C
+        b = bt // T
+        F, Ft, G = slot_features(s, self.spec, self.q_home, (lin, b))
+        g = self.enc_global(G)  # (B, h)
+        per_task = (self.enc_task(Ft) + g[:, None, :]).reshape(B * T, -1)
+        E = torch.relu(self.enc2(torch.relu(self.enc_slot(F) + per_task[bt])))  # (N, h)
         h = self.hidden
         # pooled context over every valid slot (a repeated candidate counts as often as it is
         # repeated): mean and max of the slot embeddings
-        w = mult[b, t, c].to(E.dtype).unsqueeze(-1)
+        w = mult.reshape(-1)[lin].to(E.dtype).unsqueeze(-1)
         total = E.new_zeros(B, h).index_add_(0, b, E * w)
         n = E.new_zeros(B, 1).index_add_(0, b, w).clamp(min=1.0)
         mx = E.new_full((B, h), float("-inf")).scatter_reduce_(
@@ -76,9 +79,9 @@ class PointerNet(nn.Module):
         mx = torch.where(torch.isfinite(mx), mx, torch.zeros_like(mx))
         ctx = self.context(torch.cat([total / n, mx, G], dim=-1))  # (B, h)
         hid = torch.relu(self.score_slot(E) + self.score_ctx(ctx)[b])
-        grid = E.new_zeros(B, T, C)
-        grid[b, t, c] = self.score_out(hid).squeeze(-1)
-        slot_logits = grid.gather(2, source).reshape(B, T * C)
+        grid = E.new_zeros(B * T * C)
+        grid[lin] = self.score_out(hid).squeeze(-1)
+        slot_logits = grid.view(B, T, C).gather(2, source).reshape(B, T * C)
         logits = torch.cat([slot_logits, self.home(ctx)], dim=-1)
         # home from home is a zero-cost no-op the env allows: the learner may take it only when
         # nothing else is valid (else it could idle to truncation with a return of 0)
