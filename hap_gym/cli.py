@@ -70,7 +70,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 env, args.agent_list, args.episodes, args.tasks, args.seed, args.motion
             )
         else:
-            result = bench_train(env, args.policy, args.envs, args.timesteps, args.tasks, args.seed)
+            result = bench_train(
+                env,
+                args.policy,
+                args.envs,
+                args.timesteps,
+                args.tasks,
+                args.seed,
+                update_threads=args.update_threads,
+                init=args.init,
+            )
     else:
         result = bench.bench_sequence(env, args.tasks, args.trials, seed=args.seed)
     result["machine_reference_s"] = bench.machine_reference()
@@ -313,6 +322,10 @@ def _check_bench(args: argparse.Namespace) -> None:
         args.agent_list = resolve_agents(args.agents)
     elif args.what == "train":
         task_count(args.spec, args.tasks)
+        if args.init is not None:
+            if args.policy != "pointer":
+                raise UsageError("--init", "only a pointer policy can be fine-tuned")
+            resolve_agents(f"policy:{args.init}", "--init")
 
 
 def _check_poses(args: argparse.Namespace) -> None:
@@ -442,6 +455,12 @@ def _bench_parsers(sub: Any) -> None:
     trn.add_argument("--envs", type=count, default=2, help="subprocess envs")
     trn.add_argument("--timesteps", type=count, default=8192, help="PPO env steps")
     trn.add_argument("--tasks", type=count, default=10, help="tasks per episode")
+    trn.add_argument(
+        "--init", default=None, help="a pointer policy directory to fine-tune (default: fresh)"
+    )
+    trn.add_argument(
+        "--update-threads", type=count, default=2, help="torch threads in the PPO update"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -157,3 +157,41 @@ def test_bench_policies_json_shape(capsys):
             "decision_time_ms",
         }  # fmt: skip
         assert m["decision_time_ms"] > 0
+
+
+def test_masks_from_observations_match_the_workers_masks():
+    """`ObsActionMasks` answers get_action_masks from the observations; through steps, homes
+    and auto-resets its masks equal those the envs compute (the learner's `NoIdleHome`)."""
+    from sb3_contrib.common.maskable.utils import get_action_masks
+
+    from hap_gym.training.common import EnvFactory
+    from hap_gym.training.ppo import make_vec_env
+
+    vec = make_vec_env(EnvFactory(ENV, 2, None, "fast", False), 2, seed=3, subprocess=False)
+    rng = np.random.default_rng(0)
+    try:
+        vec.reset()
+        resets = idle_masked = 0
+        for _ in range(30):
+            ours = get_action_masks(vec)
+            idle_masked += int((~ours[:, -1]).sum())
+            theirs = np.stack(vec.venv.venv.env_method("action_masks"))
+            np.testing.assert_array_equal(ours, theirs)
+            acts = [rng.choice(np.flatnonzero(m)) for m in ours]
+            _, _, done, _ = vec.step(np.array(acts))
+            resets += int(done.sum())
+        assert resets >= 2 and idle_masked >= 2  # home is masked at home (after each reset)
+    finally:
+        vec.close()
+
+
+def test_bench_train_reports_learner_and_env_only_rates():
+    from hap_gym.training.bench import bench_train
+
+    out = bench_train(ENV, "pointer", 2, 256, tasks=2, seed=0, update_threads=1)
+    assert out["timesteps"] >= 256 and out["env_steps_per_s"] > 0
+    assert out["env_only_steps_per_s"] > 0 and out["init"] is None
+    tuned = bench_train(ENV, "pointer", 1, 128, tasks=2, init="assets/policies/bc-ur5")
+    assert tuned["init"] == "assets/policies/bc-ur5" and tuned["ppo"]["clip_range"] == 0.1
+    with pytest.raises(ValueError, match="only a pointer policy"):
+        bench_train(ENV, "mlp", 1, 128, tasks=2, init="assets/policies/bc-ur5")

@@ -94,51 +94,82 @@ class _Timed:
 
 
 def bench_train(
-    env_name: str, policy: str, envs: int, timesteps: int, tasks: int = 10, seed: int = 0
+    env_name: str,
+    policy: str,
+    envs: int,
+    timesteps: int,
+    tasks: int = 10,
+    seed: int = 0,
+    update_threads: int = 2,
+    init: str | None = None,
 ) -> dict[str, Any]:
-    """PPO env steps per second (rollouts and updates, after the envs are built)."""
+    """PPO env steps per second (rollouts and updates, after the envs are built); the update
+    runs on `update_threads` torch threads, the rollouts on one. `init`: a pointer policy
+    directory to start from (fine-tuning, with `bc+ppo`'s settings), else fresh weights.
+    `env_only_steps_per_s`: the same vector env stepped with uniformly random valid actions and
+    no learner, the ceiling the envs alone set on this machine."""
     import torch
 
+    from hap_gym.agents.policy import resolve_policy_path
     from hap_gym.learning.features import feature_spec_for
+    from hap_gym.learning.inference import LoadedPolicy
     from hap_gym.learning.networks import PointerNet
     from hap_gym.training.common import EnvFactory
-    from hap_gym.training.ppo import PPOSettings, make_model, make_vec_env
+    from hap_gym.training.ppo import PPOSettings, UpdateThreads, make_model, make_vec_env
 
     torch.set_num_threads(1)
-    st = PPOSettings()
-    t0 = time.perf_counter()
-    vec = make_vec_env(EnvFactory(env_name, tasks, None, "fast", False), envs, seed=seed)
-    setup = time.perf_counter() - t0
-    net_cfg = None
+    st = PPOSettings.fine_tuning() if init else PPOSettings()
+    net_cfg, start = None, None
     if policy == "pointer":
         probe = make_env(env_name, tasks, motion="fast")
-        net_cfg = PointerNet(feature_spec_for(probe)).config()
+        if init:
+            start = LoadedPolicy.from_dir(resolve_policy_path(init), probe)
+            if start.kind != "pointer":
+                raise ValueError(f"--init {init}: a pointer policy is needed, not {start.kind!r}")
+            net_cfg = start.module.config()
+        else:
+            net_cfg = PointerNet(feature_spec_for(probe)).config()
         probe.close()
-    model = make_model(vec, policy, st, seed, net_cfg)
+    elif init:
+        raise ValueError("--init: only a pointer policy can be fine-tuned here")
+    subspace = bool(start is not None and start.module.spec.n_subspaces)
     t0 = time.perf_counter()
-    model.learn(timesteps)
+    vec = make_vec_env(EnvFactory(env_name, tasks, None, "fast", subspace), envs, seed=seed)
+    setup = time.perf_counter() - t0
+    model = make_model(vec, policy, st, seed, net_cfg)
+    if start is not None:
+        model.policy.net.load_state_dict(start.module.state_dict())
+    t0 = time.perf_counter()
+    model.learn(timesteps, callback=UpdateThreads(update_threads))
     dt = time.perf_counter() - t0
+    env_only = _env_only_steps_per_s(vec, min(timesteps, 2048), seed)
     vec.close()
     return {
         "env": env_name,
         "policy": policy,
+        "init": init,
         "envs": envs,
         "tasks": tasks,
         "timesteps": int(model.num_timesteps),
         "seconds": dt,
         "env_steps_per_s": model.num_timesteps / dt,
+        "env_only_steps_per_s": env_only,
         "setup_s": setup,
+        "update_threads": update_threads,
         "ppo": st.to_dict(),
     }
 
 
-def run_bench(args) -> dict[str, Any]:
-    """The CLI's `bench policies|train` dispatch (report learned policies on test seeds:
-    `--seed 2000000`, `common.TEST_SEED_BASE`; training and validation never use them)."""
-    if args.what == "policies":
-        agents = [a.strip() for a in (args.agents or "").split(",") if a.strip()]
-        return bench_policies(
-            args.env, agents, args.episodes, int(args.tasks), args.seed, args.motion
-        )
-    tasks = 10 if str(args.tasks) == "30" else int(args.tasks)
-    return bench_train(args.env, args.policy, args.envs, args.timesteps, tasks, args.seed)
+def _env_only_steps_per_s(vec, steps: int, seed: int) -> float:
+    """Env steps per second of `vec` under uniformly random valid actions, no learner."""
+    import numpy as np
+    from sb3_contrib.common.maskable.utils import get_action_masks
+
+    rng = np.random.default_rng(seed)
+    vec.reset()
+    n, t0 = 0, time.perf_counter()
+    while n < steps:
+        acts = [rng.choice(np.flatnonzero(m)) for m in get_action_masks(vec)]
+        vec.step(np.array(acts))
+        n += vec.num_envs
+    return n / (time.perf_counter() - t0)

@@ -7,10 +7,11 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnvWrapper, VecMonitor
 
 from hap_gym.learning.networks import PointerPolicy
 from hap_gym.training.common import EnvFactory
@@ -30,18 +31,56 @@ class PPOSettings:
     max_grad_norm: float = 0.5
     mlp_net_arch: tuple[int, ...] = (64, 64)
 
+    @classmethod
+    def fine_tuning(cls) -> PPOSettings:
+        """From cloned weights: gentler steps, so the cloned policy is not undone."""
+        return cls(learning_rate=1e-4, clip_range=0.1, ent_coef=0.0)
+
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["mlp_net_arch"] = list(d["mlp_net_arch"])
         return d
 
 
+class ObsActionMasks(VecEnvWrapper):
+    """Answers `env_method("action_masks")` (sb3-contrib's `get_action_masks`) from the last
+    observations instead of a round trip to every worker: the learner's masks are the
+    observation's `candidate_mask`, flattened, then home, which `NoIdleHome` forbids at home
+    while a task can be chosen."""
+
+    def __init__(self, venv) -> None:
+        super().__init__(venv)
+        self._obs: dict[str, np.ndarray] | None = None
+
+    def reset(self):
+        self._obs = self.venv.reset()
+        return self._obs
+
+    def step_wait(self):
+        obs, reward, done, info = self.venv.step_wait()
+        self._obs = obs
+        return obs, reward, done, info
+
+    def env_method(self, method_name: str, *args, indices=None, **kwargs):
+        if method_name != "action_masks" or self._obs is None or args or kwargs:
+            return self.venv.env_method(method_name, *args, indices=indices, **kwargs)
+        return list(self.masks()[self._get_indices(indices)])
+
+    def masks(self) -> np.ndarray:
+        """(n_envs, T·C + 1) bool: the masks of the last observations."""
+        cand = np.asarray(self._obs["candidate_mask"]).reshape(self.num_envs, -1) > 0
+        at_home = np.asarray(self._obs["at_home"]).reshape(self.num_envs) > 0
+        home = ~(at_home & cand.any(axis=1))
+        return np.concatenate([cand, home[:, None]], axis=1)
+
+
 def make_vec_env(factory: EnvFactory, n_envs: int, seed: int, subprocess: bool = True):
-    """K envs (SubprocVecEnv, or DummyVecEnv for K = 1 / subprocess=False), VecMonitor'd."""
+    """K envs (SubprocVecEnv, or DummyVecEnv for K = 1 / subprocess=False), masks from the
+    observations (`ObsActionMasks`), VecMonitor'd."""
     fns = [factory] * n_envs
     vec = SubprocVecEnv(fns) if subprocess and n_envs > 1 else DummyVecEnv(fns)
     vec.seed(seed)
-    return VecMonitor(vec)
+    return VecMonitor(ObsActionMasks(vec))
 
 
 def make_model(
@@ -73,6 +112,24 @@ def make_model(
 def policy_module(model: MaskablePPO, policy: str) -> torch.nn.Module:
     """The module whose state dict a checkpoint holds (pointer net, or the whole SB3 policy)."""
     return model.policy.net if policy == "pointer" else model.policy
+
+
+class UpdateThreads(BaseCallback):
+    """Torch threads by phase: one while the subprocess envs step (they have the cores), `n`
+    during the PPO update (the envs wait then, so their cores are free)."""
+
+    def __init__(self, n: int) -> None:
+        super().__init__()
+        self.n = max(1, int(n))
+
+    def _on_rollout_start(self) -> None:
+        torch.set_num_threads(1)
+
+    def _on_rollout_end(self) -> None:
+        torch.set_num_threads(self.n)
+
+    def _on_step(self) -> bool:
+        return True
 
 
 class EveryN(BaseCallback):

@@ -396,15 +396,14 @@ class Trainer:
         from hap_gym.training.ppo import (
             EveryN,
             PPOSettings,
+            UpdateThreads,
             make_model,
             make_vec_env,
             policy_module,
         )
 
         a = self.args
-        st = PPOSettings()
-        if init == "bc":  # fine-tuning: gentler steps, so the cloned policy is not undone
-            st.learning_rate, st.clip_range, st.ent_coef = 1e-4, 0.1, 0.0
+        st = PPOSettings.fine_tuning() if init == "bc" else PPOSettings()
         if a.lr:
             st.learning_rate = a.lr
         factory = EnvFactory(a.env, a.tasks, None, "fast", a.subspace)
@@ -441,7 +440,9 @@ class Trainer:
         t0 = time.perf_counter()
         if timesteps > done:
             model.learn(
-                timesteps - done, callback=EveryN(every, point, bar), reset_num_timesteps=False
+                timesteps - done,
+                callback=[EveryN(every, point, bar), UpdateThreads(2)],
+                reset_num_timesteps=False,
             )
         dt = time.perf_counter() - t0
         if bar:
