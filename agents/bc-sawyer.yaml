@@ -2,4 +2,4 @@
 # trained by the command in assets/policies/bc-sawyer/manifest.json (README: "Learned policies").
 kind: policy
 path: assets/policies/bc-sawyer
-seeds: straight           # fast mode: straight seeds score better; full mode: the same either way
+seeds: hybrid            # straight within one HAP subspace, roadmap paths otherwise

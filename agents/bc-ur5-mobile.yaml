@@ -3,4 +3,4 @@
 # policies").
 kind: policy
 path: assets/policies/bc-mobile
-seeds: straight
+seeds: hybrid            # straight within one HAP subspace, roadmap paths otherwise
