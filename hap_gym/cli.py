@@ -255,7 +255,7 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
     return _cmd_compare(args)
 
 
-DEMO_AGENTS = ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy", "bc-ur5"]
+DEMO_AGENTS = ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy", "bc-ur5", "ppo-ur5"]
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -459,7 +459,10 @@ def _bench_parsers(sub: Any) -> None:
         "--init", default=None, help="a pointer policy directory to fine-tune (default: fresh)"
     )
     trn.add_argument(
-        "--update-threads", type=count, default=2, help="torch threads in the PPO update"
+        "--update-threads",
+        type=count,
+        default=1,
+        help="torch threads in the PPO update (training uses 1: more is not bit-reproducible)",
     )
 
 

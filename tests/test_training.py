@@ -123,6 +123,23 @@ def test_train_ppo_resumes_from_its_checkpoint(tmp_path, capsys):
     assert np.isfinite(man["evaluation"]["validation"]["mean_return"])
 
 
+def test_ppo_training_is_bit_reproducible(tmp_path):
+    """The same `hap-gym train --algo ppo` command twice (two subprocess envs) gives the same
+    weights: every draw is seeded, and the update runs on one torch thread."""
+    from hap_gym.cli import main
+
+    sums = []
+    for run in ("a", "b"):
+        out = tmp_path / run
+        argv = [
+            "train", ENV, "--algo", "ppo", "--tasks", "2", "--envs", "2", "--eval-episodes", "1",
+            "--no-progress", "--out", str(out), "--timesteps", "512",
+        ]  # fmt: skip
+        assert main(argv) == 0
+        sums.append(json.loads((out / "manifest.json").read_text())["sha256"])
+    assert sums[0] == sums[1]
+
+
 def test_shipped_policy_is_an_agent_in_compare_and_traces(tmp_path, capsys):
     from hap_gym.cli import main
 
@@ -195,3 +212,24 @@ def test_bench_train_reports_learner_and_env_only_rates():
     assert tuned["init"] == "assets/policies/bc-ur5" and tuned["ppo"]["clip_range"] == 0.1
     with pytest.raises(ValueError, match="only a pointer policy"):
         bench_train(ENV, "mlp", 1, 128, tasks=2, init="assets/policies/bc-ur5")
+
+
+def test_every_shipped_policy_agent_loads_its_weights():
+    """Each `kind: policy` agent file points at a policy directory whose weights match its
+    manifest's sha256 and fit the network the manifest describes (no env needed)."""
+    from hap_gym.config.agents import agent_file, load_agent_config
+    from hap_gym.learning.checkpoint import load_policy
+    from hap_gym.util.paths import agents_dir, data_root
+
+    shipped = {}
+    for f in sorted(agents_dir().glob("*.yaml")):
+        cfg = load_agent_config(f.stem)
+        if cfg.kind == "policy":
+            shipped[f.stem] = cfg
+    assert {"bc-ur5", "bc-ur5-hybrid", "bc-sawyer", "bc-ur5-mobile", "ppo-ur5"} <= set(shipped)
+    for name, cfg in shipped.items():
+        state, man = load_policy(data_root() / cfg.path)
+        net = PointerNet.from_config(man["net"])
+        net.load_state_dict(state, strict=True)
+        assert man["command"].startswith(f"hap-gym train {man['env']} "), name
+        assert agent_file(name).is_file()

@@ -100,11 +100,12 @@ def bench_train(
     timesteps: int,
     tasks: int = 10,
     seed: int = 0,
-    update_threads: int = 2,
+    update_threads: int = 1,
     init: str | None = None,
 ) -> dict[str, Any]:
     """PPO env steps per second (rollouts and updates, after the envs are built); the update
-    runs on `update_threads` torch threads, the rollouts on one. `init`: a pointer policy
+    runs on `update_threads` torch threads, the rollouts on one (training uses one: with two the
+    update is not bit-reproducible on a loaded machine). `init`: a pointer policy
     directory to start from (fine-tuning, with `bc+ppo`'s settings), else fresh weights.
     `env_only_steps_per_s`: the same vector env stepped with uniformly random valid actions and
     no learner, the ceiling the envs alone set on this machine."""

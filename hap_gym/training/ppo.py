@@ -116,7 +116,9 @@ def policy_module(model: MaskablePPO, policy: str) -> torch.nn.Module:
 
 class UpdateThreads(BaseCallback):
     """Torch threads by phase: one while the subprocess envs step (they have the cores), `n`
-    during the PPO update (the envs wait then, so their cores are free)."""
+    during the PPO update (the envs wait then, so their cores are free). For `bench train`
+    only: with n > 1 the update's float sums are not bit-reproducible on a loaded machine (two
+    concurrent runs of one command gave different weights), so `hap-gym train` keeps one."""
 
     def __init__(self, n: int) -> None:
         super().__init__()

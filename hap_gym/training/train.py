@@ -396,7 +396,6 @@ class Trainer:
         from hap_gym.training.ppo import (
             EveryN,
             PPOSettings,
-            UpdateThreads,
             make_model,
             make_vec_env,
             policy_module,
@@ -441,7 +440,7 @@ class Trainer:
         if timesteps > done:
             model.learn(
                 timesteps - done,
-                callback=[EveryN(every, point, bar), UpdateThreads(2)],
+                callback=EveryN(every, point, bar),
                 reset_num_timesteps=False,
             )
         dt = time.perf_counter() - t0
