@@ -35,6 +35,15 @@ class MaskedDiscrete(spaces.Discrete):
         return super().sample(mask=mask, probability=probability)
 
 
+def learner_masks(candidate_mask: np.ndarray, at_home: np.ndarray) -> np.ndarray:
+    """Flat masks `(..., T·C + 1)` from candidate masks `(..., T·C)` and at-home flags `(...)`:
+    the candidates, then home, except home from home while a task can be chosen (a zero-cost
+    no-op the env allows; a learner would idle on it to truncation)."""
+    cand = np.asarray(candidate_mask) > 0
+    home = ~((np.asarray(at_home) > 0) & cand.any(axis=-1))
+    return np.concatenate([cand, home[..., None]], axis=-1)
+
+
 def flat_space(sp: spaces.Space) -> spaces.Space:
     """The same space with every array flattened to 1-D (what SB3's MultiInputPolicy expects)."""
     if isinstance(sp, spaces.Box):

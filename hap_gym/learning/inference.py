@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from hap_gym.envs.wrappers import learner_masks
 from hap_gym.learning.checkpoint import check_compatible, load_policy
 from hap_gym.learning.features import (
     SUBSPACE_KEY,
@@ -106,9 +107,9 @@ class LoadedPolicy:
         t, _ = self.module.obs_to_tensor(flat)
         dist = self.module.get_distribution(t)
         lg = dist.distribution.logits[0].numpy().copy()
-        slots = np.asarray(obs["candidate_mask"]).reshape(-1) > 0
-        at_home = bool(np.asarray(obs["at_home"]).reshape(-1)[0])
-        mask = np.r_[slots, not (at_home and slots.any())]
+        mask = learner_masks(
+            np.asarray(obs["candidate_mask"]).reshape(-1), np.asarray(obs["at_home"]).reshape(())
+        )
         lg[~mask] = -np.inf
         return lg
 

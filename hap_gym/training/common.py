@@ -20,7 +20,7 @@ import torch
 
 from hap_gym.config.spec import load_env_spec
 from hap_gym.envs.bookshelf import BookshelfEnv
-from hap_gym.envs.wrappers import DiscreteActions
+from hap_gym.envs.wrappers import DiscreteActions, learner_masks
 from hap_gym.learning.features import SubspaceFeature
 
 TRAIN_SEED_BASE = 10_000
@@ -71,11 +71,7 @@ class NoIdleHome(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
 
     def action_masks(self) -> np.ndarray:
-        m = self.env.action_masks()
-        if self.env.unwrapped.at_home and m[:-1].any():
-            m = m.copy()
-            m[-1] = False
-        return m
+        return learner_masks(self.env.action_masks()[:-1], np.array(self.env.unwrapped.at_home))
 
 
 @dataclass

@@ -13,6 +13,7 @@ from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnvWrapper, VecMonitor
 
+from hap_gym.envs.wrappers import learner_masks
 from hap_gym.learning.networks import PointerPolicy
 from hap_gym.training.common import EnvFactory
 
@@ -68,10 +69,8 @@ class ObsActionMasks(VecEnvWrapper):
 
     def masks(self) -> np.ndarray:
         """(n_envs, T·C + 1) bool: the masks of the last observations."""
-        cand = np.asarray(self._obs["candidate_mask"]).reshape(self.num_envs, -1) > 0
-        at_home = np.asarray(self._obs["at_home"]).reshape(self.num_envs) > 0
-        home = ~(at_home & cand.any(axis=1))
-        return np.concatenate([cand, home[:, None]], axis=1)
+        cand = np.asarray(self._obs["candidate_mask"]).reshape(self.num_envs, -1)
+        return learner_masks(cand, np.asarray(self._obs["at_home"]).reshape(self.num_envs))
 
 
 def make_vec_env(factory: EnvFactory, n_envs: int, seed: int, subprocess: bool = True):
