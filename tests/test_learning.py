@@ -261,8 +261,7 @@ def test_roadmap_seeds_change_subspace_through_home_and_hybrid_goes_straight_ins
         home=home,
         mapped=lambda k: np.arange(4),
         entry_node=lambda k: 0,
-        multi_source_paths=lambda k, src: (None, [(k, int(src[0]))]),
-        reconstruct_path=lambda pred, u, v: route(pred[0], u, v),
+        path=route,
     )
     seeder = RoadmapSeeder(dec, threshold=0.3)
     a, b = configs[0, 3], configs[1, 2]

@@ -25,6 +25,7 @@ from hap_gym.config.agents import (
     RoboTSPAgentConfig,
     load_agent_config,
 )
+from hap_gym.envs.wrappers import seed_waypoints
 from hap_gym.hap.sequencer import HAPOnlineSettings, HAPSequencer
 from hap_gym.sequencing.problem import HOME, PENDING, Plan, Problem, Sequencer, Step
 from hap_gym.sequencing.sequencers import (
@@ -160,15 +161,10 @@ class SequencerAgent:
 
     def _seed_waypoints(self, s: Step, q_now: np.ndarray) -> dict[str, Any]:
         """Interior waypoints of the planned seed, if it starts where the robot is."""
-        W = self.max_seed_waypoints
-        out = self._empty_seed()
-        if s.seed is None or len(s.seed) <= 2 or np.abs(s.seed[0] - q_now).max() > 1e-9:
-            return {"seed": out, "seed_length": 0}
-        inner = s.seed[1:-1]
-        if len(inner) > W:
-            inner = inner[np.round(np.linspace(0, len(inner) - 1, W)).astype(int)]
-        out[: len(inner)] = inner
-        return {"seed": out, "seed_length": len(inner)}
+        starts_here = s.seed is not None and np.abs(s.seed[0] - q_now).max() <= 1e-9
+        return seed_waypoints(
+            s.seed if starts_here else None, self.max_seed_waypoints, self.dof, self.q_home
+        )
 
     def expert_action(self, obs, info=None) -> dict[str, Any]:
         """What this agent would do from the current state: replans from `problem()` (which

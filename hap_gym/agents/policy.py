@@ -16,8 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from hap_gym.envs.wrappers import seed_waypoints
 from hap_gym.learning.inference import LoadedPolicy
-from hap_gym.learning.seeds import SEED_KINDS, RoadmapSeeder, seed_waypoints
+from hap_gym.learning.seeds import SEED_KINDS, RoadmapSeeder
 from hap_gym.util.paths import data_root
 
 

@@ -5,6 +5,9 @@
 and exposes `action_masks()` as a flat boolean vector, as sb3-contrib's MaskablePPO (and its
 `get_action_masks(vec_env)`) expects. Its observation is the env's Dict with every array flattened
 to 1-D, for SB3's MultiInputPolicy. Its spaces pickle, so it runs in subprocess vector envs.
+
+Beside it, what every agent shares about the env's actions: `seed_waypoints` (a seed path as the
+action's `seed`/`seed_length` fields) and `learner_masks` (the flat masks a learner uses).
 """
 
 from __future__ import annotations
@@ -42,6 +45,19 @@ def learner_masks(candidate_mask: np.ndarray, at_home: np.ndarray) -> np.ndarray
     cand = np.asarray(candidate_mask) > 0
     home = ~((np.asarray(at_home) > 0) & cand.any(axis=-1))
     return np.concatenate([cand, home[..., None]], axis=-1)
+
+
+def seed_waypoints(path: np.ndarray | None, W: int, dof: int, fill: np.ndarray) -> dict:
+    """The env's `seed`/`seed_length` action fields for a full seed path (interior waypoints,
+    subsampled to at most W)."""
+    out = np.broadcast_to(np.asarray(fill, dtype=float), (W, dof)).copy()
+    if path is None or len(path) <= 2:
+        return {"seed": out, "seed_length": 0}
+    inner = path[1:-1]
+    if len(inner) > W:
+        inner = inner[np.round(np.linspace(0, len(inner) - 1, W)).astype(int)]
+    out[: len(inner)] = inner
+    return {"seed": out, "seed_length": len(inner)}
 
 
 def flat_space(sp: spaces.Space) -> spaces.Space:

@@ -149,20 +149,20 @@ class HAPSequencer:
         q = np.array([q_star[t] for t in tasks])
         entry = dec.entry_node(k, qh)
         d_entry = float(dec.config_distance(qh, dec.configs[k, entry]))
-        extra = [] if start is None else [start[1]]
-        src = np.unique(np.r_[node[tasks], entry, extra]).astype(np.int64)
+        src = np.unique([*node[tasks], entry, *([] if start is None else [start[1]])])
         dist, pred = dec.multi_source_paths(k, src)
         row_of = {int(n): i for i, n in enumerate(src)}
         m = len(tasks)
         attach = dec.config_distance(q, dec.configs[k, node[tasks]])  # q_t* to its mapped node
         to_home = d_entry + dist[row_of[entry], node[tasks]] + attach
-        n = m + 1 if start is None else m + 2
-        C = np.zeros((n, n))
-        C[0, 1 : m + 1] = C[1 : m + 1, 0] = to_home
+        # node 0 is home, or (start given) the robot with home as node m + 1
+        C = np.zeros((m + 1, m + 1) if start is None else (m + 2, m + 2))
         for a in range(m):
             ra = row_of[int(node[tasks[a]])]
             C[a + 1, 1 : m + 1] = attach[a] + dist[ra, node[tasks]] + attach
-        if start is not None:  # node 0 is the robot, node m + 1 home
+        if start is None:
+            C[0, 1:] = C[1:, 0] = to_home
+        else:
             q0, n0 = start
             a0 = float(dec.config_distance(q0, dec.configs[k, n0]))
             C[0, 1 : m + 1] = C[1 : m + 1, 0] = a0 + dist[row_of[n0], node[tasks]] + attach
@@ -202,9 +202,9 @@ class HAPSequencer:
         if k < 0 or not self.s.roadmap_seeds:
             return Step(HOME, qh.copy(), b)
         entry = self.dec.entry_node(k, qh)
-        _, pred = self.dec.multi_source_paths(k, np.array([entry]))
-        path = self.dec.reconstruct_path(pred[0], entry, n)
-        if not path:
+        try:
+            path = self.dec.path(k, entry, n)
+        except ValueError:  # not connected to the entry
             return Step(HOME, qh.copy(), b, None, k)
         seed = dedupe_path(np.vstack([qh, self.dec.configs[k, path], problem.q_start]))
         return Step(HOME, qh.copy(), b, seed[::-1].copy(), k)

@@ -268,7 +268,8 @@ def slot_features(
         parts += [torch.nn.functional.one_hot(sub, K + 1).float(), dist_node]
         if spec.current_subspace:
             own = _current_subspace(s, spec)
-            parts.append(((sub == own[b]) & (own[b] < K)).float().unsqueeze(-1))
+            mine = own[b]
+            parts.append(((sub == mine) & (mine < K)).float().unsqueeze(-1))
     F = torch.cat(parts, dim=-1)
     status = torch.nn.functional.one_hot(s["task_status"].long().clamp(0, N_STATUS - 1), N_STATUS)
     Ft = torch.cat([s["task_poses"], status.float()], dim=-1)
@@ -283,8 +284,7 @@ def slot_features(
         dim=-1,
     )
     if spec.n_subspaces and spec.current_subspace:
-        own = torch.nn.functional.one_hot(_current_subspace(s, spec), spec.n_subspaces + 1)
-        G = torch.cat([G, own.float()], dim=-1)
+        G = torch.cat([G, torch.nn.functional.one_hot(own, spec.n_subspaces + 1).float()], dim=-1)
     return F, Ft, G
 
 

@@ -80,24 +80,13 @@ class RoadmapSeeder:
         return None if into is None else into[::-1]
 
     def _route(self, k: int, u: int, v: int) -> list[int] | None:
-        _, pred = self.dec.multi_source_paths(k, np.array([u]))
-        nodes = self.dec.reconstruct_path(pred[0], u, v)
-        return nodes or None
+        """The roadmap's shortest node path u → v in subspace k (None: not connected)."""
+        try:
+            return self.dec.path(k, u, v)
+        except ValueError:
+            return None
 
     @staticmethod
     def _join(q_from, parts: list[np.ndarray], q_to) -> np.ndarray | None:
         path = dedupe_path(np.vstack([q_from, *parts, q_to]))
         return path if len(path) > 2 else None
-
-
-def seed_waypoints(path: np.ndarray | None, W: int, dof: int, fill: np.ndarray) -> dict:
-    """The env's `seed`/`seed_length` action fields for a full seed path (interior waypoints,
-    subsampled to at most W)."""
-    out = np.broadcast_to(np.asarray(fill, dtype=float), (W, dof)).copy()
-    if path is None or len(path) <= 2:
-        return {"seed": out, "seed_length": 0}
-    inner = path[1:-1]
-    if len(inner) > W:
-        inner = inner[np.round(np.linspace(0, len(inner) - 1, W)).astype(int)]
-    out[: len(inner)] = inner
-    return {"seed": out, "seed_length": len(inner)}

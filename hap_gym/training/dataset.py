@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from hap_gym.envs.wrappers import seed_waypoints
 from hap_gym.learning.features import SubspaceLabeler, subspace_obs
-from hap_gym.learning.seeds import seed_waypoints
 
 OBS_DTYPES = {
     "q": np.float32,
