@@ -387,28 +387,30 @@ def _orderings(rows, tab, env: str, counts: list[int]) -> list[str]:
     L.append("| check | per task count (" + ", ".join(map(str, counts)) + ") | holds |")
     L.append("| --- | --- | --- |")
     others = [x for x in tab if x != "hap"]
-    for b in others:
-        vals, ok = [], True
-        for n in counts:
-            h, o = succ["hap"].get(n), succ.get(b, {}).get(n)
-            if h is None or o is None:
-                vals.append("–")
-                continue
-            vals.append(f"{100 * np.mean(h):.0f}/{100 * np.mean(o):.0f}")
-            ok &= np.mean(h) >= np.mean(o)
-        L.append(f"| success {hap} ≥ {label(b, env)} (%) | {', '.join(vals)} | {_holds(ok, b)} |")
-    for b in others:
-        vals, ok = [], True
-        for n in counts:
-            h, o = plan["hap"].get(n), plan.get(b, {}).get(n)
-            if h is None or o is None:
-                vals.append("–")
-                continue
-            r = np.mean(o) / np.mean(h) if np.mean(h) > 0 else float("inf")
-            vals.append(f"{r:.2f}×")
-            ok &= r > 1
-        L.append(f"| motion planning time, {label(b, env)} / {hap} | "
-                 f"{', '.join(vals)} | {_holds(ok, b)} |")  # fmt: skip
+
+    def success(h: float, o: float) -> tuple[str, bool]:
+        return f"{100 * h:.0f}/{100 * o:.0f}", h >= o
+
+    def time_ratio(h: float, o: float) -> tuple[str, bool]:
+        r = o / h if h > 0 else float("inf")
+        return f"{r:.2f}×", r > 1
+
+    for series, check, title in (
+        (succ, success, "success {hap} ≥ {b} (%)"),
+        (plan, time_ratio, "motion planning time, {b} / {hap}"),
+    ):
+        for b in others:
+            vals, ok = [], True
+            for n in counts:
+                h, o = series["hap"].get(n), series.get(b, {}).get(n)
+                if h is None or o is None:
+                    vals.append("–")
+                    continue
+                text, holds = check(float(np.mean(h)), float(np.mean(o)))
+                vals.append(text)
+                ok &= holds
+            name = title.format(hap=hap, b=label(b, env))
+            L.append(f"| {name} | {', '.join(vals)} | {_holds(ok, b)} |")
     L.append("")
     L.append(
         "| jerk ratio, method / HAP (paper's measure; abstract: up to 5×) | ours | the paper |"

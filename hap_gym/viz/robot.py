@@ -100,33 +100,19 @@ def shape_archetypes(shapes: list[Shape], color=LINK_COLOR) -> dict[str, Any]:
     for kind, ss in by_kind.items():
         R = np.array([s.local[:3, :3] for s in ss])
         t = np.array([s.local[:3, 3] for s in ss])
-        quats = Rotation.from_matrix(R).as_quat()
-        colors = [color] * len(ss)
+        pose = dict(
+            centers=t,
+            quaternions=Rotation.from_matrix(R).as_quat(),
+            colors=[color] * len(ss),
+            fill_mode="solid",
+        )
         if kind == "box":
-            out[kind] = rr.Boxes3D(
-                sizes=[s.size for s in ss],
-                centers=t,
-                quaternions=quats,
-                colors=colors,
-                fill_mode="solid",
-            )
+            out[kind] = rr.Boxes3D(sizes=[s.size for s in ss], **pose)
         elif kind == "cylinder":
-            out[kind] = rr.Cylinders3D(
-                radii=[s.size[0] for s in ss],
-                lengths=[s.size[1] for s in ss],
-                centers=t,
-                quaternions=quats,
-                colors=colors,
-                fill_mode="solid",
-            )
+            radii, lengths = [s.size[0] for s in ss], [s.size[1] for s in ss]
+            out[kind] = rr.Cylinders3D(radii=radii, lengths=lengths, **pose)
         elif kind == "sphere":
-            out[kind] = rr.Ellipsoids3D(
-                radii=[s.size[0] for s in ss],
-                centers=t,
-                quaternions=quats,
-                colors=colors,
-                fill_mode="solid",
-            )
+            out[kind] = rr.Ellipsoids3D(radii=[s.size[0] for s in ss], **pose)
         else:
             raise ValueError(f"no drawing for shape kind {kind!r}")
     return out
