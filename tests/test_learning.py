@@ -239,6 +239,16 @@ def test_subspace_feature_labels_nearest_mapped_node_and_skips_repeats():
     assert subspace_obs(lab, away)["q_subspace"].tolist() == [1]
     home = {**away, "at_home": np.array([1])}
     assert subspace_obs(lab, home)["q_subspace"].tolist() == [2]
+    # labels are kept while the candidates stay (an episode) and redone when they change
+    subspace_obs(lab, away)
+    kept = lab._memo[2]
+    np.testing.assert_array_equal(
+        subspace_obs(lab, home)["candidate_subspace"], full["candidate_subspace"]
+    )
+    assert lab._memo[2] is kept
+    moved = cyc.copy()
+    moved[1, 0] = configs[0, 0]  # now near subspace 0's node 0
+    assert subspace_obs(lab, {**away, "candidates": moved})["candidate_subspace"][1, 0] == 0
 
 
 def test_roadmap_seeds_change_subspace_through_home_and_hybrid_goes_straight_inside_one():

@@ -103,6 +103,11 @@ class SubspaceLabeler:
     _tree: cKDTree | None = field(default=None, repr=False)
     _sub: np.ndarray | None = field(default=None, repr=False)
     _node: np.ndarray | None = field(default=None, repr=False)
+    # the last candidate array labelled and its labels: the candidates stay fixed for an
+    # episode, so `subspace_obs` looks them up once per episode, not once per step
+    _memo: tuple[np.ndarray, np.ndarray | None, dict[str, np.ndarray]] | None = field(
+        default=None, repr=False
+    )
 
     def __post_init__(self) -> None:
         dec = self.decomposition
@@ -157,9 +162,29 @@ def subspace_obs(labeler: SubspaceLabeler, obs: dict[str, np.ndarray]) -> dict[s
     """The subspace observation arrays of an env observation: each candidate's subspace and
     distance to its nearest mapped node, (T, C), and the robot's own subspace, (1,) (K, none,
     at home: subspaces meet there). With the env's `candidate_count` (the slots repeat each
-    task's distinct candidates cyclically), only the distinct candidates are looked up."""
+    task's distinct candidates cyclically), only the distinct candidates are looked up, and only
+    when they differ from the labeler's last ones (once per episode)."""
     candidates = np.asarray(obs["candidates"])
     count = obs.get("candidate_count")
+    memo = labeler._memo
+    if memo is None or not (
+        np.array_equal(memo[0], candidates)
+        and (count is None) == (memo[1] is None)
+        and (count is None or np.array_equal(memo[1], count))
+    ):
+        labels = _candidate_subspaces(labeler, candidates, count)
+        count_copy = None if count is None else np.array(count, copy=True)
+        labeler._memo = (candidates.copy(), count_copy, labels)
+    at_home = bool(np.asarray(obs["at_home"]).reshape(-1)[0])
+    own = labeler.K if at_home else int(labeler.nearest(np.asarray(obs["q"])[None])[0][0])
+    fresh = {k: v.copy() for k, v in labeler._memo[2].items()}  # callers keep what they get
+    return {**fresh, CURRENT_SUBSPACE_KEY: np.array([own], dtype=np.int64)}
+
+
+def _candidate_subspaces(
+    labeler: SubspaceLabeler, candidates: np.ndarray, count: np.ndarray | None
+) -> dict[str, np.ndarray]:
+    """Each candidate's subspace and distance to its nearest mapped node, (T, C)."""
     if count is None:
         sub, _, dist = labeler.nearest(candidates)
     else:
@@ -169,13 +194,7 @@ def subspace_obs(labeler: SubspaceLabeler, obs: dict[str, np.ndarray]) -> dict[s
         s1, _, d1 = labeler.nearest(candidates.reshape(T * C, -1)[rows])
         src = (np.arange(C)[None, :] % n[:, None]) + np.r_[0, np.cumsum(n)[:-1]][:, None]
         sub, dist = s1[src], d1[src]
-    at_home = bool(np.asarray(obs["at_home"]).reshape(-1)[0])
-    own = labeler.K if at_home else int(labeler.nearest(np.asarray(obs["q"])[None])[0][0])
-    return {
-        SUBSPACE_KEY: sub.astype(np.int64),
-        SUBSPACE_DIST_KEY: np.minimum(dist, 100.0),
-        CURRENT_SUBSPACE_KEY: np.array([own], dtype=np.int64),
-    }
+    return {SUBSPACE_KEY: sub.astype(np.int64), SUBSPACE_DIST_KEY: np.minimum(dist, 100.0)}
 
 
 def to_tensors(obs: dict[str, Any], device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:
