@@ -58,6 +58,7 @@ from hap_gym.hap.offline import run_decomposition
 from hap_gym.hap.roadmap import Decomposition
 from hap_gym.hap.sequencer import HAPOnlineSettings, HAPSequencer
 from hap_gym.motion.measure import paper_measure
+from hap_gym.motion.model import planning_model
 from hap_gym.motion.pipeline import MotionSettings, SegmentResult, check_path, plan_segment
 from hap_gym.motion.rrt import warm_up as rrt_warm_up
 from hap_gym.scene.taskspace import sample_objects, sample_tasks, task_candidates
@@ -538,12 +539,17 @@ class BookshelfEnv(gym.Env):
         if res.success:
             m = paper_measure(res.waypoints, vmax, n)
             out["max_jerk"], out["exec_time_vmax_s"] = m.max_jerk, m.exec_time_s
-        checker = getattr(self.world, "fast_checker", None) or self.world
+        checker = planning_model(self.world)  # what the pipeline's planner checks with
         res_m = self.motion.validation_resolution
         if seed_path is not None:
             straight = seed_path[[0, -1]]
             out["straight_valid"] = bool(check_path(checker, straight, res_m))
-            out["seed_valid"] = bool(check_path(checker, seed_path, res_m))
+            # fast mode checked this seed already, on the same model at the same resolution
+            out["seed_valid"] = (
+                res.seed_free
+                if res.seed_free is not None
+                else bool(check_path(checker, seed_path, res_m))
+            )
             out["seed_max_jerk"] = paper_measure(seed_path, vmax, n).max_jerk
         return out
 

@@ -139,6 +139,7 @@ class SegmentResult:
     optimizer_iterations: int = 0
     validated: bool = False
     failure_reason: str | None = None
+    seed_free: bool | None = None  # fast mode: did the seed (or straight line) pass the check
     notes: list[str] = field(default_factory=list)
 
     def to_dict(self, arrays: bool = False) -> dict[str, Any]:
@@ -236,6 +237,7 @@ class _Ledger:
     optimizer_iterations: int = 0
     fallback_used: bool = False
     optimizer_success: bool = False
+    seed_free: bool | None = None
     notes: list[str] = field(default_factory=list)
 
 
@@ -316,7 +318,8 @@ def _plan_fast(q: _Query, led: _Ledger) -> _Path | None:
     conservative against PyBullet: see tests/test_geometry.py), else the compiled RRT-Connect if
     the planning model is compiled, else a short BIT*; the fallback's path is checked too."""
     res_m = q.settings.validation_resolution
-    if _checked(q.planner, q.seed, res_m, led):
+    led.seed_free = _checked(q.planner, q.seed, res_m, led)
+    if led.seed_free:
         return _Path(q.seed, "seed")
     kernel = compiled(q.planner)
     if kernel is not None:
