@@ -7,7 +7,7 @@ robot:
   acceleration_limits: [8.0]      # rad/s^2, all joints
   ik:
     solver: numeric
-    seeds: 96
+    restarts: 96
     iterations: 60
     dedupe_tol: 0.05
     seed: 0

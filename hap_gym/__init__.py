@@ -18,10 +18,29 @@ __version__ = "0.1.0"
 
 #: the Gymnasium id that takes the env as a keyword: `env=` a name in `envs/` or a YAML path
 GENERIC_ID = "hap_gym/Bookshelf-v0"
-_ENTRY_POINT = "hap_gym.envs.bookshelf:BookshelfEnv"
+_ENTRY_POINT = "hap_gym:make_bookshelf"
 
 _configure_status()
 _configure_numba_cache()  # before any module with compiled kernels is imported
+
+
+def make_bookshelf(render_mode: str | None = None, viewer=None, **kwargs):
+    """The registered envs' entry point: `BookshelfEnv(**kwargs)`, with `render_mode="human"`
+    wrapped in `hap_gym.viz.live.LiveViewer`, which streams it to a Rerun viewer (`viewer=` a
+    recording stream of your own; default: one spawned at the first reset)."""
+    from hap_gym.envs.bookshelf import BookshelfEnv
+
+    if viewer is not None and render_mode != "human":
+        raise ValueError("viewer= is the live stream of render_mode='human'; set that mode")
+    env = BookshelfEnv(render_mode=render_mode, **kwargs)
+    if render_mode != "human":
+        return env
+    from hap_gym.viz.live import LiveViewer
+
+    return LiveViewer(env, viewer)
+
+
+make_bookshelf.metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 4}
 
 
 class EnvFileWarning(UserWarning):

@@ -183,10 +183,11 @@ def bench_motion(
     is skipped; both are counted in the output. `goals="any"` plans to every valid IK solution
     chosen as above, reachable or not.
     """
+    from hap_gym.config.agents import load_agent_config
     from hap_gym.envs.bookshelf import BookshelfEnv
     from hap_gym.hap.offline import REACHABILITY_SAMPLES, run_decomposition
-    from hap_gym.hap.sequencer import HAPOnlineSettings, HAPSequencer
-    from hap_gym.motion.pipeline import MotionSettings, plan_segment, warm_up
+    from hap_gym.hap.subspaces import Subspaces
+    from hap_gym.motion.pipeline import SegmentPlanner, warm_up
     from hap_gym.motion.rrt import plan_rrt_connect
     from hap_gym.scene.taskspace import sample_objects, sample_tasks
 
@@ -200,8 +201,7 @@ def bench_motion(
     _at_least("seed", seed, 0)
     spec = load_env_spec(env)
     dec, _ = run_decomposition(spec)
-    hap = HAPSequencer(dec, HAPOnlineSettings())
-    settings = MotionSettings.from_spec(spec.motion, mode)
+    hap = Subspaces.of(dec, load_agent_config("hap").online)  # HAP's matching of the goals
     warm_up()
     rng = np.random.default_rng(seed)
     results, seeded = [], 0
@@ -235,7 +235,7 @@ def bench_motion(
 
     with BookshelfEnv(spec, num_tasks=12, decomposition=dec) as bookshelf:
         world = bookshelf.world
-        robot = world.robot
+        planner = SegmentPlanner(world, spec.motion, mode)
         base = spec.base.home_index
         while len(results) < pairs:
             objects = sample_objects(spec, rng)
@@ -262,9 +262,7 @@ def bench_motion(
                     nodes = dec.path(int(sub[t]), int(node[pt]), int(node[t]))
                     path = np.vstack([pq, dec.configs[sub[t], nodes], q])
                     seeded += 1
-                r = plan_segment(
-                    world, pq, q, path, settings, int(rng.integers(2**31)), robot.vmax, robot.amax
-                )
+                r = planner.plan(pq, q, path, int(rng.integers(2**31)))
                 results.append(r)
                 prev = (t, q, on_roadmap) if r.success else prev
                 if len(results) >= pairs:
@@ -286,7 +284,7 @@ def bench_motion(
         "max_jerk_median": float(np.median([r.max_jerk for r in ok])) if ok else None,
         "path_length_median": float(np.median([r.path_length for r in ok])) if ok else None,
         "all_trajectories_validated": all(r.validated for r in ok),
-        "sample_rate_hz": settings.sample_rate,
+        "sample_rate_hz": spec.motion.sample_rate,
         "failure_reasons": _count([r.failure_reason for r in results if not r.success]),
         "goals": goals,
         "goals_tested_for_reachability": tally["tested"],

@@ -156,7 +156,7 @@ def record_comparison(
     base, owned = _open_env(env, tasks, env_kwargs)
     options = None if isinstance(env, str) else {"num_tasks": tasks}
     rec = rr.RecordingStream(application_id="hap-gym", recording_id=f"hap-gym-{uuid.uuid4()}")
-    spec = base.unwrapped.spec_data
+    spec = base.unwrapped.env_spec
     n_sub = base.unwrapped.decomposition.n_subspaces
     rec.save(path, default_blueprint=comparison_blueprint(roots, spec, n_sub))
     try:

@@ -3,7 +3,6 @@ validated by pydantic with errors that name the file and the field."""
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import types
 from pathlib import Path
@@ -12,14 +11,15 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
+from toy_collision import PointRobot
 
 import hap_gym  # noqa: F401  (registers the envs)
 from hap_gym.agents import AgentConfigError, SequencerAgent, make, make_sequencer
 from hap_gym.config.agents import HAPOnlineSpec, available_agents, load_agent_config
 from hap_gym.config.spec import MotionSpec, SpecError, load_env_spec
+from hap_gym.envs.bookshelf import BookshelfEnv
 from hap_gym.envs.wrappers import DiscreteActions
-from hap_gym.hap.sequencer import HAPOnlineSettings
-from hap_gym.motion.pipeline import MotionSettings
+from hap_gym.motion.pipeline import SegmentPlanner
 from hap_gym.util.paths import data_root, envs_dir
 
 PLANNERS = ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy", "random"]
@@ -129,9 +129,10 @@ def test_sequencers_follow_their_files():
 
     dec, _ = run_decomposition(load_env_spec("bookshelf-ur5"))
     noprior = make_sequencer("hap-noprior", dec)
-    assert noprior.name == "hap-noprior" and noprior.s.roadmap_seeds is False
-    assert noprior.s.tsp_time_limit_s == load_agent_config("hap-noprior").online.tsp_time_limit_s
-    assert make_sequencer("hap", dec).s.roadmap_seeds is True
+    assert noprior.name == "hap-noprior" and noprior.roadmap_seeds is False
+    assert noprior.online == load_agent_config("hap-noprior").online
+    assert noprior.online.tsp_time_limit_s == 0.01  # the file's, not the model's default 0.03
+    assert make_sequencer("hap", dec).roadmap_seeds is True
     with pytest.raises(ValueError, match="decomposition"):
         make_sequencer("hap")
 
@@ -219,28 +220,40 @@ def test_motion_errors_name_file_and_field(tmp_path, motion, field):
 
 def test_motion_settings_come_from_the_spec(tmp_path):
     spec = load_env_spec(_env_file_with(tmp_path, {"n_waypoints": 9, "velocity_limit": None}))
-    s = MotionSettings.from_spec(spec.motion, "fast")
-    assert s.n_waypoints == 9 and s.mode == "fast" and s.velocity_limit is None
-    shipped = load_env_spec("bookshelf-ur5").motion
-    assert MotionSettings.from_spec(shipped).n_waypoints == 16
-
-
-def test_spec_defaults_are_the_settings_defaults():
-    """The typed sections and the dataclasses they build agree on every default."""
-    motion = MotionSettings().to_dict()
-    assert motion.pop("mode") == "full"
-    assert motion == MotionSpec().model_dump()
-    online = dataclasses.asdict(HAPOnlineSettings())
-    online.pop("roadmap_seeds")
-    assert online == HAPOnlineSpec().model_dump()
+    assert spec.motion.n_waypoints == 9 and spec.motion.velocity_limit is None
+    assert load_env_spec("bookshelf-ur5").motion.n_waypoints == 16
 
 
 def test_motion_settings_built_directly_are_checked_too():
     with pytest.raises(ValueError, match="n_waypoints"):
-        MotionSettings(n_waypoints=1)
+        MotionSpec(n_waypoints=1)
+    with pytest.raises(ValueError, match="distance_margin"):
+        MotionSpec(safety_margin=0.1, distance_margin=0.05)
     with pytest.raises(ValueError, match="mode"):
-        MotionSettings(mode="turbo")
-    assert np.isclose(MotionSettings(fallback_box_margin=None).fallback_time_limit, 2.0)
+        SegmentPlanner(PointRobot(), MotionSpec(), mode="turbo")
+    assert np.isclose(MotionSpec(fallback_box_margin=None).fallback_time_limit, 2.0)
+
+
+def test_a_hap_agent_file_without_seeds_seeds_with_the_roadmap(tmp_path):
+    """`kind: hap` is HAP (roadmap seeds) unless the file says otherwise: it once defaulted to
+    straight seeds, HAP-no-prior, while the sequencer's own default said roadmap."""
+    path = tmp_path / "my-hap.yaml"
+    path.write_text("kind: hap\n")
+    cfg = load_agent_config(str(path))
+    assert cfg.seeds == "roadmap" and cfg.online == HAPOnlineSpec()
+    env = BookshelfEnv("bookshelf-ur5", num_tasks=4, motion="fast")
+    try:
+        obs, info = env.reset(seed=3)
+        agent = make(str(path), env)
+        agent.reset(obs, info)
+        seeded = [s for s in agent.plan.steps if s.seed is not None and len(s.seed) > 2]
+        assert seeded, "HAP's plan carries roadmap seeds"
+        noprior = make("hap-noprior", env)
+        noprior.reset(obs, info)
+        assert [s.task for s in noprior.plan.steps] == [s.task for s in agent.plan.steps]
+        assert all(s.seed is None for s in noprior.plan.steps)
+    finally:
+        env.close()
 
 
 def test_readme_rollout_snippet_runs(capsys):

@@ -239,3 +239,46 @@ def test_info_holds_scalars_and_the_trajectory_is_a_property(env):
     assert info["metrics"] == u.episode_metrics()
     env.reset(seed=2)
     assert u.last_trajectory is None
+
+
+@pytest.mark.parametrize("mode", ["fast", "full"])
+def test_an_env_files_velocity_limit_rules_planning_retiming_and_measures(mode):
+    """`motion.velocity_limit` overrides the robot's limits once, for everything: the planner's
+    retiming, the planners' problem and the paper's measure. (The env used to pass the robot's
+    own limits to the pipeline, which outranked the setting: planning and retiming ignored it
+    while the env's measures used it.)"""
+    from hap_gym.config.spec import load_env_spec
+    from hap_gym.envs.bookshelf import BookshelfEnv
+    from hap_gym.motion.measure import paper_measure
+    from hap_gym.motion.timing import finite_difference_limits
+
+    spec = load_env_spec("bookshelf-ur5")
+    slow = spec.model_copy(
+        update={"motion": spec.motion.model_copy(update={"velocity_limit": 0.5})}
+    )
+    e = BookshelfEnv(slow, num_tasks=2, motion=mode)
+    try:
+        assert np.all(e.planner.limits.vmax == 0.5) and e.env_spec.motion.velocity_limit == 0.5
+        obs, _ = e.reset(seed=1)
+        problem, _ = e.problem()
+        assert np.all(problem.vmax == 0.5)
+        moved = 0
+        while True:
+            mask = e.action_masks()
+            task = int(np.flatnonzero(mask["task"])[0])
+            cand = int(np.flatnonzero(mask["candidate"][task])[0]) if task < e.max_tasks else 0
+            obs, _, term, trunc, info = e.step({"task": task, "candidate": cand})
+            seg, traj = info["segment"], e.last_trajectory
+            if seg["success"] and len(traj["Q"]) > 2:
+                v, _ = finite_difference_limits(traj["times"], traj["Q"])
+                assert v.max() <= 0.5 * 1.02, v.max()  # the retimer kept the override
+                assert seg["exec_time_vmax_s"] > 0
+                moved += 1
+            if term or trunc:
+                break
+        assert moved >= 1
+    finally:
+        e.close()
+    # the measure itself is the law at those limits
+    path = np.array([[0.0] * 6, [1.0] + [0.0] * 5])
+    assert paper_measure(path, np.full(6, 0.5), 16).exec_time_s == pytest.approx(2.0)

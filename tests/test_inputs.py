@@ -361,7 +361,7 @@ def test_gym_make_takes_an_env_path_and_rejects_bad_seeds(path_env, files):
     import gymnasium as gym
 
     u = path_env.unwrapped
-    assert u.spec_data.source == str(files["copy"]) and u.max_tasks == 3
+    assert u.env_spec.source == str(files["copy"]) and u.max_tasks == 3
     with pytest.raises(gym.error.Error, match="[Ss]eed"):
         path_env.reset(seed=-1)
     with pytest.raises(ValueError, match="num_tasks"):

@@ -20,8 +20,8 @@ LAYERS = [
     "motion",
     "sequencing",
     "hap",
-    "viz",
     "envs",
+    "viz",  # traces and the live viewer read the env through its public API (see below)
     "learning",  # policy networks, features, checkpoints (no expert, no training loop)
     "agents",
     "training",  # imitation and RL loops that need the expert agents
@@ -164,3 +164,83 @@ def test_no_private_names_across_modules():
             if dep.rpartition(".")[2].startswith("_"):
                 bad.append(f"{p.relative_to(PKG.parent)}:{line}: imports private module {dep}")
     assert not bad, "\n".join(bad)
+
+
+def _public_api() -> set[str]:
+    """`hap_gym.envs.bookshelf.PUBLIC_API`, read from the source (no import needed)."""
+    tree = ast.parse((PKG / "envs" / "bookshelf.py").read_text(encoding="utf-8"))
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == "PUBLIC_API" for t in node.targets
+        ):
+            return set(ast.literal_eval(node.value))
+    raise AssertionError("hap_gym/envs/bookshelf.py defines no PUBLIC_API")
+
+
+def _env_reads(path: Path) -> list[tuple[int, str]]:
+    """(line, attribute) of every attribute a module reads off an env object: `x.unwrapped.a`,
+    and `a` read off a name or `self.<name>` bound to an env (a parameter called `env`, or
+    anything assigned from `.unwrapped` or from such a name)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    env_names: set[str] = set()  # bare names and "self.<attr>" keys
+
+    def key(node: ast.AST) -> str | None:
+        if isinstance(node, ast.Name):
+            return node.id
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
+            return f"{node.value.id}.{node.attr}"
+        return None
+
+    def env_like(node: ast.AST) -> bool:
+        if isinstance(node, ast.Attribute) and node.attr == "unwrapped":
+            return True
+        k = key(node)
+        return k is not None and k in env_names
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef):
+            env_names.update(a.arg for a in node.args.args if a.arg == "env")
+    changed = True
+    while changed:  # aliases of aliases
+        changed = False
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Assign) and env_like(node.value):
+                for t in node.targets:
+                    k = key(t)
+                    if k is not None and k not in env_names:
+                        env_names.add(k)
+                        changed = True
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and env_like(node.value):
+            out.append((node.lineno, node.attr))
+    return out
+
+
+def test_viz_reads_only_the_envs_public_api():
+    """viz sits above envs and draws from what the env makes public (`PUBLIC_API`: the spaces,
+    `view`, `last_trajectory`, ...): reading its world, episode or decomposition objects is an
+    attribute dependency that the import graph alone does not show."""
+    public = _public_api()
+    bad = []
+    for p in sorted((PKG / "viz").glob("*.py")):
+        for line, attr in _env_reads(p):
+            if attr not in public:
+                bad.append(f"{p.relative_to(PKG.parent)}:{line}: reads env.{attr}")
+    assert not bad, "\n".join(bad)
+
+
+def test_env_read_check_catches_a_private_read(tmp_path):
+    """The check itself can fail: a tracer that reads the env's world, directly or by alias."""
+    src = tmp_path / "tracer.py"
+    src.write_text(
+        "class T:\n"
+        "    def __init__(self, env):\n"
+        "        self.u = env.unwrapped\n"
+        "        self.view = env.unwrapped.view\n"
+        "    def draw(self):\n"
+        "        return self.u.world, self.u.last_trajectory\n"
+    )
+    reads = {attr for _, attr in _env_reads(src)}
+    assert reads == {"unwrapped", "view", "world", "last_trajectory"}
+    assert "world" not in _public_api() and "view" in _public_api()

@@ -145,7 +145,7 @@ def test_masked_slots_get_zero_probability_in_net_and_maskableppo_policy():
 
 def _fake_env(name="bookshelf-ur5", tasks=4, cands=C):
     u = SimpleNamespace(
-        spec_data=SimpleNamespace(name=name),
+        env_spec=SimpleNamespace(name=name),
         dof=D,
         n_bases=2,
         max_tasks=tasks,
@@ -159,7 +159,7 @@ def _manifest(kind="pointer", env=None, net=None):
 
     env = env or _fake_env()
     return {
-        "env": env.unwrapped.spec_data.name,
+        "env": env.unwrapped.env_spec.name,
         "policy": kind,
         "net": net or {},
         "env_shape": env_shape(env),
@@ -211,20 +211,22 @@ def test_mismatched_checkpoint_is_refused(tmp_path):
 
 
 def test_subspace_feature_labels_nearest_mapped_node_and_skips_repeats():
-    from hap_gym.learning.features import SubspaceLabeler, subspace_obs
+    from tiny_decomposition import tiny_decomposition
+
+    from hap_gym.config.agents import HAPOnlineSpec
+    from hap_gym.hap.subspaces import Subspaces
+    from hap_gym.learning.features import subspace_obs
 
     rng = np.random.default_rng(4)
     configs = rng.uniform(-3, 3, (2, 5, D))  # 2 subspaces x 5 nodes
     sol = np.array([[0, 0, -1, 0, 0], [-1, 0, 0, 0, -1]])
-    dec = SimpleNamespace(
-        n_subspaces=2, configs=configs, mapped=lambda k: np.flatnonzero(sol[k] >= 0)
-    )
-    lab = SubspaceLabeler(dec, threshold=0.7)
+    dec = tiny_decomposition(configs, sol >= 0)
+    lab = Subspaces(dec, HAPOnlineSpec(match_threshold=0.7))
     obs = _obs(rng)
     cands = obs["candidates"].copy()
     cands[1, 0] = configs[1, 2] + 0.01  # near subspace 1's node 2 (task 1 repeats 4 candidates)
     cands[1, 1] = configs[0, 2]  # subspace 0's node 2 is not mapped
-    sub, node, _ = lab.nearest(cands[1, :2])
+    sub, node, _ = lab.label(cands[1, :2])
     assert sub[0] == 1 and node[0] == 2 and node[1] != 2
     cyc = np.take_along_axis(
         cands, (np.arange(C)[None] % obs["candidate_count"][:, None].astype(int))[:, :, None], 1
@@ -252,35 +254,24 @@ def test_subspace_feature_labels_nearest_mapped_node_and_skips_repeats():
 
 
 def test_roadmap_seeds_change_subspace_through_home_and_hybrid_goes_straight_inside_one():
-    from hap_gym.learning.seeds import RoadmapSeeder
+    from tiny_decomposition import tiny_decomposition
+
+    from hap_gym.config.agents import HAPOnlineSpec
+    from hap_gym.hap.subspaces import Subspaces
 
     # two subspaces of a chain of 4 nodes each, in 2-D: subspace 0 along +x, 1 along +y
     home = np.zeros(2)
     configs = np.zeros((2, 4, 2))
     configs[0, :, 0] = configs[1, :, 1] = [1.0, 2.0, 3.0, 4.0]
-    chain = [[0, 1, 2, 3]] * 2
-
-    def route(k, u, v):
-        i, j = chain[k].index(u), chain[k].index(v)
-        step = 1 if j >= i else -1
-        return chain[k][i : j + step : step]
-
-    dec = SimpleNamespace(
-        n_subspaces=2,
-        configs=configs,
-        home=home,
-        mapped=lambda k: np.arange(4),
-        entry_node=lambda k: 0,
-        path=route,
-    )
-    seeder = RoadmapSeeder(dec, threshold=0.3)
+    dec = tiny_decomposition(configs, np.ones((2, 4), dtype=bool), home=home)
+    ss = Subspaces(dec, HAPOnlineSpec(match_threshold=0.3))
+    assert ss.entry == {0: 0, 1: 0}  # the mapped configuration nearest home
     a, b = configs[0, 3], configs[1, 2]
-    path = seeder.path(a, False, b, to_home=False)  # subspace 0 → 1: back, home, out
+    path = ss.seed_path(a, False, b, False)  # subspace 0 → 1: back, home, out
     np.testing.assert_allclose(path, np.vstack([configs[0, ::-1], home, configs[1, :3]]))
-    inside = seeder.path(configs[0, 3], False, configs[0, 1], to_home=False)
+    inside = ss.seed_path(configs[0, 3], False, configs[0, 1], False)
     np.testing.assert_allclose(inside, configs[0, [3, 2, 1]])
-    np.testing.assert_allclose(seeder.path(a, False, home, to_home=True)[-2:], [[1, 0], [0, 0]])
-    assert seeder.path(a, False, np.array([9.0, 9.0]), to_home=False) is None  # unmapped: straight
-    hybrid = RoadmapSeeder(dec, threshold=0.3, within_subspace=False)
-    assert hybrid.path(configs[0, 3], False, configs[0, 1], to_home=False) is None
-    np.testing.assert_allclose(hybrid.path(a, False, b, to_home=False), path)
+    np.testing.assert_allclose(ss.seed_path(a, False, home, True)[-2:], [[1, 0], [0, 0]])
+    assert ss.seed_path(a, False, np.array([9.0, 9.0]), False) is None  # unmapped: straight
+    assert ss.seed_path(configs[0, 3], False, configs[0, 1], False, within_subspace=False) is None
+    np.testing.assert_allclose(ss.seed_path(a, False, b, False, within_subspace=False), path)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from toy_collision import PointRobot, disc_world, wall_world
 
+from hap_gym.config.motion import MotionSpec, TrajOptSpec
 from hap_gym.motion import (
-    MotionSettings,
     check_path,
     dense_checkpoints,
     densify,
@@ -20,7 +20,6 @@ from hap_gym.motion import (
     retime_toppra,
 )
 from hap_gym.motion.timing import finite_difference_limits
-from hap_gym.motion.trajopt import TrajOptSettings
 
 A = np.array([-0.8, 0.0])
 B = np.array([0.8, 0.0])
@@ -45,8 +44,7 @@ def assert_valid_trajectory(model: PointRobot, res, q_start, q_goal) -> None:
 def test_free_straight_segment_is_valid_and_short(mode: str, shortcut: bool, source: str) -> None:
     model = PointRobot(dof=3)
     q0, q1 = np.array([-0.5, 0.2, 0.1]), np.array([0.6, -0.3, 0.4])
-    settings = MotionSettings(mode=mode, straight_shortcut=shortcut)
-    res = plan_segment(model, q0, q1, settings=settings)
+    res = plan_segment(model, q0, q1, spec=MotionSpec(straight_shortcut=shortcut), mode=mode)
     assert_valid_trajectory(model, res, q0, q1)
     assert not res.fallback_used
     assert res.source == source
@@ -68,7 +66,7 @@ def test_offset_disc_is_repaired_by_the_optimiser() -> None:
 def test_thin_board_is_not_tunnelled_and_is_repaired(mode: str) -> None:
     model = wall_world()
     assert not check_path(model, np.array([A, B]), 0.02)
-    res = plan_segment(model, A, B, settings=MotionSettings(mode=mode), rng_seed=3)
+    res = plan_segment(model, A, B, mode=mode, rng_seed=3)
     assert_valid_trajectory(model, res, A, B)
     assert res.fallback_used and res.fallback_time_s > 0
     assert res.source in ("fallback+optimizer", "fallback")
@@ -77,9 +75,9 @@ def test_thin_board_is_not_tunnelled_and_is_repaired(mode: str) -> None:
 
 def test_optimiser_never_reports_a_tunnelling_success() -> None:
     model = wall_world()
-    r = optimize(model, A, B, settings=TrajOptSettings(validation_resolution=0.02))
+    r = optimize(model, A, B, settings=TrajOptSpec(validation_resolution=0.02))
     assert not r.success or model.are_valid(densify(r.waypoints, FINE)).all()
-    r = optimize(model, A, B, settings=TrajOptSettings(validation_resolution=None))
+    r = optimize(model, A, B, settings=TrajOptSpec(validation_resolution=None))
     assert r.waypoints.shape == (20, 2)  # without the dense check it may tunnel: that is the point
 
 
@@ -88,8 +86,8 @@ def test_endpoint_in_collision_fails_cleanly_and_fast(which: str) -> None:
     model = wall_world()
     inside = np.array([0.0, 0.2])
     q0, q1 = (A, inside) if which == "goal" else (inside, B)
-    s = MotionSettings(fallback_time_limit=0.5)
-    res = plan_segment(model, q0, q1, settings=s)
+    s = MotionSpec(fallback_time_limit=0.5)
+    res = plan_segment(model, q0, q1, spec=s)
     assert not res.success and not res.validated
     assert res.failure_reason == f"{which}_invalid"
     assert res.times.shape == (0,) and res.Q.shape == (0, 2)
@@ -103,8 +101,8 @@ def test_unreachable_goal_fails_within_the_time_limit() -> None:
     ring = [(np.array([0.5 + 0.25 * np.cos(a), 0.25 * np.sin(a)]), 0.08) for a in angles]
     model = PointRobot(dof=2, spheres=ring)
     goal = np.array([0.5, 0.0])
-    s = MotionSettings(fallback_time_limit=0.3)
-    res = plan_segment(model, A, goal, settings=s)
+    s = MotionSpec(fallback_time_limit=0.3)
+    res = plan_segment(model, A, goal, spec=s)
     assert not res.success and res.fallback_used
     assert res.failure_reason == "optimizer_and_fallback_failed"
     assert res.fallback_time_s < s.fallback_time_limit + 0.2
@@ -168,7 +166,7 @@ def test_seed_path_is_used_and_resampled() -> None:
     res = plan_segment(model, A, B, seed_path=detour)
     assert_valid_trajectory(model, res, A, B)
     assert res.source == "optimizer" and not res.fallback_used
-    fast = plan_segment(model, A, B, seed_path=detour[1:-1], settings=MotionSettings(mode="fast"))
+    fast = plan_segment(model, A, B, seed_path=detour[1:-1], mode="fast")
     assert_valid_trajectory(model, fast, A, B)
     assert fast.source == "seed"
     line = np.array([A, A + 0.1 * (B - A), A + 0.7 * (B - A), B])
@@ -186,15 +184,15 @@ def test_dense_checkpoints_bound_the_joint_gap() -> None:
 
 
 def test_settings_from_dict() -> None:
-    s = MotionSettings.from_dict({"n_waypoints": 30, "safety_margin": 0.01, "mode": "fast"})
-    assert s.n_waypoints == 30 and s.mode == "fast"
-    assert MotionSettings.from_dict(s.to_dict()) == s
+    s = MotionSpec.model_validate({"n_waypoints": 30, "safety_margin": 0.01})
+    assert s.n_waypoints == 30 and s.validation_resolution == 0.02
+    assert MotionSpec.model_validate(s.model_dump()) == s
     with pytest.raises(ValueError, match="waypionts"):
-        MotionSettings.from_dict({"waypionts": 10})
+        MotionSpec.model_validate({"waypionts": 10})
     with pytest.raises(ValueError, match="n_waypoints"):
-        MotionSettings.from_dict({"n_waypoints": "many"})
+        MotionSpec.model_validate({"n_waypoints": "many"})
     with pytest.raises(ValueError, match="mode"):
-        MotionSettings.from_dict({"mode": "turbo"})
+        plan_segment(PointRobot(), A, B, mode="turbo")
 
 
 def _ur5_pairs(world, n_tasks: int = 8, seed: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -238,7 +236,7 @@ def test_daqp_and_osqp_solve_the_same_subproblem(mu: float) -> None:
     from hap_gym.motion.trajopt import _QP, _DenseQP, _Linearisation, _Points
 
     model = disc_world()
-    s = TrajOptSettings(n_waypoints=8)
+    s = TrajOptSpec(n_waypoints=8)
     X = np.linspace(A, B, 8)
     pts = _Points(8, 2, s, None)
     lin = _Linearisation(model, pts, X, 0.05, 4, 0.0)
@@ -303,7 +301,7 @@ def test_fast_mode_falls_back_to_rrt_connect_on_the_world(ur5_world) -> None:
         (a, b) for a, b in _ur5_pairs(world) if not check_path(world, np.array([a, b]), 0.02)
     )
     res = plan_segment(
-        world, q0, q1, settings=MotionSettings(mode="fast", fast_fallback_samples=3000),
+        world, q0, q1, spec=MotionSpec(fast_fallback_samples=3000), mode="fast",
         rng_seed=1, vmax=world.robot.vmax, amax=world.robot.amax,
     )  # fmt: skip
     assert res.validator == "geometry" and res.fallback_used
@@ -313,7 +311,7 @@ def test_fast_mode_falls_back_to_rrt_connect_on_the_world(ur5_world) -> None:
     np.testing.assert_allclose(res.Q[[0, -1]], [q0, q1], atol=1e-9)
     # with no budget the fallback cannot connect: the segment fails cleanly
     res = plan_segment(
-        world, q0, q1, settings=MotionSettings(mode="fast", fast_fallback_samples=1),
+        world, q0, q1, spec=MotionSpec(fast_fallback_samples=1), mode="fast",
         rng_seed=1, vmax=world.robot.vmax, amax=world.robot.amax,
     )  # fmt: skip
     assert not res.success and res.failure_reason == "seed_invalid_and_fallback_failed"
@@ -354,7 +352,8 @@ PINNED = {
 
 
 def _pinned_cases(ur5_world) -> dict:
-    """name -> (model, q_start, q_goal, seed_path, settings, rng_seed) of every `PINNED` entry."""
+    """name -> (model, q_start, q_goal, seed_path, (spec, mode), rng_seed) of every `PINNED`
+    entry."""
     ring = PointRobot(
         dof=2,
         spheres=[
@@ -364,11 +363,13 @@ def _pinned_cases(ur5_world) -> dict:
     )
     detour = np.array([A, [-0.3, -0.7], [0.3, -0.7], B])
     free, q0, q1 = PointRobot(dof=3), np.array([-0.5, 0.2, 0.1]), np.array([0.6, -0.3, 0.4])
-    full, fast = MotionSettings(), MotionSettings(mode="fast")
+    full, fast = (MotionSpec(), "full"), (MotionSpec(), "fast")
+    no_shortcut = (MotionSpec(straight_shortcut=False), "full")
+    short_fallback = (MotionSpec(fallback_time_limit=0.3), "full")
     inside, ring_goal = np.array([0.0, 0.2]), np.array([0.5, 0.0])
     cases = {
         "free_full_straight": (free, q0, q1, None, full, 0),
-        "free_full_optimizer": (free, q0, q1, None, MotionSettings(straight_shortcut=False), 0),
+        "free_full_optimizer": (free, q0, q1, None, no_shortcut, 0),
         "free_fast_seed": (free, q0, q1, None, fast, 0),
         "disc_full": (disc_world(), A, B, None, full, 0),
         "wall_full": (wall_world(), A, B, None, full, 3),
@@ -376,12 +377,12 @@ def _pinned_cases(ur5_world) -> dict:
         "wall_full_detour": (wall_world(), A, B, detour, full, 0),
         "wall_fast_detour": (wall_world(), A, B, detour[1:-1], fast, 0),
         "wall_goal_inside": (wall_world(), A, inside, None, full, 0),
-        "ring_unreachable": (ring, A, ring_goal, None, MotionSettings(fallback_time_limit=0.3), 0),
+        "ring_unreachable": (ring, A, ring_goal, None, short_fallback, 0),
         "ring_unreachable_fast": (ring, A, ring_goal, None, fast, 0),
     }
     ur5_world.set_objects([])
     pairs = _ur5_pairs(ur5_world)
-    fast_rrt = MotionSettings(mode="fast", fast_fallback_samples=3000)
+    fast_rrt = (MotionSpec(fast_fallback_samples=3000), "fast")
     for i in (0, 2):
         cases[f"ur5_{i}_full"] = (ur5_world, *pairs[i], None, full, 0)
         cases[f"ur5_{i}_fast"] = (ur5_world, *pairs[i], None, fast_rrt, 1)
@@ -395,7 +396,8 @@ def test_segment_outcomes_are_pinned(ur5_world) -> None:
     assert cases.keys() == PINNED.keys()
     for name, (model, q0, q1, seed_path, settings, rng_seed) in cases.items():
         kw = {"vmax": model.robot.vmax, "amax": model.robot.amax} if model is ur5_world else {}
-        res = plan_segment(model, q0, q1, seed_path, settings, rng_seed, **kw)
+        spec, mode = settings
+        res = plan_segment(model, q0, q1, seed_path, spec, mode, rng_seed, **kw)
         success, fallback, source, failure, n, length, sums = PINNED[name]
         got = (res.success, res.fallback_used, res.source, res.failure_reason, len(res.waypoints))
         assert got == (success, fallback, source, failure, n), name

@@ -141,15 +141,16 @@ def test_unknown_parameter_is_named():
 
 def test_subspace_reachability_is_recorded_and_used():
     """Every subspace is checked for a motion from home; HAP never enters one that failed."""
-    from hap_gym.hap.sequencer import HAPOnlineSettings, HAPSequencer
+    from hap_gym.config.agents import HAPOnlineSpec
+    from hap_gym.hap.subspaces import Subspaces
 
     spec = load_env_spec("bookshelf-ur5")
     dec, _ = run_decomposition(spec)
     reach = dec.subspace_reachable
     assert reach.shape == (dec.n_subspaces,) and reach[0]
     assert "subspace_reachable" not in dec.stats
-    seq = HAPSequencer(dec, HAPOnlineSettings())
-    assert set(seq.subspaces) == {k for k in range(dec.n_subspaces) if reach[k]}
+    seq = Subspaces(dec, HAPOnlineSpec())
+    assert set(seq.active) == {k for k in range(dec.n_subspaces) if reach[k]}
     assert seq.unreachable == [k for k in range(dec.n_subspaces) if not reach[k]]
 
 

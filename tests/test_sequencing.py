@@ -100,7 +100,6 @@ def test_hap_replans_from_mid_tour_within_its_subspace_then_home(setup):
     groups = {s.subspace for s in full.steps if s.task != HOME and s.subspace >= 0}
     assert len(groups) >= 2, "the fixture needs tasks in two subspaces"
     first = full.steps[0]
-    assert seq.locate(prob) is None  # at home
     # the robot has done the first task of the first subspace: the rest of it comes first
     done = [first.task]
     keep = [t for t in range(prob.n_tasks) if t not in done]
@@ -110,7 +109,7 @@ def test_hap_replans_from_mid_tour_within_its_subspace_then_home(setup):
         candidates=[[c[t] for t in keep] for c in prob.candidates],
         q_start=first.goal.copy(),
     )
-    assert seq.locate(mid)[0] == first.subspace
+    assert seq.subspaces.locate(mid.q_start, mid.base_start)[0] == first.subspace
     plan = seq.plan(mid)
     order = [s.subspace for s in plan.steps]
     home_at = next(i for i, s in enumerate(plan.steps) if s.task == HOME)

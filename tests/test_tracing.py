@@ -108,7 +108,8 @@ def test_comparison_results(trace):
 
 def test_trace_entities(trace, rows, env):
     _, results = trace
-    links = set(link_geometry(env.unwrapped.world))
+    view = env.unwrapped.view
+    links = set(link_geometry(view.robot, view.link_names))
     assert {"base_link", "shoulder_link", "tool0"} <= links
     for name in AGENTS:
         r = f"/{name}"
@@ -363,6 +364,11 @@ def test_summary_markdown_and_labels():
     assert subspace_labels([5]) == ["S0 (5 poses)"]
 
 
+def _links(world) -> list[str]:
+    """The world's robot links in joint order (what `BookshelfEnv.view.link_names` holds)."""
+    return [world.link_names[j] for j in sorted(world.link_names)]
+
+
 @pytest.mark.parametrize(
     ("world_fixture", "tool"), [("ur5_world", "tool0"), ("sawyer_world", "tool")]
 )
@@ -370,7 +376,7 @@ def test_tool_link_is_drawn(world_fixture, tool, request, tmp_path):
     """The link carrying the tool frame has collision shapes, drawn in the tool colour."""
     world = request.getfixturevalue(world_fixture)
     assert tool_link(world.robot.urdf, world.robot.tool_frame) == tool
-    shapes = link_geometry(world)[tool]
+    shapes = link_geometry(world.robot, _links(world))[tool]
     assert shapes
     arch = shape_archetypes(shapes, color=TOOL_COLOR)
     (kind,) = arch
@@ -381,7 +387,7 @@ def test_tool_link_is_drawn(world_fixture, tool, request, tmp_path):
 @pytest.mark.parametrize("world_fixture", ["ur5_world", "sawyer_world"])
 def test_link_frames_match_pybullet(world_fixture, request):
     world = request.getfixturevalue(world_fixture)
-    frames = LinkFrames(world)
+    frames = LinkFrames(world.robot, _links(world))
     assert set(frames.names) == set(world.link_names.values())
     Q = np.random.default_rng(1).uniform(world.lower, world.upper, size=(3, world.dof))
     T = frames(Q)
@@ -396,10 +402,10 @@ def test_link_geometry_matches_pybullet(world_fixture, request):
     """URDF primitives placed at the logged link frames sit where PyBullet puts its shapes."""
     world = request.getfixturevalue(world_fixture)
     c = world.client
-    geom = link_geometry(world)
+    geom = link_geometry(world.robot, _links(world))
     by_name = {n: j for j, n in world.link_names.items()}
     q = np.random.default_rng(0).uniform(world.lower, world.upper)
-    frames = LinkFrames(world)
+    frames = LinkFrames(world.robot, _links(world))
     T = frames(q[None])
     world.set_q(q)
     for link, shapes in geom.items():

@@ -12,6 +12,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("sb3_contrib")
 
 from hap_gym.agents import make as make_agent  # noqa: E402
+from hap_gym.config.agents import load_agent_config  # noqa: E402
 from hap_gym.learning.checkpoint import env_shape, save_policy  # noqa: E402
 from hap_gym.learning.features import feature_spec_for  # noqa: E402
 from hap_gym.learning.networks import PointerNet  # noqa: E402
@@ -26,6 +27,7 @@ from hap_gym.training.dataset import Dataset, collect  # noqa: E402
 from hap_gym.training.imitation import BCSettings, agreement, bc_train  # noqa: E402
 
 ENV = "bookshelf-ur5"
+HAP_ONLINE = load_agent_config("hap").online  # the expert's: its subspaces are the features'
 
 
 @pytest.fixture(scope="module")
@@ -37,14 +39,14 @@ def env():
 
 @pytest.fixture(scope="module")
 def data(env):
-    return collect(env, make_agent("hap", env), [train_seed(0, i) for i in range(24)])
+    return collect(env, make_agent("hap", env), [train_seed(0, i) for i in range(24)], HAP_ONLINE)
 
 
 def test_wrapped_envs_pass_gymnasium_and_sb3_check_env():
     from gymnasium.utils.env_checker import check_env as gym_check
     from stable_baselines3.common.env_checker import check_env as sb3_check
 
-    e = make_env(ENV, 2, motion="fast", subspace=True, discrete=True)
+    e = make_env(ENV, 2, motion="fast", subspace=HAP_ONLINE, discrete=True)
     try:
         gym_check(e, skip_render_check=True)
         sb3_check(NoIdleHome(e), warn=False)
@@ -57,7 +59,7 @@ def test_wrapped_envs_pass_gymnasium_and_sb3_check_env():
 def test_bc_drives_loss_down_and_agrees_with_expert_on_held_out_episodes(env, data, tmp_path):
     data.save_npz(tmp_path / "d.npz")
     data = Dataset.load_npz(tmp_path / "d.npz")  # the .npz round trip (no pickle)
-    held = collect(env, make_agent("hap", env), list(VALIDATION_SEEDS[:4]))
+    held = collect(env, make_agent("hap", env), list(VALIDATION_SEEDS[:4]), HAP_ONLINE)
     torch.manual_seed(0)
     net = PointerNet(feature_spec_for(env, subspace=True), hidden=32)
     before = agreement(net, held)
@@ -184,7 +186,7 @@ def test_masks_from_observations_match_the_workers_masks():
     from hap_gym.training.common import EnvFactory
     from hap_gym.training.ppo import make_vec_env
 
-    vec = make_vec_env(EnvFactory(ENV, 2, None, "fast", False), 2, seed=3, subprocess=False)
+    vec = make_vec_env(EnvFactory(ENV, 2, None, "fast", None), 2, seed=3, subprocess=False)
     rng = np.random.default_rng(0)
     try:
         vec.reset()

@@ -11,8 +11,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import hap_gym  # noqa: F401  (registers the envs)
-from hap_gym.envs.bookshelf import MaskedDict
-from hap_gym.envs.wrappers import DiscreteActions, MaskedDiscrete
+from hap_gym.envs.actions import MaskedDict, MaskedDiscrete
+from hap_gym.envs.wrappers import DiscreteActions
 
 GYM_ID = "hap_gym/Bookshelf-UR5-v0"
 KW = {"num_tasks": 2, "motion": "fast"}

@@ -25,8 +25,8 @@ from hap_gym.config.agents import (
     RoboTSPAgentConfig,
     load_agent_config,
 )
-from hap_gym.envs.wrappers import seed_waypoints
-from hap_gym.hap.sequencer import HAPOnlineSettings, HAPSequencer
+from hap_gym.envs.actions import seed_waypoints
+from hap_gym.hap.sequencer import HAPSequencer
 from hap_gym.sequencing.problem import HOME, PENDING, Plan, Problem, Sequencer, Step
 from hap_gym.sequencing.sequencers import (
     ClusterRTSPSequencer,
@@ -51,8 +51,7 @@ def make_sequencer(agent: str | AgentConfig, decomposition=None, name: str | Non
     if isinstance(cfg, HAPAgentConfig):
         if decomposition is None:
             raise ValueError(f"agent {name!r} needs the env's HAP decomposition")
-        online = HAPOnlineSettings(**cfg.online.model_dump(), roadmap_seeds=cfg.seeds == "roadmap")
-        return HAPSequencer(decomposition, online, name=name)
+        return HAPSequencer(decomposition, cfg.online, cfg.seeds == "roadmap", name=name)
     if isinstance(cfg, RoboTSPAgentConfig):
         return RoboTSPSequencer()
     if isinstance(cfg, ClusterRTSPAgentConfig):

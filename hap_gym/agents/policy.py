@@ -5,7 +5,8 @@ The agent acts from `obs` alone (plus the env's public `decomposition` for roadm
 optional subspace feature): the network's greedy masked choice, a (task, candidate) slot or home.
 Its motion seed follows the HAP roadmap (`seeds: roadmap`, the default; through home between
 subspaces), or does so except within one subspace (`seeds: hybrid`), or is a straight line
-(`seeds: straight`): `hap_gym.learning.seeds`.
+(`seeds: straight`): `hap_gym.hap.subspaces.Subspaces.seed_path`, under the policy's online
+settings (its manifest's: the match threshold its features were trained with).
 """
 
 from __future__ import annotations
@@ -16,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from hap_gym.envs.wrappers import seed_waypoints
+from hap_gym.config.agents import SEED_KINDS
+from hap_gym.envs.actions import seed_waypoints
 from hap_gym.learning.inference import LoadedPolicy
-from hap_gym.learning.seeds import SEED_KINDS, RoadmapSeeder
 from hap_gym.util.paths import data_root
 
 
@@ -33,11 +34,8 @@ class PolicyAgent:
         self.T, self.C = int(u.max_tasks), int(u.max_candidates)
         self.W, self.dof = int(u.max_seed_waypoints), int(u.dof)
         self.q_home = np.asarray(u.q_home, dtype=float).copy()
-        self.seeder = (
-            None
-            if seeds == "straight"
-            else RoadmapSeeder(u.decomposition, within_subspace=seeds == "roadmap")
-        )
+        self.subspaces = policy.subspaces
+        self.within_subspace = seeds == "roadmap"
         self.sequencing_time_s = 0.0
         self.decision_times_s: list[float] = []
 
@@ -67,8 +65,8 @@ class PolicyAgent:
             task, cand = divmod(i, C)
             goal = np.asarray(obs["candidates"], dtype=float).reshape(T, C, -1)[task, cand]
         path = None
-        if self.seeder is not None:
-            path = self.seeder.path(q, at_home, goal, to_home=task == T)
+        if self.seeds != "straight":
+            path = self.subspaces.seed_path(q, at_home, goal, task == T, self.within_subspace)
         return {
             "task": int(task),
             "candidate": int(cand),

@@ -8,7 +8,7 @@ hold settings only; `hap_gym.agents` turns them into agents.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
@@ -16,7 +16,10 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 from hap_gym.util.paths import agents_dir
 
 Seeds = Literal["roadmap", "straight"]
-PolicySeeds = Literal["roadmap", "hybrid", "straight"]  # hap_gym.learning.seeds.SEED_KINDS
+#: a learned agent's motion seeds (`hap.subspaces.Subspaces.seed_path`): the roadmap rule,
+#: the same with straight lines inside one subspace, or straight lines only
+PolicySeeds = Literal["roadmap", "hybrid", "straight"]
+SEED_KINDS: tuple[str, ...] = get_args(PolicySeeds)
 
 
 class AgentConfigError(ValueError):
@@ -28,7 +31,8 @@ class _Strict(BaseModel):
 
 
 class HAPOnlineSpec(_Strict):
-    """HAP's online stage (Alg. 5); the defaults are `hap.sequencer.HAPOnlineSettings`'s."""
+    """HAP's online stage (Alg. 5): the settings of the decomposition's online services
+    (`hap.subspaces.Subspaces`: matching, labelling, locating) and of HAP's TSPs."""
 
     k_nearest: int = Field(10, gt=0, description="mapped nodes of a subspace tried per task")
     match_threshold: float = Field(
@@ -48,7 +52,9 @@ class HAPAgentConfig(_Agent):
     """HAP: the env's decomposition (offline stage) and the online matching + TSPs."""
 
     kind: Literal["hap"]
-    seeds: Seeds = Field("straight", description="roadmap paths or straight lines as motion seeds")
+    seeds: Seeds = Field(
+        "roadmap", description="roadmap paths (HAP) or straight lines (HAP-no-prior) as seeds"
+    )
     online: HAPOnlineSpec = HAPOnlineSpec()
 
 

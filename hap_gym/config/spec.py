@@ -8,7 +8,6 @@ from __future__ import annotations
 import difflib
 import hashlib
 import json
-import math
 from pathlib import Path
 from typing import Any, Literal
 
@@ -16,6 +15,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from hap_gym.config.hap import HAPSpec
+from hap_gym.config.motion import MotionSpec
 from hap_gym.util.paths import data_root, envs_dir
 
 Vec3 = tuple[float, float, float]
@@ -34,7 +34,7 @@ class IKSpec(_Strict):
 
     solver: Literal["ur_analytic", "numeric"]
     ur_model: str = "ur5"
-    seeds: int = Field(64, gt=0, description="numeric: restarts per pose (a fixed, seeded set)")
+    restarts: int = Field(64, gt=0, description="numeric: restarts per pose (a fixed, seeded set)")
     iterations: int = Field(60, gt=0)
     tolerance_pos: float = Field(1e-6, gt=0)
     tolerance_rot: float = Field(1e-5, gt=0)
@@ -138,69 +138,6 @@ class ObjectSampling(_Strict):
             lo, hi = getattr(self, name)
             if lo < 0 or lo > hi:
                 raise ValueError(f"{name} must be (low, high) with 0 <= low <= high")
-        return self
-
-
-class MotionSpec(BaseModel):
-    """The env spec's `motion:` section: settings of the motion pipeline
-    (`hap_gym.motion.MotionSettings` is built from it; these defaults are its defaults). Units:
-    rad, s, and m for margins. The mode (full or fast) is the env's `motion=` argument, not a
-    setting here."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
-
-    # the optimiser (TrajOpt-style SQP)
-    n_waypoints: int = Field(20, ge=3, description="waypoints of the optimised path")
-    safety_margin: float = Field(0.02, ge=0, description="required clearance (m)")
-    distance_margin: float = Field(0.05, ge=0, description="clearance at which hinges act (m)")
-    w_velocity: float = Field(1.0, gt=0, description="weight of the squared joint steps")
-    w_acceleration: float = Field(0.0, ge=0)
-    penalty_initial: float = Field(10.0, gt=0)
-    penalty_increase: float = Field(10.0, gt=1)
-    penalty_max: float = Field(1e4, gt=0)
-    trust_region_initial: float = Field(0.1, gt=0, description="rad")
-    trust_region_max: float = Field(1.0, gt=0, description="rad")
-    trust_expand: float = Field(1.5, ge=1, description="factor after an accepted step")
-    trust_shrink: float = Field(0.1, gt=0, lt=1, description="factor after a rejected step")
-    trust_min: float = Field(1e-4, gt=0, description="rad")
-    improve_ratio: float = 0.25
-    min_approx_improve: float = 1e-4
-    min_approx_improve_frac: float = 1e-2
-    constraint_tol: float = Field(1e-4, ge=0, description="m")
-    max_iterations: int = Field(40, gt=0)
-    max_contacts_per_point: int = Field(4, gt=0)
-    min_gradient_norm: float = Field(1e-2, ge=0, description="m per rad")
-    slack_scale: float = Field(10.0, gt=0)
-    slack_quadratic: float = Field(10.0, ge=0)
-    collision_substep: float = Field(0.1, gt=0, description="rad between swept collision points")
-    min_substeps: int = Field(1, gt=0)
-    max_substeps: int = Field(8, gt=0)
-    endpoint_ramp: float = 1.0
-    max_refinements: int = Field(2, ge=0)
-    time_limit: float | None = Field(None, gt=0, description="s; None: none")
-    qp_solver: Literal["daqp", "osqp"] = "daqp"
-    # fallback, validation, retiming
-    fallback_time_limit: float = Field(2.0, gt=0, description="BIT* budget, full mode (s)")
-    fallback_stop_at_first: bool = True
-    fallback_simplify: Literal["shortcut", "max", "none"] = "shortcut"
-    fallback_box_margin: float | None = Field(
-        math.pi / 2, gt=0, description="BIT* joint box around start and goal (rad); None: all"
-    )
-    fast_fallback_time_limit: float = Field(0.2, gt=0, description="s, fast mode without geometry")
-    fast_fallback_samples: int = Field(300, gt=0, description="fast mode's RRT-Connect budget")
-    straight_shortcut: bool = True
-    validation_resolution: float = Field(0.02, gt=0, description="max joint gap, dense check (rad)")
-    sample_rate: float = Field(250.0, gt=0, description="Hz of the executed trajectory")
-    toppra_gridpoints: int = Field(100, ge=2)
-    velocity_limit: float | None = Field(None, gt=0, description="rad/s for every joint")
-    acceleration_limit: float | None = Field(None, gt=0, description="rad/s² for every joint")
-
-    @model_validator(mode="after")
-    def _consistent(self) -> MotionSpec:
-        if self.distance_margin < self.safety_margin:
-            raise ValueError("distance_margin must be >= safety_margin")
-        if self.max_substeps < self.min_substeps:
-            raise ValueError("max_substeps must be >= min_substeps")
         return self
 
 

@@ -6,8 +6,8 @@ and exposes `action_masks()` as a flat boolean vector, as sb3-contrib's Maskable
 `get_action_masks(vec_env)`) expects. Its observation is the env's Dict with every array flattened
 to 1-D, for SB3's MultiInputPolicy. Its spaces pickle, so it runs in subprocess vector envs.
 
-Beside it, what every agent shares about the env's actions: `seed_waypoints` (a seed path as the
-action's `seed`/`seed_length` fields) and `learner_masks` (the flat masks a learner uses).
+What every agent shares about the env's actions (seed waypoints, the learner's flat masks, flat
+spaces) is the action codec, `hap_gym.envs.actions`.
 """
 
 from __future__ import annotations
@@ -18,57 +18,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from hap_gym.envs.bookshelf import MaskedDict
-
-
-class MaskedDiscrete(spaces.Discrete):
-    """The flat action space. `sample()` without a mask draws among the valid actions of the
-    env's `MaskedDict` action space's copy of the masks (a space, not the env: it pickles);
-    `sample(mask=wrapper.action_masks().astype(np.int8))` draws from the given mask."""
-
-    def __init__(self, n: int, source: MaskedDict | None = None) -> None:
-        super().__init__(n)
-        self.source = source
-
-    def sample(self, mask: Any = None, probability: Any = None) -> np.int64:
-        if mask is None and probability is None and self.source is not None:
-            m = self.source.masks
-            if m is not None:
-                mask = np.concatenate([m["candidate"].reshape(-1), [True]]).astype(np.int8)
-        return super().sample(mask=mask, probability=probability)
-
-
-def learner_masks(candidate_mask: np.ndarray, at_home: np.ndarray) -> np.ndarray:
-    """Flat masks `(..., T·C + 1)` from candidate masks `(..., T·C)` and at-home flags `(...)`:
-    the candidates, then home, except home from home while a task can be chosen (a zero-cost
-    no-op the env allows; a learner would idle on it to truncation)."""
-    cand = np.asarray(candidate_mask) > 0
-    home = ~((np.asarray(at_home) > 0) & cand.any(axis=-1))
-    return np.concatenate([cand, home[..., None]], axis=-1)
-
-
-def seed_waypoints(path: np.ndarray | None, W: int, dof: int, fill: np.ndarray) -> dict:
-    """The env's `seed`/`seed_length` action fields for a full seed path (interior waypoints,
-    subsampled to at most W)."""
-    out = np.broadcast_to(np.asarray(fill, dtype=float), (W, dof)).copy()
-    if path is None or len(path) <= 2:
-        return {"seed": out, "seed_length": 0}
-    inner = path[1:-1]
-    if len(inner) > W:
-        inner = inner[np.round(np.linspace(0, len(inner) - 1, W)).astype(int)]
-    out[: len(inner)] = inner
-    return {"seed": out, "seed_length": len(inner)}
-
-
-def flat_space(sp: spaces.Space) -> spaces.Space:
-    """The same space with every array flattened to 1-D (what SB3's MultiInputPolicy expects)."""
-    if isinstance(sp, spaces.Box):
-        return spaces.Box(sp.low.reshape(-1), sp.high.reshape(-1), dtype=sp.dtype)
-    if isinstance(sp, spaces.MultiDiscrete):
-        return spaces.MultiDiscrete(sp.nvec.reshape(-1))
-    if isinstance(sp, spaces.MultiBinary):
-        return spaces.MultiBinary(int(np.prod(sp.shape)))
-    return sp
+from hap_gym.envs.actions import MaskedDict, MaskedDiscrete, flat_space
 
 
 class DiscreteActions(gym.Wrapper, gym.utils.RecordConstructorArgs):

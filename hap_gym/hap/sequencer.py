@@ -4,14 +4,12 @@ roadmap paths as the seeds of the motion pipeline."""
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
-from scipy.spatial.distance import cdist
 
+from hap_gym.config.agents import HAPOnlineSpec
 from hap_gym.hap.roadmap import Decomposition
-from hap_gym.motion.timing import dedupe_path
+from hap_gym.hap.subspaces import Subspaces
 from hap_gym.sequencing.problem import (
     HOME,
     Plan,
@@ -28,77 +26,21 @@ from hap_gym.sequencing.tsp import solve_tsp
 EXACT_TSP_MAX_N = 12
 
 
-@dataclass
-class HAPOnlineSettings:
-    """Alg. 5's settings (agent files give them validated: `config.agents.HAPOnlineSpec`)."""
-
-    k_nearest: int = 10
-    match_threshold: float = 0.7
-    tsp_time_limit_s: float = 0.03
-    drop_smallest_subspaces: int = 0
-    roadmap_seeds: bool = True
-
-
 class HAPSequencer:
-    """Alg. 5: match tasks to subspaces, one TSP per subspace through home, roadmap seeds."""
+    """Alg. 5: match tasks to subspaces, one TSP per subspace through home, roadmap seeds
+    (`roadmap_seeds`; HAP-no-prior: none). Matching, locating and the roadmap paths are the
+    decomposition's online services (`hap.subspaces.Subspaces`) under `online`."""
 
-    def __init__(self, dec: Decomposition, settings: HAPOnlineSettings, name: str = "hap") -> None:
-        self.dec, self.s, self.name = dec, settings, name
-        sizes = [len(dec.mapped(k)) for k in range(dec.n_subspaces)]
-        keep = sorted(range(dec.n_subspaces), key=lambda k: sizes[k], reverse=True)
-        keep = keep[: max(1, dec.n_subspaces - settings.drop_smallest_subspaces)]
-        # subspaces the offline stage could not reach from home are never entered
-        self.unreachable = [k for k in keep if not dec.subspace_reachable[k]]
-        keep = [k for k in keep if k not in self.unreachable] or keep[:1]
-        self.subspaces = sorted(keep)  # in the order they were found
-        self._nodes = {k: dec.mapped(k) for k in self.subspaces}
-        self._trees = {k: cKDTree(dec.positions[self._nodes[k]]) for k in self.subspaces}
-        self._ctrees: dict[int, cKDTree] = {}  # C-space trees of the mapped nodes, for `locate`
-
-    def match(self, problem: Problem) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-        """Per task: subspace (-1 = none), matched node, and chosen configuration (q_t*)."""
-        M = problem.n_tasks
-        sub = np.full(M, -1)
-        node = np.full(M, -1)
-        q_star: list[np.ndarray | None] = [None] * M
-        pos = problem.poses[:, :3, 3]
-        for k in self.subspaces:
-            todo = np.flatnonzero(sub < 0)
-            if len(todo) == 0:
-                break
-            b = int(self.dec.base_index[k])
-            nodes = self._nodes[k]
-            kk = min(self.s.k_nearest, len(nodes))
-            _, idx = self._trees[k].query(pos[todo], k=kk)
-            idx = np.asarray(idx).reshape(len(todo), kk)
-            for row, t in enumerate(todo):
-                cands = problem.candidates[b][t]
-                if len(cands) == 0:
-                    continue
-                nn = nodes[idx[row]]
-                D = cdist(cands, self.dec.configs[k, nn])
-                i, j = np.unravel_index(int(np.argmin(D)), D.shape)
-                if D[i, j] < self.s.match_threshold:
-                    sub[t], node[t], q_star[t] = k, nn[j], cands[i]
-        return sub, node, q_star
-
-    def locate(self, problem: Problem) -> tuple[int, int] | None:
-        """Where the robot starts: None at home, else (subspace, node) of its nearest mapped
-        configuration (C-space L2, the match's metric) among the subspaces of its base within
-        the match threshold, or (-1, -1) outside every subspace."""
-        q = np.asarray(problem.q_start, dtype=float)
-        if np.abs(q - problem.q_home).max() <= 1e-9:
-            return None
-        best, where = np.inf, (-1, -1)
-        for k in self.subspaces:
-            if int(self.dec.base_index[k]) != int(problem.base_start):
-                continue
-            if k not in self._ctrees:
-                self._ctrees[k] = cKDTree(self.dec.configs[k, self._nodes[k]])
-            d, i = self._ctrees[k].query(q)
-            if d < best:
-                best, where = float(d), (k, int(self._nodes[k][i]))
-        return where if best < self.s.match_threshold else (-1, -1)
+    def __init__(
+        self,
+        dec: Decomposition,
+        online: HAPOnlineSpec,
+        roadmap_seeds: bool = True,
+        name: str = "hap",
+    ) -> None:
+        self.dec, self.online, self.name = dec, online, name
+        self.roadmap_seeds = bool(roadmap_seeds)
+        self.subspaces = Subspaces.of(dec, online)
 
     def plan(self, problem: Problem) -> Plan:
         """The plan from the problem's start. From home: every subspace's tour through home.
@@ -108,13 +50,15 @@ class HAPSequencer:
         meet only at home."""
         t0 = time.perf_counter()
         dec = self.dec
-        sub, node, q_star = self.match(problem)
+        sub, node, q_star = self.subspaces.match(problem)
         unreachable = [t for t in range(problem.n_tasks) if not problem.reachable(t)]
         outside = [t for t in range(problem.n_tasks) if sub[t] < 0 and problem.reachable(t)]
         steps: list[Step] = []
         qh = problem.q_home
         groups = sorted({int(k) for k in sub[sub >= 0]}, key=lambda k: (dec.base_index[k], k))
-        here = self.locate(problem)
+        here = None
+        if np.abs(np.asarray(problem.q_start, float) - qh).max() > 1e-9:  # not at home
+            here = self.subspaces.locate(problem.q_start, problem.base_start)
         if here is not None:
             k0, n0 = here
             if k0 in groups:
@@ -143,14 +87,14 @@ class HAPSequencer:
         """Subspace k's tasks as one TSP: from home back home, or (`start` = (q, node)) a path
         from the robot's configuration to home. Home reaches the subspace by a straight line to
         its mapped configuration nearest home (the entry), then along the roadmap."""
-        dec, qh = self.dec, problem.q_home
+        dec, qh, ss = self.dec, problem.q_home, self.subspaces
         b = int(dec.base_index[k])
         tasks = np.flatnonzero(sub == k)
         q = np.array([q_star[t] for t in tasks])
-        entry = dec.entry_node(k, qh)
+        entry = ss.entry[k]
         d_entry = float(dec.config_distance(qh, dec.configs[k, entry]))
         src = np.unique([*node[tasks], entry, *([] if start is None else [start[1]])])
-        dist, pred = dec.multi_source_paths(k, src)
+        dist, _ = ss.tree(k, src)
         row_of = {int(n): i for i, n in enumerate(src)}
         m = len(tasks)
         attach = dec.config_distance(q, dec.configs[k, node[tasks]])  # q_t* to its mapped node
@@ -173,38 +117,27 @@ class HAPSequencer:
             C,
             start=0,
             end=None if start is None else m + 1,
-            time_limit_s=self.s.tsp_time_limit_s,
+            time_limit_s=self.online.tsp_time_limit_s,
             exact_max_n=EXACT_TSP_MAX_N,
         )
-
-        def roadmap_seed(q_from, n_from, n_to, q_to):
-            if not self.s.roadmap_seeds:
-                return None
-            path = dec.reconstruct_path(pred[row_of[n_from]], n_from, n_to)
-            return dedupe_path(np.vstack([q_from, dec.configs[k, path], q_to]))
-
+        seeds = self.roadmap_seeds
         steps = []
         q_prev, n_prev = (qh, entry) if start is None else start
         for r in route[1:] if start is None else route[1:-1]:
             a = r - 1
             t = int(tasks[a])
             n_t = int(node[t])
-            steps.append(Step(t, q[a].copy(), b, roadmap_seed(q_prev, n_prev, n_t, q[a]), k))
+            seed = ss.within_path(k, q_prev, n_prev, n_t, q[a]) if seeds else None
+            steps.append(Step(t, q[a].copy(), b, seed, k))
             q_prev, n_prev = q[a], n_t
-        back = roadmap_seed(qh, entry, n_prev, q_prev)
-        steps.append(Step(HOME, qh.copy(), b, None if back is None else back[::-1].copy(), k))
+        back = ss.leave_path(k, n_prev, q_prev) if seeds else None
+        steps.append(Step(HOME, qh.copy(), b, back, k))
         return steps
 
     def _leave(self, problem: Problem, k: int, n: int) -> Step:
         """Home from the robot's configuration: back along subspace k's roadmap to its entry
         (a straight line from outside every subspace)."""
         qh, b = problem.q_home, int(problem.base_start)
-        if k < 0 or not self.s.roadmap_seeds:
+        if k < 0 or not self.roadmap_seeds:
             return Step(HOME, qh.copy(), b)
-        entry = self.dec.entry_node(k, qh)
-        try:
-            path = self.dec.path(k, entry, n)
-        except ValueError:  # not connected to the entry
-            return Step(HOME, qh.copy(), b, None, k)
-        seed = dedupe_path(np.vstack([qh, self.dec.configs[k, path], problem.q_start]))
-        return Step(HOME, qh.copy(), b, seed[::-1].copy(), k)
+        return Step(HOME, qh.copy(), b, self.subspaces.leave_path(k, n, problem.q_start), k)

@@ -362,8 +362,8 @@ def _dedupe_tol(Q: np.ndarray, owner: np.ndarray, tol: float) -> tuple[np.ndarra
 class _NumericIK(_IKSolver):
     """Batched damped-least-squares IK from a fixed set of seeds, for redundant arms.
 
-    Every pose starts from the same seeds (so neighbouring poses converge to neighbouring
-    solutions); the (pose, seed) problems run compiled and in parallel (`hap_gym.ik_numeric`);
+    Every pose starts from the same restarts (so neighbouring poses converge to neighbouring
+    solutions); the (pose, restart) problems run compiled and in parallel (`hap_gym.ik_numeric`);
     converged results stay inside the limits, are verified, and deduplicated at `dedupe_tol`.
     """
 
@@ -372,8 +372,8 @@ class _NumericIK(_IKSolver):
         self.chain = robot.chain
         self.lower, self.upper = robot.lower, robot.upper
         rng = np.random.default_rng(spec.seed)
-        self.seeds = rng.uniform(self.lower, self.upper, size=(spec.seeds, robot.dof))
-        self.chunk = max(1, 20000 // spec.seeds)
+        self.starts = rng.uniform(self.lower, self.upper, size=(spec.restarts, robot.dof))
+        self.chunk = max(1, 20000 // spec.restarts)
 
     def solve(self, poses_base: np.ndarray, twins: bool = True) -> IKSolutions:
         parts_q, parts_own = [], []
@@ -396,7 +396,7 @@ class _NumericIK(_IKSolver):
             c.placements,
             c.axes,
             c.tool,
-            self.seeds,
+            self.starts,
             np.ascontiguousarray(targets),
             self.lower,
             self.upper,
@@ -404,5 +404,5 @@ class _NumericIK(_IKSolver):
             sp.tolerance_pos,
             sp.tolerance_rot,
         )
-        owner = np.repeat(np.arange(len(targets)), len(self.seeds))
+        owner = np.repeat(np.arange(len(targets)), len(self.starts))
         return _dedupe_tol(Q[ok], owner[ok], sp.dedupe_tol)

@@ -55,7 +55,7 @@ def env_shape(env) -> dict[str, Any]:
     """The env facts a checkpoint depends on (public attributes of the unwrapped env)."""
     u = env.unwrapped
     return {
-        "env": u.spec_data.name,
+        "env": u.env_spec.name,
         "dof": int(u.dof),
         "n_bases": int(u.n_bases),
         "max_tasks": int(u.max_tasks),

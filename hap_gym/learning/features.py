@@ -16,14 +16,16 @@ same weights serve any task count.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
-from scipy.spatial import cKDTree
+
+from hap_gym.config.agents import HAPOnlineSpec
+from hap_gym.hap.subspaces import Subspaces
 
 SUBSPACE_KEY = "candidate_subspace"
 SUBSPACE_DIST_KEY = "candidate_subspace_dist"
@@ -91,110 +93,46 @@ def feature_spec_for(env: gym.Env, subspace: bool = False) -> FeatureSpec:
     )
 
 
-@dataclass
-class SubspaceLabeler:
-    """Labels configurations with the HAP subspace of their nearest mapped node (C-space L2).
-
-    A configuration farther than `threshold` from every mapped node (HAP's match threshold) gets
-    the label K (none). Built from the decomposition's public arrays."""
-
-    decomposition: Any
-    threshold: float = 0.7
-    _tree: cKDTree | None = field(default=None, repr=False)
-    _sub: np.ndarray | None = field(default=None, repr=False)
-    _node: np.ndarray | None = field(default=None, repr=False)
-    # the last candidate array labelled and its labels: the candidates stay fixed for an
-    # episode, so `subspace_obs` looks them up once per episode, not once per step
-    _memo: tuple[np.ndarray, np.ndarray | None, dict[str, np.ndarray]] | None = field(
-        default=None, repr=False
-    )
-
-    def __post_init__(self) -> None:
-        dec = self.decomposition
-        Q, S, N = [], [], []
-        for k in range(dec.n_subspaces):
-            nodes = dec.mapped(k)
-            Q.append(dec.configs[k, nodes])
-            S.append(np.full(len(nodes), k))
-            N.append(nodes)
-        self.K = int(dec.n_subspaces)
-        if Q:
-            self._tree = cKDTree(np.concatenate(Q))
-            self._sub, self._node = np.concatenate(S), np.concatenate(N)
-
-    def nearest(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(subspace or K, node or -1, distance) of each row of Q (..., dof)."""
-        Q = np.asarray(Q, dtype=np.float64)
-        shape = Q.shape[:-1]
-        if self._tree is None:
-            return np.full(shape, self.K), np.full(shape, -1), np.full(shape, np.inf)
-        dist, idx = self._tree.query(Q.reshape(-1, Q.shape[-1]))
-        sub = np.where(dist < self.threshold, self._sub[idx], self.K)
-        node = np.where(dist < self.threshold, self._node[idx], -1)
-        return sub.reshape(shape), node.reshape(shape), dist.reshape(shape)
-
-
 class SubspaceFeature(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
-    """Adds `candidate_subspace` (T, C) and `candidate_subspace_dist` (T, C) to the env's Dict
-    observation: the HAP subspace of each candidate's nearest mapped node, from the env's public
-    `decomposition`. Wrap the raw env (before `DiscreteActions`)."""
+    """Adds `candidate_subspace` (T, C), `candidate_subspace_dist` (T, C) and `q_subspace` (1,)
+    to the env's Dict observation: the HAP subspace of each candidate's nearest mapped node and
+    the robot's own (`subspace_obs`), from the env's public `decomposition` under `online` (the
+    expert's online settings: its match threshold). Wrap the raw env (before
+    `DiscreteActions`)."""
 
-    def __init__(self, env: gym.Env, threshold: float = 0.7) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, threshold=threshold)
+    def __init__(self, env: gym.Env, online: HAPOnlineSpec) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, online=online)
         gym.ObservationWrapper.__init__(self, env)
         u = env.unwrapped
-        self.labeler = SubspaceLabeler(u.decomposition, threshold)
+        self.subspaces = Subspaces.of(u.decomposition, online)
+        K = self.subspaces.K
         T, C = u.max_tasks, u.max_candidates
         self.observation_space = spaces.Dict(
             {
                 **env.observation_space.spaces,
-                SUBSPACE_KEY: spaces.MultiDiscrete(np.full((T, C), self.labeler.K + 1)),
+                SUBSPACE_KEY: spaces.MultiDiscrete(np.full((T, C), K + 1)),
                 SUBSPACE_DIST_KEY: spaces.Box(0.0, 100.0, (T, C), dtype=np.float64),
-                CURRENT_SUBSPACE_KEY: spaces.MultiDiscrete(np.array([self.labeler.K + 1])),
+                CURRENT_SUBSPACE_KEY: spaces.MultiDiscrete(np.array([K + 1])),
             }
         )
 
     def observation(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        return {**obs, **subspace_obs(self.labeler, obs)}
+        return {**obs, **subspace_obs(self.subspaces, obs)}
 
 
-def subspace_obs(labeler: SubspaceLabeler, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def subspace_obs(subspaces: Subspaces, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The subspace observation arrays of an env observation: each candidate's subspace and
-    distance to its nearest mapped node, (T, C), and the robot's own subspace, (1,) (K, none,
-    at home: subspaces meet there). With the env's `candidate_count` (the slots repeat each
-    task's distinct candidates cyclically), only the distinct candidates are looked up, and only
-    when they differ from the labeler's last ones (once per episode)."""
-    candidates = np.asarray(obs["candidates"])
-    count = obs.get("candidate_count")
-    memo = labeler._memo
-    if memo is None or not (
-        np.array_equal(memo[0], candidates)
-        and (count is None) == (memo[1] is None)
-        and (count is None or np.array_equal(memo[1], count))
-    ):
-        labels = _candidate_subspaces(labeler, candidates, count)
-        count_copy = None if count is None else np.array(count, copy=True)
-        labeler._memo = (candidates.copy(), count_copy, labels)
+    distance to its nearest mapped node, (T, C) (`Subspaces.label_candidates`: looked up once
+    per episode), and the robot's own subspace, (1,) (K, none, at home: subspaces meet
+    there)."""
+    sub, dist = subspaces.label_candidates(obs["candidates"], obs.get("candidate_count"))
     at_home = bool(np.asarray(obs["at_home"]).reshape(-1)[0])
-    own = labeler.K if at_home else int(labeler.nearest(np.asarray(obs["q"])[None])[0][0])
-    fresh = {k: v.copy() for k, v in labeler._memo[2].items()}  # callers keep what they get
-    return {**fresh, CURRENT_SUBSPACE_KEY: np.array([own], dtype=np.int64)}
-
-
-def _candidate_subspaces(
-    labeler: SubspaceLabeler, candidates: np.ndarray, count: np.ndarray | None
-) -> dict[str, np.ndarray]:
-    """Each candidate's subspace and distance to its nearest mapped node, (T, C)."""
-    if count is None:
-        sub, _, dist = labeler.nearest(candidates)
-    else:
-        T, C, _ = candidates.shape
-        n = np.clip(np.rint(np.asarray(count)).astype(np.int64), 1, C)
-        rows = np.concatenate([np.arange(k) + t * C for t, k in enumerate(n)])
-        s1, _, d1 = labeler.nearest(candidates.reshape(T * C, -1)[rows])
-        src = (np.arange(C)[None, :] % n[:, None]) + np.r_[0, np.cumsum(n)[:-1]][:, None]
-        sub, dist = s1[src], d1[src]
-    return {SUBSPACE_KEY: sub.astype(np.int64), SUBSPACE_DIST_KEY: np.minimum(dist, 100.0)}
+    own = subspaces.K if at_home else int(subspaces.label(np.asarray(obs["q"])[None])[0][0])
+    return {
+        SUBSPACE_KEY: sub,
+        SUBSPACE_DIST_KEY: dist,
+        CURRENT_SUBSPACE_KEY: np.array([own], dtype=np.int64),
+    }
 
 
 def to_tensors(obs: dict[str, Any], device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:

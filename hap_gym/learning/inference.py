@@ -14,14 +14,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from hap_gym.envs.wrappers import learner_masks
+from hap_gym.config.agents import HAPOnlineSpec
+from hap_gym.envs.actions import flat_space, learner_masks
+from hap_gym.hap.subspaces import Subspaces
 from hap_gym.learning.checkpoint import check_compatible, load_policy
-from hap_gym.learning.features import (
-    SUBSPACE_KEY,
-    SubspaceLabeler,
-    subspace_obs,
-    to_tensors,
-)
+from hap_gym.learning.features import SUBSPACE_KEY, subspace_obs, to_tensors
 from hap_gym.learning.networks import PointerNet
 
 MLP_OBS_KEYS = (
@@ -55,26 +52,37 @@ def build_mlp_policy(env, net_arch: list[int]):
 def _mlp_obs_space(u):
     from gymnasium import spaces
 
-    from hap_gym.envs.wrappers import flat_space
-
     return spaces.Dict({k: flat_space(u.observation_space[k]) for k in MLP_OBS_KEYS})
 
 
+def manifest_online(manifest: dict[str, Any], where: str) -> HAPOnlineSpec:
+    """The online settings a policy's subspace features and roadmap seeds use: its manifest's
+    `online` (the expert's settings at training), or, for manifests written before it was
+    recorded, the settings' defaults (which those policies were trained with)."""
+    raw = manifest.get("online")
+    if raw is None:
+        return HAPOnlineSpec()
+    try:
+        return HAPOnlineSpec.model_validate(raw)
+    except ValueError as e:
+        raise ValueError(f"{where}: manifest field 'online': {e}") from None
+
+
 class LoadedPolicy:
-    """A checkpoint's network, ready to act in a compatible env."""
+    """A checkpoint's network, ready to act in a compatible env. `subspaces`: the env's
+    decomposition's online services under the policy's online settings (`manifest_online`)."""
 
     def __init__(self, module: torch.nn.Module, manifest: dict[str, Any], env, where: str) -> None:
         self.module, self.manifest, self.where = module.eval(), manifest, where
         self.kind = manifest["policy"]
-        self.labeler: SubspaceLabeler | None = None
-        if self.kind == "pointer" and module.spec.n_subspaces:
-            dec = env.unwrapped.decomposition
-            if dec.n_subspaces != module.spec.n_subspaces:
-                raise ValueError(
-                    f"{where}: uses the subspace feature over {module.spec.n_subspaces} HAP "
-                    f"subspaces, but this env's decomposition has {dec.n_subspaces}"
-                )
-            self.labeler = SubspaceLabeler(dec)
+        dec = env.unwrapped.decomposition
+        self.subspaces = Subspaces.of(dec, manifest_online(manifest, where))
+        self.features = self.kind == "pointer" and bool(module.spec.n_subspaces)
+        if self.features and dec.n_subspaces != module.spec.n_subspaces:
+            raise ValueError(
+                f"{where}: uses the subspace feature over {module.spec.n_subspaces} HAP "
+                f"subspaces, but this env's decomposition has {dec.n_subspaces}"
+            )
 
     @classmethod
     def from_dir(cls, path: str | Path, env) -> LoadedPolicy:
@@ -93,8 +101,8 @@ class LoadedPolicy:
 
     def prepare(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The observation the network reads (adds the subspace feature if it uses it)."""
-        if self.labeler is not None and SUBSPACE_KEY not in obs:
-            obs = {**obs, **subspace_obs(self.labeler, obs)}
+        if self.features and SUBSPACE_KEY not in obs:
+            obs = {**obs, **subspace_obs(self.subspaces, obs)}
         return obs
 
     @torch.no_grad()

@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from pydantic import ValidationError
 
-from hap_gym.config.spec import MotionSpec
+from hap_gym.config.motion import MODES, MotionSpec
 from hap_gym.motion.fallback import plan_bitstar
+from hap_gym.motion.measure import paper_measure
 from hap_gym.motion.model import (
     CollisionModel,
     CompiledModel,
@@ -26,86 +26,55 @@ from hap_gym.motion.model import (
 )
 from hap_gym.motion.rrt import plan_rrt_connect
 from hap_gym.motion.timing import max_jerk, retime_simple, retime_toppra
-from hap_gym.motion.trajopt import TrajOptResult, TrajOptSettings, densify, optimize, path_length
-
-MODES = ("full", "fast")
+from hap_gym.motion.trajopt import TrajOptResult, densify, optimize, path_length
 
 
 @dataclass(frozen=True)
-class MotionSettings(TrajOptSettings):
-    """Settings of the motion pipeline (the env spec's `motion` section, validated by
-    `config.spec.MotionSpec`, which also checks these when built directly): the optimiser's own
-    (`TrajOptSettings`, inherited) and those of the fallback, validation and retiming. Units:
-    rad, s, and the world's distance unit (m) for the margins.
+class JointLimits:
+    """The velocity and acceleration limits every part of a segment uses (rad/s, rad/s² per
+    joint), resolved once (`resolve_limits`)."""
 
-    mode: "full" (optimiser → BIT* fallback → TOPP-RA) or "fast" (dense check of the seed, simple
-    trapezoidal retiming, a compiled RRT-Connect of at most `fast_fallback_samples` samples only
-    if the seed collides, or BIT* for `fast_fallback_time_limit` s on models without compiled
-    geometry; meant for fast gym stepping).
-    velocity_limit / acceleration_limit: if set, one value for every joint that overrides the
-    model's `vmax` / `amax`. fallback_box_margin: BIT* samples the joint box spanned by start and
-    goal widened by this much (rad) on each side, within the limits; None = the full limits.
-    validation_resolution: the dense check of every returned trajectory (and the optimiser's).
-    """
-
-    mode: str = "full"
-    fallback_time_limit: float = 2.0
-    fallback_stop_at_first: bool = True
-    fallback_simplify: str = "shortcut"
-    fallback_box_margin: float | None = float(np.pi / 2)
-    fast_fallback_time_limit: float = 0.2
-    fast_fallback_samples: int = 300
-    straight_shortcut: bool = True
-    validation_resolution: float = 0.02
-    sample_rate: float = 250.0
-    toppra_gridpoints: int = 100
-    velocity_limit: float | None = None
-    acceleration_limit: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(
-                f"invalid motion settings: mode: must be one of {MODES}, not {self.mode!r}"
-            )
-        try:  # the rules live in one place: the env spec's `motion:` model
-            MotionSpec.model_validate(
-                {k: v for k, v in dataclasses.asdict(self).items() if k != "mode"}, strict=False
-            )
-        except ValidationError as e:
-            raise ValueError("invalid motion settings: " + _messages(e)) from None
-
-    @classmethod
-    def from_spec(cls, spec: MotionSpec, mode: str = "full") -> MotionSettings:
-        """The settings of an env spec's validated `motion:` section, in `mode`."""
-        return cls(**spec.model_dump(), mode=mode)
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any] | None) -> MotionSettings:
-        """Build from a mapping (a `motion:` section, plus optionally `mode`); unknown keys or
-        wrong types: ValueError naming the setting."""
-        d = dict(d or {})
-        mode = d.pop("mode", "full")
-        try:
-            spec = MotionSpec.model_validate(d)
-        except ValidationError as e:
-            raise ValueError("invalid motion settings: " + _messages(e)) from None
-        return cls.from_spec(spec, mode)
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    def trajopt(self) -> TrajOptSettings:
-        """The optimiser's part of these settings (the dense check at the validation resolution
-        included)."""
-        return TrajOptSettings(
-            **{f.name: getattr(self, f.name) for f in dataclasses.fields(TrajOptSettings)}
-        )
+    vmax: np.ndarray
+    amax: np.ndarray
 
 
-def _messages(err: ValidationError) -> str:
-    return "; ".join(
-        f"{'.'.join(map(str, e['loc'])) or '<root>'}: {e['msg']}" for e in err.errors()
-    )
+def resolve_limits(
+    model: CollisionModel, spec: MotionSpec, vmax: Any = None, amax: Any = None
+) -> JointLimits:
+    """The limits of a segment planner, each from the first source that gives it: an explicit
+    argument, the spec's `velocity_limit` / `acceleration_limit` (an env file's override), then
+    the model's `vmax` / `amax` (or `model.robot.vmax` / `amax`)."""
+    dof = int(model.dof)
+    out = []
+    for arg, over, name in (
+        (vmax, spec.velocity_limit, "vmax"),
+        (amax, spec.acceleration_limit, "amax"),
+    ):
+        val = arg
+        if val is None and over is not None:
+            val = over
+        if val is None:
+            val = getattr(model, name, None)
+        if val is None:
+            val = getattr(getattr(model, "robot", None), name, None)
+        if val is None:
+            raise ValueError(f"no {name}: pass it, set the spec's limit, or give the model {name}")
+        arr = np.broadcast_to(np.asarray(val, float), (dof,)).copy()
+        arr.setflags(write=False)
+        out.append(arr)
+    return JointLimits(out[0], out[1])
+
+
+@dataclass
+class SegmentMeasures:
+    """`SegmentPlanner.measure`: the paper's max jerk and execution time at the velocity limits
+    (NaN and 0 for a failed segment), and the seed's validity and jerk (None without a seed)."""
+
+    max_jerk: float = float("nan")
+    exec_time_vmax_s: float = 0.0
+    seed_valid: bool | None = None
+    straight_valid: bool | None = None
+    seed_max_jerk: float | None = None
 
 
 @dataclass
@@ -141,6 +110,7 @@ class SegmentResult:
     failure_reason: str | None = None
     seed_free: bool | None = None  # fast mode: did the seed (or straight line) pass the check
     notes: list[str] = field(default_factory=list)
+    measures: SegmentMeasures = field(default_factory=SegmentMeasures)
 
     def to_dict(self, arrays: bool = False) -> dict[str, Any]:
         """JSON-friendly dict; trajectories only if `arrays`."""
@@ -184,29 +154,6 @@ def check_path(model: CollisionModel, Q: np.ndarray, resolution: float) -> bool:
     if checker is not None:
         return bool(checker.path_free(Q, resolution))
     return bool(np.all(model.are_valid(dense_checkpoints(Q, resolution))))
-
-
-def _joint_limits(
-    model: CollisionModel, s: MotionSettings, vmax: Any, amax: Any
-) -> tuple[np.ndarray, np.ndarray]:
-    """Velocity/acceleration limits: explicit argument, settings override, then the model's
-    `vmax`/`amax` (or `model.robot.vmax`/`amax`)."""
-    dof = int(model.dof)
-    out = []
-    for arg, over, name in ((vmax, s.velocity_limit, "vmax"), (amax, s.acceleration_limit, "amax")):
-        val = arg
-        if val is None and over is not None:
-            val = over
-        if val is None:
-            val = getattr(model, name, None)
-        if val is None:
-            val = getattr(getattr(model, "robot", None), name, None)
-        if val is None:
-            raise ValueError(
-                f"no {name}: pass it, set the settings' limit, or give the model {name}"
-            )
-        out.append(np.broadcast_to(np.asarray(val, float), (dof,)).copy())
-    return out[0], out[1]
 
 
 def _seed_polyline(
@@ -253,7 +200,7 @@ class _Query:
     q_goal: np.ndarray
     seed: np.ndarray
     seeded: bool
-    settings: MotionSettings
+    settings: MotionSpec
     rng_seed: int
 
 
@@ -307,7 +254,7 @@ def _rrt_connect(q: _Query, model: CompiledModel, led: _Ledger) -> np.ndarray | 
 
 def _optimised(q: _Query, interior: np.ndarray | None, led: _Ledger) -> TrajOptResult:
     """The optimiser on the planning model from the seed's interior waypoints."""
-    opt = optimize(q.planner, q.q_start, q.q_goal, seed=interior, settings=q.settings.trajopt())
+    opt = optimize(q.planner, q.q_start, q.q_goal, seed=interior, settings=q.settings)
     led.optimizer_time_s += opt.time_s
     led.optimizer_iterations += opt.iterations
     return opt
@@ -388,60 +335,128 @@ def _retime_full(
     return times, Q, "simple"
 
 
+class SegmentPlanner:
+    """Plans, validates and retimes moves on one model with one spec, in one mode; the joint
+    limits are resolved once, at construction (`resolve_limits`: an explicit `vmax`/`amax`,
+    then the spec's `velocity_limit`/`acceleration_limit`, then the model's own), and every
+    part of a segment (planning, retiming, the paper's measure) uses them.
+
+    full (`_plan_full`): optimiser from the seed (the given polyline, else the straight line); if
+    it fails, BIT* (seeded with the segment's `rng_seed`) and the optimiser from its simplified
+    path, or that path itself if the optimiser fails on it. The optimiser (distances, its dense
+    checks) and BIT* work on the model's `fast_checker` if it has one (the world's compiled
+    geometry); the trajectory returned is validated densely with `model.are_valid`. Then TOPP-RA;
+    if its spline leaves the validated corridor, the simple retimer on the validated polyline.
+    fast (`_plan_fast`): the seed if it is valid, else a compiled RRT-Connect (or a short BIT* on
+    models that are not compiled), retimed with the simple retimer.
+    An invalid start or goal fails at once."""
+
+    def __init__(
+        self,
+        model: CollisionModel,
+        spec: MotionSpec | None = None,
+        mode: str = "full",
+        vmax: Any = None,
+        amax: Any = None,
+    ) -> None:
+        if mode not in MODES:
+            raise ValueError(f"motion mode must be one of {MODES}, not {mode!r}")
+        self.model = model
+        self.spec = spec if spec is not None else MotionSpec()
+        self.mode = mode
+        self.limits = resolve_limits(model, self.spec, vmax, amax)
+
+    def plan(
+        self,
+        q_start: np.ndarray,
+        q_goal: np.ndarray,
+        seed_path: np.ndarray | None = None,
+        rng_seed: int = 0,
+    ) -> SegmentResult:
+        """Plan, validate and retime the move q_start → q_goal (see the class docstring); the
+        result carries its `measures` (`measure`), computed after the planning time."""
+        res = self._plan(q_start, q_goal, seed_path, rng_seed)
+        res.measures = self.measure(res, seed_path, q_start, q_goal)
+        return res
+
+    def _plan(self, q_start, q_goal, seed_path, rng_seed) -> SegmentResult:
+        t0 = time.perf_counter()
+        model, s = self.model, self.spec
+        q_start = np.asarray(q_start, float).ravel()
+        q_goal = np.asarray(q_goal, float).ravel()
+        dof = int(model.dof)
+        if q_start.shape != (dof,) or q_goal.shape != (dof,):
+            raise ValueError(f"q_start/q_goal must have {dof} joints")
+        vlim, alim = self.limits.vmax, self.limits.amax
+        led = _Ledger()
+        tc = time.perf_counter()
+        ends = np.asarray(model.are_valid(np.vstack([q_start, q_goal])), bool)
+        led.validation_time_s += time.perf_counter() - tc
+        if not ends.all():
+            return _failed(t0, dof, led, "start_invalid" if not ends[0] else "goal_invalid")
+        q = _Query(
+            model, planning_model(model), q_start, q_goal,
+            _seed_polyline(seed_path, q_start, q_goal), seed_path is not None, s, rng_seed,
+        )  # fmt: skip
+        if self.mode == "fast":
+            validator = "geometry" if q.planner is not model else "model"
+            path = _plan_fast(q, led)
+            if path is None:
+                return _failed(
+                    t0, dof, led, "seed_invalid_and_fallback_failed", validator=validator
+                )
+            times, Q = _retimed_simple(path.waypoints, vlim, alim, s.sample_rate, led)
+            return _succeeded(t0, led, path, validator, times, Q, "simple")
+        path = _plan_full(q, led)
+        if path is None:
+            return _failed(t0, dof, led, "optimizer_and_fallback_failed")
+        timed = _retime_full(q, path, vlim, alim, led)
+        if timed is None:
+            return _failed(t0, dof, led, "validation_failed", path)
+        return _succeeded(t0, led, path, "model", *timed)
+
+    def measure(
+        self, res: SegmentResult, seed_path: np.ndarray | None, q_start, q_goal
+    ) -> SegmentMeasures:
+        """The paper's measures of a planned segment (`motion.measure`, on the optimiser's grid
+        of `n_waypoints`, at this planner's velocity limits) and how its seed fared: whether the
+        seed and the straight line between its ends are collision-free on the planning model at
+        the validation resolution (fast mode checked the seed already: reused), and the seed's
+        own paper-measure jerk."""
+        vmax, n = self.limits.vmax, self.spec.n_waypoints
+        out = SegmentMeasures()
+        if res.success:
+            m = paper_measure(res.waypoints, vmax, n)
+            out.max_jerk, out.exec_time_vmax_s = m.max_jerk, m.exec_time_s
+        if seed_path is not None:
+            seed_path = _seed_polyline(
+                seed_path, np.asarray(q_start, float).ravel(), np.asarray(q_goal, float).ravel()
+            )
+            checker = planning_model(self.model)
+            res_m = self.spec.validation_resolution
+            out.straight_valid = bool(check_path(checker, seed_path[[0, -1]], res_m))
+            out.seed_valid = (
+                res.seed_free
+                if res.seed_free is not None
+                else bool(check_path(checker, seed_path, res_m))
+            )
+            out.seed_max_jerk = paper_measure(seed_path, vmax, n).max_jerk
+        return out
+
+
 def plan_segment(
     model: CollisionModel,
     q_start: np.ndarray,
     q_goal: np.ndarray,
     seed_path: np.ndarray | None = None,
-    settings: MotionSettings | None = None,
+    spec: MotionSpec | None = None,
+    mode: str = "full",
     rng_seed: int = 0,
     vmax: np.ndarray | float | None = None,
     amax: np.ndarray | float | None = None,
 ) -> SegmentResult:
-    """Plan, validate and retime the move q_start → q_goal.
-
-    full (`_plan_full`): optimiser from the seed (the given polyline, else the straight line); if
-    it fails, BIT* (seeded with `rng_seed`) and the optimiser from its simplified path, or that
-    path itself if the optimiser fails on it. The optimiser (distances, its dense checks) and
-    BIT* work on the model's `fast_checker` if it has one (the world's compiled geometry); the
-    trajectory returned is validated densely with `model.are_valid`. Then TOPP-RA; if its spline
-    leaves the validated corridor, the simple retimer on the validated polyline.
-    fast (`_plan_fast`): the seed if it is valid, else a compiled RRT-Connect (or a short BIT* on
-    models that are not compiled), retimed with the simple retimer.
-    An invalid start or goal fails at once.
-    """
-    t0 = time.perf_counter()
-    s = settings or MotionSettings()
-    q_start = np.asarray(q_start, float).ravel()
-    q_goal = np.asarray(q_goal, float).ravel()
-    dof = int(model.dof)
-    if q_start.shape != (dof,) or q_goal.shape != (dof,):
-        raise ValueError(f"q_start/q_goal must have {dof} joints")
-    vlim, alim = _joint_limits(model, s, vmax, amax)
-    led = _Ledger()
-    tc = time.perf_counter()
-    ends = np.asarray(model.are_valid(np.vstack([q_start, q_goal])), bool)
-    led.validation_time_s += time.perf_counter() - tc
-    if not ends.all():
-        return _failed(t0, dof, led, "start_invalid" if not ends[0] else "goal_invalid")
-    q = _Query(
-        model, planning_model(model), q_start, q_goal, _seed_polyline(seed_path, q_start, q_goal),
-        seed_path is not None, s, rng_seed,
-    )  # fmt: skip
-    if s.mode == "fast":
-        validator = "geometry" if q.planner is not model else "model"
-        path = _plan_fast(q, led)
-        if path is None:
-            return _failed(t0, dof, led, "seed_invalid_and_fallback_failed", validator=validator)
-        times, Q = _retimed_simple(path.waypoints, vlim, alim, s.sample_rate, led)
-        return _succeeded(t0, led, path, validator, times, Q, "simple")
-    path = _plan_full(q, led)
-    if path is None:
-        return _failed(t0, dof, led, "optimizer_and_fallback_failed")
-    timed = _retime_full(q, path, vlim, alim, led)
-    if timed is None:
-        return _failed(t0, dof, led, "validation_failed", path)
-    return _succeeded(t0, led, path, "model", *timed)
+    """One segment with a `SegmentPlanner(model, spec, mode, vmax, amax)` (see it)."""
+    return SegmentPlanner(model, spec, mode, vmax, amax).plan(q_start, q_goal, seed_path, rng_seed)
 
 
 def _failed(

@@ -30,6 +30,7 @@ import osqp
 import scipy.sparse as sp
 from numba import njit
 
+from hap_gym.config.motion import TrajOptSpec
 from hap_gym.motion.model import CollisionModel
 
 # --- path utilities -------------------------------------------------------------------------------
@@ -87,51 +88,6 @@ def densify(path: np.ndarray, resolution: float) -> np.ndarray:
 # --- optimiser ------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class TrajOptSettings:
-    """Parameters of the optimiser (defaults follow TrajOpt's where it has one).
-
-    `min_gradient_norm` (distance unit per rad): distance rows with a smaller gradient are ignored
-    (see `_Linearisation`). `slack_scale`, `slack_quadratic`: QP conditioning (see `_QP`).
-    `qp_solver`: "daqp" (dense dual active set, default) or "osqp" (sparse ADMM); both solve the
-    same convex subproblem.
-    `validation_resolution`: if set, a converged trajectory is checked densely (no joint gap above
-    it) with `are_valid`; invalid points between waypoints become extra collision points and the
-    optimisation continues (at most `max_refinements` times) instead of returning a tunnelling path.
-    """
-
-    n_waypoints: int = 20
-    safety_margin: float = 0.02
-    distance_margin: float = 0.05
-    w_velocity: float = 1.0
-    w_acceleration: float = 0.0
-    penalty_initial: float = 10.0
-    penalty_increase: float = 10.0
-    penalty_max: float = 1e4
-    trust_region_initial: float = 0.1
-    trust_region_max: float = 1.0
-    trust_expand: float = 1.5
-    trust_shrink: float = 0.1
-    trust_min: float = 1e-4
-    improve_ratio: float = 0.25
-    min_approx_improve: float = 1e-4
-    min_approx_improve_frac: float = 1e-2
-    constraint_tol: float = 1e-4
-    max_iterations: int = 40
-    max_contacts_per_point: int = 4
-    min_gradient_norm: float = 1e-2
-    slack_scale: float = 10.0
-    slack_quadratic: float = 10.0
-    collision_substep: float = 0.1
-    min_substeps: int = 1
-    max_substeps: int = 8
-    endpoint_ramp: float = 1.0
-    validation_resolution: float | None = None
-    max_refinements: int = 2
-    time_limit: float | None = None
-    qp_solver: str = "daqp"
-
-
 @dataclass
 class TrajOptResult:
     """Outcome of one optimisation.
@@ -163,7 +119,7 @@ class _Points:
     """
 
     def __init__(
-        self, T: int, S: int, s: TrajOptSettings, extra: tuple[np.ndarray, np.ndarray] | None
+        self, T: int, S: int, s: TrajOptSpec, extra: tuple[np.ndarray, np.ndarray] | None
     ) -> None:
         wp = np.arange(1, T - 1)
         iv = np.repeat(np.arange(T - 1), S)
@@ -276,7 +232,7 @@ class _QP:
     belong to collision point p; unused rows get l = −∞.
     """
 
-    def __init__(self, T: int, dof: int, pts: _Points, alloc: np.ndarray, s: TrajOptSettings):
+    def __init__(self, T: int, dof: int, pts: _Points, alloc: np.ndarray, s: TrajOptSpec):
         self.T, self.dof, self.alloc = T, dof, alloc
         self.row_pt = np.repeat(np.arange(pts.n), alloc)
         self.offset = np.r_[0, np.cumsum(alloc)[:-1]]
@@ -400,7 +356,7 @@ class _DenseQP:
     iterations, more once μ is large.
     """
 
-    def __init__(self, T: int, dof: int, pts: _Points, s: TrajOptSettings) -> None:
+    def __init__(self, T: int, dof: int, pts: _Points, s: TrajOptSpec) -> None:
         self.T, self.dof, self.pts = T, dof, pts
         self.ni = (T - 2) * dof
         self.P_ii, self.P_ie = _dense_smoothness(T, dof, s.w_velocity, s.w_acceleration)
@@ -509,14 +465,14 @@ def _hinge_rows(pt, d, g, Qp, ia, ib, wa, wb, dsafe, X, A, lower, sense):
             sense[r] = _DAQP_SOFT | _DAQP_ACTIVE_LOWER
 
 
-def _smooth(X: np.ndarray, s: TrajOptSettings) -> float:
+def _smooth(X: np.ndarray, s: TrajOptSpec) -> float:
     v = s.w_velocity * float(np.sum(np.diff(X, axis=0) ** 2))
     if s.w_acceleration > 0 and len(X) >= 3:
         v += s.w_acceleration * float(np.sum(np.diff(X, n=2, axis=0) ** 2))
     return v
 
 
-def _substeps(X: np.ndarray, s: TrajOptSettings) -> int:
+def _substeps(X: np.ndarray, s: TrajOptSpec) -> int:
     """Intermediate collision points per interval, from the seed's largest joint step."""
     gap = float(np.abs(np.diff(X, axis=0)).max()) if len(X) > 1 else 0.0
     need = int(np.ceil(gap / s.collision_substep - 1e-9)) - 1
@@ -528,11 +484,11 @@ def optimize(
     q_start: np.ndarray,
     q_goal: np.ndarray,
     seed: np.ndarray | None = None,
-    settings: TrajOptSettings | None = None,
+    settings: TrajOptSpec | None = None,
 ) -> TrajOptResult:
     """Optimise a trajectory from q_start to q_goal, seeded with `seed` (a polyline between them,
     resampled by arc length to the waypoint count) or with the straight line."""
-    s = settings or TrajOptSettings()
+    s = settings if settings is not None else TrajOptSpec()
     t0 = time.perf_counter()
     q_start = np.asarray(q_start, float).ravel()
     q_goal = np.asarray(q_goal, float).ravel()

@@ -133,7 +133,7 @@ def bench_train(
         probe.close()
     elif init:
         raise ValueError("--init: only a pointer policy can be fine-tuned here")
-    subspace = bool(start is not None and start.module.spec.n_subspaces)
+    subspace = start.subspaces.online if start is not None and start.features else None
     t0 = time.perf_counter()
     vec = make_vec_env(EnvFactory(env_name, tasks, None, "fast", subspace), envs, seed=seed)
     setup = time.perf_counter() - t0

@@ -18,9 +18,11 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from hap_gym.config.agents import HAPOnlineSpec
 from hap_gym.config.spec import load_env_spec
+from hap_gym.envs.actions import learner_masks
 from hap_gym.envs.bookshelf import BookshelfEnv
-from hap_gym.envs.wrappers import DiscreteActions, learner_masks
+from hap_gym.envs.wrappers import DiscreteActions
 from hap_gym.learning.features import SubspaceFeature
 
 TRAIN_SEED_BASE = 10_000
@@ -45,18 +47,19 @@ def make_env(
     tasks: int,
     max_tasks: int | None = None,
     motion: str = "fast",
-    subspace: bool = False,
+    subspace: HAPOnlineSpec | None = None,
     discrete: bool = False,
 ) -> gym.Env:
     """A bookshelf env by its registered gym id (so `env.spec` says it is nondeterministic: step
-    infos carry wall-clock timings), optionally with the subspace feature and `DiscreteActions`."""
+    infos carry wall-clock timings), optionally with the subspace feature under the online
+    settings `subspace` (the expert's) and `DiscreteActions`."""
     gym_id = load_env_spec(env_name).gym_id
     if gym_id in gym.registry:
         env: gym.Env = gym.make(gym_id, num_tasks=tasks, max_tasks=max_tasks, motion=motion)
     else:
         env = BookshelfEnv(env_name, num_tasks=tasks, max_tasks=max_tasks, motion=motion)
-    if subspace:
-        env = SubspaceFeature(env)
+    if subspace is not None:
+        env = SubspaceFeature(env, subspace)
     if discrete:
         env = DiscreteActions(env)
     return env
@@ -82,7 +85,7 @@ class EnvFactory:
     tasks: int
     max_tasks: int | None
     motion: str
-    subspace: bool
+    subspace: HAPOnlineSpec | None  # the subspace feature's online settings (None: no feature)
 
     def __call__(self) -> gym.Env:
         torch.set_num_threads(1)

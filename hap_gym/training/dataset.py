@@ -16,8 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from hap_gym.envs.wrappers import seed_waypoints
-from hap_gym.learning.features import SubspaceLabeler, subspace_obs
+from hap_gym.config.agents import HAPOnlineSpec
+from hap_gym.envs.actions import seed_waypoints
+from hap_gym.hap.subspaces import Subspaces
+from hap_gym.learning.features import subspace_obs
 
 OBS_DTYPES = {
     "q": np.float32,
@@ -124,18 +126,20 @@ def collect(
     env,
     expert,
     seeds: list[int],
+    online: HAPOnlineSpec,
     learner: Callable[[dict[str, np.ndarray]], int] | None = None,
     beta: float = 1.0,
     rng: np.random.Generator | None = None,
     max_steps: int | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> Dataset:
-    """Roll episodes on `seeds`; the expert labels every state. The action executed is the
+    """Roll episodes on `seeds`; the expert labels every state (and `online`, its online
+    settings, the subspace features of the rows). The action executed is the
     expert's with probability `beta`, else the learner's (DAgger); `learner=None` is pure BC.
     Stops after the episode in which `max_steps` rows are reached."""
     u = env.unwrapped
     T, C = u.max_tasks, u.max_candidates
-    labeler = SubspaceLabeler(u.decomposition)
+    subspaces = Subspaces.of(u.decomposition, online)
     rng = rng or np.random.default_rng(0)
     rows: dict[str, list] = {k: [] for k in OBS_DTYPES}
     expert_idx, targets, rewards, episode = [], [], [], []
@@ -146,7 +150,7 @@ def collect(
         expert.reset(obs, info)
         done, total = False, 0.0
         while not done:
-            full = {**obs, **subspace_obs(labeler, obs)}
+            full = {**obs, **subspace_obs(subspaces, obs)}
             a = expert.expert_action(obs, info)
             i = action_index(a, T, C)
             for k in OBS_DTYPES:
@@ -176,7 +180,7 @@ def collect(
         np.asarray(rewards, dtype=np.float64),
         np.asarray(episode, dtype=np.int64),
         {
-            "env": u.spec_data.name,
+            "env": u.env_spec.name,
             "max_tasks": T,
             "max_candidates": C,
             "episodes": n_ep,

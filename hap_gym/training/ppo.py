@@ -13,7 +13,7 @@ from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnvWrapper, VecMonitor
 
-from hap_gym.envs.wrappers import learner_masks
+from hap_gym.envs.actions import learner_masks
 from hap_gym.learning.networks import PointerPolicy
 from hap_gym.training.common import EnvFactory
 

@@ -26,9 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from hap_gym.learning.seeds import SEED_KINDS
+from hap_gym.config.agents import SEED_KINDS
 
 CHECKPOINTS = "checkpoints"
+EXPERT = "hap"  # the agent file of the expert that BC and DAgger imitate
 ALGOS = ("bc", "dagger", "ppo", "bc+ppo")
 
 
@@ -107,7 +108,11 @@ class Trainer:
         self.args, self.command = args, command
         self.out = Path(args.out)
         self.out.mkdir(parents=True, exist_ok=True)
+        from hap_gym.config.agents import load_agent_config
+
         self.env = make_env(args.env, args.tasks, motion="fast")
+        # the expert's online settings: its subspaces are the feature's and the roadmap seeds'
+        self.online = load_agent_config(EXPERT).online
         self.spec = feature_spec_for(self.env, subspace=args.subspace)
         self.net = PointerNet(self.spec, hidden=args.hidden) if args.policy == "pointer" else None
         self.curve_path = self.out / "curve.csv"
@@ -199,7 +204,7 @@ class Trainer:
 
         net = self.net.config() if kind == "pointer" else {"net_arch": hyper["ppo"]["mlp_net_arch"]}
         return {
-            "env": self.env.unwrapped.spec_data.name,
+            "env": self.env.unwrapped.env_spec.name,
             "policy": kind,
             "net": net,
             "env_shape": env_shape(self.env),
@@ -209,6 +214,7 @@ class Trainer:
             "tasks": self.args.tasks,
             "seeds": self.args.seeds,
             "subspace_feature": bool(self.args.subspace),
+            "online": self.online.model_dump(),
             "command": self.command,
             "code_version": code_version(),
             "evaluation": {"validation": self.evaluation, "reference": self.reference["agents"]},
@@ -264,7 +270,7 @@ class Trainer:
     def _expert(self):
         from hap_gym.agents import make as make_agent
 
-        return make_agent("hap", self.env)
+        return make_agent(EXPERT, self.env)
 
     def _collect(self, seeds, steps, learner=None, beta=1.0, rng=None):
         from hap_gym.training.dataset import collect
@@ -274,6 +280,7 @@ class Trainer:
             self.env,
             self._expert(),
             seeds,
+            self.online,
             learner=learner,
             beta=beta,
             rng=rng,
@@ -405,7 +412,7 @@ class Trainer:
         st = PPOSettings.fine_tuning() if init == "bc" else PPOSettings()
         if a.lr:
             st.learning_rate = a.lr
-        factory = EnvFactory(a.env, a.tasks, None, "fast", a.subspace)
+        factory = EnvFactory(a.env, a.tasks, None, "fast", self.online if a.subspace else None)
         vec = make_vec_env(factory, a.envs, seed=a.seed * 100_000 + 60_000 + 10_000)
         tb = self.out / "tb" if self.tb is not None else None
         net_cfg = self.net.config() if self.net is not None else None

@@ -4,6 +4,7 @@ own colour) and the links' world poses from pinocchio."""
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -13,8 +14,8 @@ import pinocchio as pin
 import rerun as rr
 from scipy.spatial.transform import Rotation
 
+from hap_gym.kinematics.robot import Robot
 from hap_gym.scene.geometry import Primitive, urdf_collision_shapes
-from hap_gym.scene.world import World
 from hap_gym.viz.style import LINK_COLOR
 
 
@@ -29,12 +30,12 @@ class Shape:
     local: np.ndarray
 
 
-def link_geometry(world: World) -> dict[str, list[Shape]]:
-    """Collision primitives of every robot link, in each link's URDF frame (the frames
-    `LinkFrames` gives), from the same URDF reader the compiled geometry uses."""
-    names = set(world.link_names.values())
+def link_geometry(robot: Robot, link_names: Sequence[str]) -> dict[str, list[Shape]]:
+    """Collision primitives of the robot's links `link_names`, in each link's URDF frame (the
+    frames `LinkFrames` gives), from the same URDF reader the compiled geometry uses."""
+    names = set(link_names)
     out: dict[str, list[Shape]] = {}
-    for name, prims in urdf_collision_shapes(world.robot.urdf).items():
+    for name, prims in urdf_collision_shapes(robot.urdf).items():
         if name in names:
             out[name] = [shape_of(p) for p in prims]
     return out
@@ -68,11 +69,12 @@ class LinkFrames:
 
     Pinocchio's frames are the URDF link frames the collision origins refer to, and agree with
     `World.link_poses` (PyBullet) to ~1e-7 m; unlike it, this neither moves the PyBullet robot
-    nor costs a round of client calls per link, and uses its own pinocchio data."""
+    nor costs a round of client calls per link, and uses its own pinocchio data. The robot's
+    base pose is read at each call (`robot.T_world_base`)."""
 
-    def __init__(self, world: World) -> None:
-        self.robot = world.robot
-        self.names = [world.link_names[j] for j in sorted(world.link_names)]
+    def __init__(self, robot: Robot, link_names: Sequence[str]) -> None:
+        self.robot = robot
+        self.names = list(link_names)
         model = self.robot.model
         missing = [n for n in self.names if not model.existFrame(n)]
         if missing:

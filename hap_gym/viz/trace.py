@@ -39,6 +39,7 @@ import numpy as np
 import rerun as rr
 from scipy.spatial.transform import Rotation
 
+from hap_gym.envs.view import SceneView
 from hap_gym.viz.robot import LinkFrames, link_geometry, shape_archetypes, tool_link
 from hap_gym.viz.scene import (
     log_objects,
@@ -117,11 +118,12 @@ class EpisodeLogger:
         task_subspace: Callable[[gym.Env], np.ndarray] | None = env_task_subspaces,
         color: Sequence[int] | None = None,
     ) -> None:
-        if not hasattr(env, "task_subspaces"):
+        if not isinstance(getattr(env, "view", None), SceneView):
             raise TypeError(f"EpisodeLogger needs a hap-gym BookshelfEnv, got {type(env)}")
         if samples_per_segment < 2:
             raise ValueError(f"samples_per_segment must be >= 2, got {samples_per_segment}")
         self.u = env
+        self.view: SceneView = env.view
         self.rec = recording
         self.root = root.strip("/")
         self.samples_per_segment = int(samples_per_segment)
@@ -137,7 +139,7 @@ class EpisodeLogger:
         self._min_start = (0, 0.0)
         self._obs: dict[str, Any] | None = None  # the observation the next action is chosen on
         self._static_done = False
-        self._frames = LinkFrames(env.world)
+        self._frames = LinkFrames(self.view.robot, self.view.link_names)
         self._base: int | None = None
         self._episode_return = 0.0
         self._n_tasks = 0
@@ -218,13 +220,11 @@ class EpisodeLogger:
 
     # --- logging --------------------------------------------------------------------------------
     def _log_static(self) -> None:
-        u, rec = self.u, self.rec
-        dec = u.decomposition
-        sizes = [len(dec.mapped(k)) for k in range(dec.n_subspaces)]
-        labels = subspace_labels(sizes, dec.subspace_reachable.tolist())
-        log_static_scene(rec, self.root, u.spec_data, labels)
-        tool = tool_link(u.robot.urdf, u.robot.tool_frame)
-        for link, shapes in link_geometry(u.world).items():
+        view, rec = self.view, self.rec
+        labels = subspace_labels(list(view.subspace_sizes), list(view.subspace_reachable))
+        log_static_scene(rec, self.root, view.spec, labels)
+        tool = tool_link(view.robot.urdf, view.robot.tool_frame)
+        for link, shapes in link_geometry(view.robot, view.link_names).items():
             kw = {"color": TOOL_COLOR} if link == tool else {}
             for kind, arch in shape_archetypes(shapes, **kw).items():
                 rec.log(self._path("robot", link, kind), arch, static=True)
@@ -240,11 +240,12 @@ class EpisodeLogger:
         rec.log(self._path("metrics", "fallback"), rr.SeriesPoints(**kw), static=True)
 
     def _log_episode_start(self, obs: dict[str, Any], info: dict[str, Any]) -> None:
-        u, rec = self.u, self.rec
+        rec = self.rec
         self._at(0.0)
         n = len(info["task_status"])
         self._n_tasks = n
-        log_objects(rec, self.root, u.world.objects)
+        objects = self.view.objects()
+        log_objects(rec, self.root, objects)
         self._base = None
         base = int(info["base_index"])
         self._log_pedestal(base)
@@ -258,7 +259,7 @@ class EpisodeLogger:
             self._path("events"),
             rr.TextLog(
                 f"{self.root}: episode {self.episode} start (step {self.step_index}): {n} tasks, "
-                f"{len(u.world.objects)} objects, base {base}",
+                f"{len(objects)} objects, base {base}",
                 level="INFO",
             ),
         )
@@ -266,7 +267,7 @@ class EpisodeLogger:
     def _log_pedestal(self, base: int) -> None:
         if base != self._base:
             self._base = base
-            log_pedestal(self.rec, self.root, self.u.spec_data, base)
+            log_pedestal(self.rec, self.root, self.view.spec, base)
 
     def _log_robot(self, Q: np.ndarray, times: np.ndarray) -> None:
         """Link poses at configurations Q, at episode times `times` and the current step."""
@@ -288,7 +289,7 @@ class EpisodeLogger:
     def _tool_path(self, Q: np.ndarray, max_points: int = 200) -> np.ndarray:
         if len(Q) > max_points:
             Q = Q[np.round(np.linspace(0, len(Q) - 1, max_points)).astype(int)]
-        return self.u.robot.fk_batch(Q)[:, :3, 3]
+        return self.view.robot.fk_batch(Q)[:, :3, 3]
 
     def _goal_of(self, action: dict[str, Any], obs: dict[str, Any]) -> np.ndarray:
         """The configuration the action asked for, read from the observation it was chosen on."""
@@ -403,7 +404,7 @@ class TraceWrapper(EpisodeLogger, gym.Wrapper):
         color: Sequence[int] | None = None,
     ) -> None:
         gym.Wrapper.__init__(self, env)
-        if not hasattr(env.unwrapped, "task_subspaces"):
+        if not isinstance(getattr(env.unwrapped, "view", None), SceneView):
             raise TypeError(f"TraceWrapper needs a hap-gym BookshelfEnv, got {type(env.unwrapped)}")
         EpisodeLogger.__init__(
             self, env.unwrapped, recording, root, samples_per_segment, task_subspace, color
