@@ -304,15 +304,23 @@ def _count(items: list) -> dict:
 
 
 def bench_step(
-    env: str, episodes: int = 3, tasks: int = 10, seed: int = 0, agent_name: str = "hap"
+    env: str,
+    episodes: int = 3,
+    tasks: int | None = None,
+    seed: int = 0,
+    agent_name: str = "hap",
 ) -> dict:
     """Reset time, fast-mode steps per second and full-mode median step time, acting with
-    `agent_name` (its seeds decide how often fast mode needs its fallback)."""
+    `agent_name` (its seeds decide how often fast mode needs its fallback); `tasks` None: the
+    env's `tasks.default_tasks`."""
 
     import hap_gym
     from hap_gym.agents import make as make_agent
     from hap_gym.motion.pipeline import warm_up
+    from hap_gym.runner import run_episode, summarize
 
+    if tasks is None:
+        tasks = load_env_spec(env).tasks.default_tasks
     _at_least("episodes", episodes)
     _at_least("tasks", tasks)
     _at_least("seed", seed, 0)
@@ -327,32 +335,22 @@ def bench_step(
     for mode in ("fast", "full"):
         e = hap_gym.make_env(env, num_tasks=tasks, motion=mode)
         agent = make_agent(agent_name, e)
-        resets, steps, ok = [], [], 0
-        for ep in range(episodes):
-            t0 = time.perf_counter()
-            obs, info = e.reset(seed=seed + ep)
-            resets.append(time.perf_counter() - t0)
-            agent.reset(obs, info)
-            done = False
-            while not done:
-                a = agent.act(obs, info)
-                t0 = time.perf_counter()
-                obs, _, term, trunc, info = e.step(a)
-                steps.append(time.perf_counter() - t0)
-                ok += info["segment"]["success"]
-                done = term or trunc
+        records = [run_episode(e, agent, seed + ep) for ep in range(episodes)]
         e.close()
+        resets = [r.reset_time_s for r in records]
+        steps = [t for r in records for t in r.step_times_s]
+        ok = summarize(records)["segment_success_rate"]
         if mode == "fast":
             out.update(
                 reset_s=float(np.median(resets)),
                 steps_per_s_fast=len(steps) / sum(steps),
                 step_s_median_fast=float(np.median(steps)),
-                segment_success_fast=ok / len(steps),
+                segment_success_fast=ok,
             )
         else:
             out.update(
                 step_s_median_full=float(np.median(steps)),
                 step_s_p95_full=float(np.percentile(steps, 95)),
-                segment_success_full=ok / len(steps),
+                segment_success_full=ok,
             )
     return out

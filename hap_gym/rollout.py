@@ -1,5 +1,5 @@
-"""Roll agents out in the environment, record comparisons of several agents into one Rerun
-file, and summarise episodes the way the paper reports."""
+"""Roll agents out in the environment and record comparisons of several agents into one Rerun
+file (episodes by `runner.run_episode`, summarised by `runner.summarize`)."""
 
 from __future__ import annotations
 
@@ -10,23 +10,15 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 import rerun as rr
 
 from hap_gym.agents import make as make_agent
-from hap_gym.config.spec import load_env_spec
+from hap_gym.runner import EpisodeRecord, run_episode
 from hap_gym.viz.blueprint import SUMMARY_ENTITY, comparison_blueprint, summary_markdown
 from hap_gym.viz.style import AGENT_COLORS
 from hap_gym.viz.trace import TraceWrapper, entity_name
 
 EnvSource = gym.Env | str | Callable[[], gym.Env]
-
-
-def gym_id(env: str) -> str:
-    """Gymnasium id of an env spec name (or the id itself)."""
-    if "/" in env:
-        return env
-    return load_env_spec(env).gym_id
 
 
 def rollout(
@@ -38,7 +30,7 @@ def rollout(
     motion: str = "full",
     progress: bool = True,
     env: gym.Env | None = None,
-) -> list[dict]:
+) -> list[EpisodeRecord]:
     """`episodes` episodes of one agent on seeds seed, seed+1, ..."""
     import hap_gym
 
@@ -58,57 +50,6 @@ def rollout(
         if own:
             env.close()
     return out
-
-
-def summarize(episodes: list[dict]) -> dict[str, Any]:
-    """The paper's metrics over episodes (jerk over all successful trajectories): max_jerk_* in
-    the paper's measure (`motion.measure`), max_jerk_toppra_* of the TOPP-RA samples beside it."""
-    jerk = [j for e in episodes for j in e["max_jerk"]]
-    jerk_toppra = [j for e in episodes for j in e.get("max_jerk_toppra", [])]
-    tasks = sum(e["tasks"] for e in episodes)
-    return {
-        "episodes": len(episodes),
-        "success_rate": sum(e["tasks_done"] for e in episodes) / tasks if tasks else 0.0,
-        "motion_planning_time_s": float(np.mean([e["motion_planning_time_s"] for e in episodes])),
-        "exec_time_per_task_s": float(np.mean([e["exec_time_per_task_s"] for e in episodes])),
-        "max_jerk_mean": float(np.mean(jerk)) if jerk else None,
-        "max_jerk_std": float(np.std(jerk)) if jerk else None,
-        "max_jerk_toppra_mean": float(np.mean(jerk_toppra)) if jerk_toppra else None,
-        "max_jerk_toppra_std": float(np.std(jerk_toppra)) if jerk_toppra else None,
-        "sequencing_time_s": float(np.mean([e["sequencing_time_s"] for e in episodes])),
-        "subspaces_used": float(np.mean([e.get("subspaces_used", 0) for e in episodes])),
-        "failed_segments": int(sum(e["failed_segments"] for e in episodes)),
-        "fallback_segments": int(sum(e["fallback_segments"] for e in episodes)),
-        "segments": int(sum(e["segments"] for e in episodes)),
-        "return_mean": float(np.mean([e["return"] for e in episodes])),
-        "truncated_episodes": int(sum(e["truncated"] for e in episodes)),
-    }
-
-
-def run_episode(
-    env: gym.Env, agent: Any, seed: int, options: dict[str, Any] | None = None
-) -> dict[str, Any]:
-    """One episode of `agent` on `env` from `reset(seed)`; its metrics plus seed, return, steps,
-    truncated and the agent's `sequencing_time_s`."""
-    obs, info = env.reset(seed=seed, options=options)
-    agent.reset(obs, info)
-    if isinstance(env, TraceWrapper):
-        env.log_episode_metric("sequencing_time_s", agent.sequencing_time_s)
-    total, steps = 0.0, 0
-    terminated = truncated = False
-    while not (terminated or truncated):
-        obs, reward, terminated, truncated, info = env.step(agent.act(obs, info))
-        total += float(reward)
-        steps += 1
-    return {
-        **info["metrics"],
-        "seed": int(seed),
-        "return": total,
-        "steps": steps,
-        "truncated": bool(truncated),
-        "sequencing_time_s": float(agent.sequencing_time_s),
-        "subspaces_used": int(getattr(getattr(agent, "plan", None), "subspaces_used", 0)),
-    }
 
 
 def _open_env(source: EnvSource, tasks: int, env_kwargs: dict[str, Any]) -> tuple[gym.Env, bool]:
@@ -133,7 +74,7 @@ def record_comparison(
     samples_per_segment: int = 25,
     progress: Callable[[str, int], None] | None = None,
     **env_kwargs: Any,
-) -> dict[str, list[dict[str, Any]]]:
+) -> dict[str, list[EpisodeRecord]]:
     """Run every agent on seeds seed .. seed + episodes - 1 into one `.rrd` at `path`.
 
     `env`: a gym id (`hap_gym/Bookshelf-UR5-v0`) or spec name (`bookshelf-ur5`), built with
@@ -142,8 +83,8 @@ def record_comparison(
     share one env, so they see identical episodes. Episodes start at the same `step` and
     `traj_time` for every agent, and on the same timeline `episode k`. The default blueprint
     puts the agents' 3D views side by side over plots, the events and a summary table
-    (`/summary`, every agent and episode so far). Returns, per agent name, one dict per
-    episode (see `run_episode`). `progress(agent, episode)` is called after each episode."""
+    (`/summary`, every agent and episode so far). Returns, per agent name, one record per
+    episode (`runner.EpisodeRecord`). `progress(agent, episode)` is called after each episode."""
     if not agents:
         raise ValueError("record_comparison needs at least one agent")
     if episodes < 1:
@@ -172,7 +113,7 @@ def record_comparison(
             for i, r in enumerate(roots)
         ]
         policies = [make_agent(a, w) for a, w in zip(agents, wrappers, strict=True)]
-        results: dict[str, list[dict[str, Any]]] = {a: [] for a in agents}
+        results: dict[str, list[EpisodeRecord]] = {a: [] for a in agents}
         for ep in range(episodes):
             starts = [w.next_episode_start for w in wrappers]
             step0, t0 = max(s for s, _ in starts), max(t for _, t in starts)
@@ -181,7 +122,9 @@ def record_comparison(
                 results[name].append(run_episode(w, policy, seed + ep, options))
                 if progress is not None:
                     progress(name, ep)
-            table = summary_markdown({entity_name(a): results[a] for a in agents})
+            table = summary_markdown(
+                {entity_name(a): [r.metrics for r in results[a]] for a in agents}
+            )
             rec.log(
                 SUMMARY_ENTITY,
                 rr.TextDocument(table, media_type=rr.MediaType.MARKDOWN),
@@ -193,3 +136,7 @@ def record_comparison(
         rec.disconnect()
         if owned:
             base.close()
+
+
+# `run_episode` is the runner's, re-exported here for the README's trace snippet
+__all__ = ["record_comparison", "rollout", "run_episode"]

@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 import hap_gym  # noqa: F401  (registers the envs)
-from hap_gym.agents import AgentConfigError, SequencerAgent, make, make_sequencer
+from hap_gym.agents import Agent, AgentConfigError, Expert, SequencerAgent, make, make_sequencer
 from hap_gym.config.agents import HAPOnlineSpec, available_agents, load_agent_config
 from hap_gym.config.spec import MotionSpec, SpecError, load_env_spec
 from hap_gym.envs.wrappers import DiscreteActions
@@ -66,6 +66,31 @@ def test_agents_need_only_obs_info_and_the_public_view(env, name):
         if term or trunc:
             break
     assert term and info["metrics"]["tasks_done"] + info["metrics"]["tasks_failed"] == 3
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+def test_planners_are_experts_reporting_their_own_subspaces(env, name):
+    """Every planner is an `Expert`; its `task_subspaces()` is its own plan's match, mapped to
+    the env's task indices (task 0, unreachable, is not in the plan's problem: the others
+    shift), all -1 for the baselines."""
+    agent = make(name, PublicView(env))
+    assert isinstance(agent, Agent) and isinstance(agent, Expert)
+    far = np.eye(4)
+    far[:3, 3] = 10.0  # out of reach: FAILED at reset, left out of `problem()`
+    env.reset(seed=4)
+    poses = np.concatenate([far[None], env.unwrapped.problem()[0].poses[:2]])
+    obs, info = env.reset(seed=4, options={"poses": poses})
+    assert info["unreachable_tasks"] == [0]
+    agent.reset(obs, info)
+    sub = agent.task_subspaces()
+    problem, ids = env.unwrapped.problem()
+    assert ids.tolist() == [1, 2] and sub.shape == (3,) and sub[0] == -1
+    if name.startswith("hap"):
+        matched, _, _ = agent.sequencer.match(problem)
+        assert sub[1:].tolist() == matched.tolist() and (matched >= 0).any()
+        assert agent.subspaces_used == len(set(matched[matched >= 0].tolist()))
+    else:
+        assert sub.tolist() == [-1, -1, -1] and agent.subspaces_used == 0
 
 
 def test_expert_action_from_the_public_view(env):

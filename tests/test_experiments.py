@@ -85,6 +85,41 @@ def test_rows_whole_agents_share_task_sets(inline_sweep):
     assert (inline_sweep / "rows.csv").read_text().count("\n") == len(rows) + 1
 
 
+def test_rows_carry_the_reset_info(inline_sweep):
+    """`resampled_tasks` and the other reset-time fields are the reset info's. The column once
+    read the last step's info, which has no such key, and was always 0: sweep seed 7 resamples a
+    task at 3 tasks in trial 0 (the env redraws a task without any collision-free IK)."""
+    import hap_gym
+
+    rows = {r["row_id"]: r for r in load_rows(inline_sweep)}
+    env = hap_gym.make_env(ENV, num_tasks=max(TASKS), max_tasks=max(TASKS), motion="fast")
+    try:
+        for r in rows.values():
+            _, info = env.reset(seed=r["seed"], options={"num_tasks": r["tasks"]})
+            for k in ("resampled_tasks", "unreachable_tasks", "candidates_cut", "objects"):
+                assert r[k] == info[k], (r["row_id"], k)
+            assert r["ik_time_s"] > 0
+    finally:
+        env.close()
+    assert rows[TrialKey("hap", 3, 0).row_id]["resampled_tasks"] > 0
+
+
+def test_rows_show_the_acting_agents_subspaces(inline_sweep):
+    """Segments carry the subspace the agent's own plan gave their task: HAP's match for HAP,
+    none for RoboTSP (which has no subspaces), so all its tasks are outside subspaces."""
+    for r in load_rows(inline_sweep):
+        segs = json.loads(r["segments_json"])
+        subs = {s["subspace"] for s in segs if s["task"] >= 0}
+        if r["agent"] == "robotsp":
+            assert subs == {-1} and r["tasks_outside_subspaces"] == r["tasks"]
+            assert r["subspaces_used"] == 0
+        else:
+            inside = {s["task"] for s in segs if s["task"] >= 0 and s["subspace"] >= 0}
+            assert r["tasks_outside_subspaces"] <= r["tasks"] - len(inside)
+            assert r["subspaces_used"] == len(subs - {-1}) >= 1
+        assert all(s["subspace"] == -1 for s in segs if s["task"] < 0)  # home
+
+
 def test_resume_skips_finished_rows_and_reruns_missing(inline_sweep, tmp_path):
     out = tmp_path / "resume"
     out.mkdir()

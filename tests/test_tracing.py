@@ -31,7 +31,13 @@ from hap_gym.viz.screenshot import (
     screenshot_at,
 )
 from hap_gym.viz.segments import densify, failure_cause, step_event
-from hap_gym.viz.style import CURRENT, STATUS_CLASSES, TOOL_COLOR, subspace_labels
+from hap_gym.viz.style import (
+    CURRENT,
+    STATUS_CLASSES,
+    TOOL_COLOR,
+    subspace_class,
+    subspace_labels,
+)
 from hap_gym.viz.trace import FAILURE_HOLD_S, STEP_METRICS, TraceWrapper, episode_timeline
 
 AGENTS = ["hap", "greedy"]
@@ -48,8 +54,16 @@ def env():
 @pytest.fixture(scope="module")
 def trace(env, tmp_path_factory):
     path = tmp_path_factory.mktemp("trace") / "cmp.rrd"
-    results = record_comparison(env, AGENTS, episodes=EPISODES, tasks=TASKS, seed=SEED, path=path)
-    return path, results
+    records = record_comparison(env, AGENTS, episodes=EPISODES, tasks=TASKS, seed=SEED, path=path)
+    return path, _as_rows(records)
+
+
+def _as_rows(records):
+    """Each agent's episode records as their rows, with the agent's subspaces of the tasks."""
+    return {
+        a: [{**r.row(), "task_subspaces": r.task_subspaces.tolist()} for r in recs]
+        for a, recs in records.items()
+    }
 
 
 MONO = ("TextLog:text", "TextLog:level", "TextDocument:text", "Clear:is_recursive")
@@ -163,6 +177,23 @@ def test_task_status_classes(trace, rows):
         (sub_ctx,) = [d for s, _, d in rows[f"/{name}/tasks/subspace"] if s]
         labels = _context(sub_ctx)
         assert labels[0] == "no subspace" and labels[1].startswith("S0 (")
+
+
+def test_rings_show_the_acting_agents_subspaces(trace, rows):
+    """At each episode's start the last rings logged are the subspaces the agent's own plan
+    gives the tasks: HAP's match for HAP, none for greedy (it has no subspaces)."""
+    _, results = trace
+    for name in AGENTS:
+        for e, ep in enumerate(results[name]):
+            at_start = [
+                d["LineStrips3D:class_ids"]
+                for _, t, d in _on(rows[f"/{name}/tasks/subspace"], episode_timeline(e))
+                if _seconds(t[episode_timeline(e)]) == 0.0
+            ]
+            assert at_start[-1] == [subspace_class(k) for k in ep["task_subspaces"]]
+            if name == "greedy":
+                assert set(ep["task_subspaces"]) == {-1}
+    assert any(k >= 0 for ep in results["hap"] for k in ep["task_subspaces"])
 
 
 def test_episodes_are_separate(trace, rows):
@@ -300,16 +331,18 @@ def test_blueprint(trace):
 def test_episodes_start_together(env, tmp_path):
     """Over several episodes every agent's reset is logged at the same step and traj_time."""
     path = tmp_path / "two.rrd"
-    results = record_comparison(env, AGENTS, episodes=2, tasks=2, seed=5, path=path)
+    results = _as_rows(record_comparison(env, AGENTS, episodes=2, tasks=2, seed=5, path=path))
     rows = _rows(path)
     first = [results[a][0] for a in AGENTS]
     s0 = max(ep["steps"] for ep in first) + 1
     t0 = max(ep["exec_time_s"] + FAILURE_HOLD_S * ep["failed_segments"] for ep in first)
     for name in AGENTS:
-        resets = sorted(
-            (t["step"], _seconds(t["traj_time"]))
-            for static, t, d in rows[f"/{name}/tasks/subspace"]
-            if not static
+        resets = sorted(  # the rings at the reset, and again once the agent has planned
+            {
+                (t["step"], _seconds(t["traj_time"]))
+                for static, t, d in rows[f"/{name}/tasks/subspace"]
+                if not static
+            }
         )
         assert [s for s, _ in resets] == [0, s0]
         assert resets[1][1] == pytest.approx(t0, abs=1e-6)

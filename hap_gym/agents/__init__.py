@@ -2,12 +2,12 @@
 learned policies.
 
 `make(name, env)` builds the agent of `agents/<name>.yaml`, of a YAML path, or of `policy:DIR`
-(a trained policy's directory). Agent files are validated by `hap_gym.config.agents`."""
+(a trained policy's directory). Agent files are validated by `hap_gym.config.agents`. Every
+agent is an `Agent` (`agents.base`); the planners are also `Expert`s."""
 
 from __future__ import annotations
 
-from typing import Any
-
+from hap_gym.agents.base import Agent, Expert
 from hap_gym.agents.planners import PLANNER_CONFIGS, SequencerAgent, make_sequencer
 from hap_gym.config.agents import (
     AgentConfig,
@@ -21,7 +21,7 @@ from hap_gym.config.spec import resolve_data_path
 POLICY_PREFIX = "policy:"
 
 
-def make(name: str, env) -> Any:
+def make(name: str, env) -> Agent:
     """The agent named `name` for `env`: `agents/<name>.yaml`, a YAML path, or `policy:DIR`."""
     if name.startswith(POLICY_PREFIX):
         path = name[len(POLICY_PREFIX) :]
@@ -31,7 +31,7 @@ def make(name: str, env) -> Any:
     return make_from_config(load_agent_config(name), env, name)
 
 
-def make_from_config(cfg: AgentConfig, env, name: str | None = None) -> Any:
+def make_from_config(cfg: AgentConfig, env, name: str | None = None) -> Agent:
     """The agent of a validated agent file for `env`."""
     name = name or cfg.kind
     if isinstance(cfg, PolicyAgentConfig):
@@ -42,7 +42,7 @@ def make_from_config(cfg: AgentConfig, env, name: str | None = None) -> Any:
     raise AgentConfigError(f"{cfg.source}: kind {cfg.kind!r} has no agent")
 
 
-def _make_policy(path: str, env, seeds: str | None = None, name: str | None = None) -> Any:
+def _make_policy(path: str, env, seeds: str | None = None, name: str | None = None) -> Agent:
     try:  # learned policies need torch: imported only when one is asked for
         from hap_gym.agents.policy import make_policy_agent
     except ModuleNotFoundError as e:
@@ -55,7 +55,9 @@ def _make_policy(path: str, env, seeds: str | None = None, name: str | None = No
 
 
 __all__ = [
+    "Agent",
     "AgentConfigError",
+    "Expert",
     "SequencerAgent",
     "available_agents",
     "load_agent_config",

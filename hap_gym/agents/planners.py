@@ -1,8 +1,9 @@
 """Planning agents for `BookshelfEnv`: HAP as the expert, the baselines, greedy and random.
 
-An agent has `reset(obs, info)` and `act(obs, info) -> action`. It acts from `obs` and `info`
-(candidates, their bases and masks, task status, configuration, at home) and the env's spaces
-(max tasks, candidates, seed waypoints); at planning time it asks the public
+A `SequencerAgent` is an `Expert` (`agents.base`): `reset(obs, info)`, `act(obs, info) ->
+action`, `expert_action`, its sequencing time and the subspaces its plan gives the tasks. It acts
+from `obs` and `info` (candidates, their bases and masks, task status, configuration, at home)
+and the env's spaces (max tasks, candidates, seed waypoints); at planning time it asks the public
 `env.unwrapped.problem()` for the episode as a `sequencing.Problem` (every pending task's full
 candidate sets per base, the home configuration). The env's candidates are used, so the online IK
 is timed once, by the env, and added to every method's sequencing time. A planner plans once at
@@ -16,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from hap_gym.agents.base import episode_task_count
 from hap_gym.config.agents import (
     AgentConfig,
     ClusterRTSPAgentConfig,
@@ -85,6 +87,17 @@ class SequencerAgent:
         self.sequencing_time_s = 0.0
         self.q_home: np.ndarray | None = None
         self._task_ids = np.zeros(0, dtype=np.int64)
+        self._subspaces = np.zeros(0, dtype=np.int64)  # per env task: the reset plan's subspace
+
+    @property
+    def subspaces_used(self) -> int:
+        """HAP subspaces the episode's plan enters (0 for the baselines, or before a plan)."""
+        return 0 if self.plan is None else int(self.plan.subspaces_used)
+
+    def task_subspaces(self) -> np.ndarray:
+        """Per env task of the episode: the subspace the reset plan assigns it (HAP's match,
+        `plan.info["matched"]`), -1 for none; all -1 for a sequencer without subspaces."""
+        return self._subspaces.copy()
 
     def problem(self) -> Problem:
         """The env's current state as a sequencing problem over its pending tasks (the env's
@@ -96,10 +109,14 @@ class SequencerAgent:
     def _view(self, obs: dict[str, Any]) -> dict[str, np.ndarray]:
         return {k: np.asarray(obs[k]).reshape(self._shapes[k]) for k in self._shapes}
 
-    def reset(self, obs=None, info=None) -> None:
+    def reset(self, obs, info=None) -> None:
         self.plan = self.sequencer.plan(self.problem())
         self.sequencing_time_s = self.plan.sequencing_time_s
         self.queue = [self._remap(s) for s in self.plan.steps]
+        n = episode_task_count(self._view(obs)["task_status"])
+        self._subspaces = np.full(n, -1, dtype=np.int64)
+        for t, k in self.plan.info.get("matched", {}).items():
+            self._subspaces[int(self._task_ids[int(t)])] = int(k)
 
     def _remap(self, s: Step) -> Step:
         task = s.task if s.task == HOME else int(self._task_ids[s.task])

@@ -5,7 +5,10 @@ The agent acts from `obs` alone (plus the env's public `decomposition` for roadm
 optional subspace feature): the network's greedy masked choice, a (task, candidate) slot or home.
 Its motion seed follows the HAP roadmap (`seeds: roadmap`, the default; through home between
 subspaces), or does so except within one subspace (`seeds: hybrid`), or is a straight line
-(`seeds: straight`): `hap_gym.learning.seeds`.
+(`seeds: straight`): `hap_gym.learning.seeds`. It is an `agents.base.Agent` without subspaces
+of its own: a policy has no plan that assigns tasks to subspaces (its optional subspace feature
+labels candidates, which is not HAP's match), so `task_subspaces()` is all -1 and
+`subspaces_used` 0.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from hap_gym.agents.base import episode_task_count
 from hap_gym.envs.wrappers import seed_waypoints
 from hap_gym.learning.inference import LoadedPolicy
 from hap_gym.learning.seeds import SEED_KINDS, RoadmapSeeder
@@ -23,7 +27,9 @@ from hap_gym.util.paths import data_root
 
 
 class PolicyAgent:
-    """Acts with a loaded policy; `decision_times_s` holds each step's own inference time."""
+    """Acts with a loaded policy; `sequencing_time_s` sums its inference time in the episode."""
+
+    subspaces_used = 0
 
     def __init__(self, policy: LoadedPolicy, env, name: str, seeds: str = "roadmap") -> None:
         if seeds not in SEED_KINDS:
@@ -39,19 +45,21 @@ class PolicyAgent:
             else RoadmapSeeder(u.decomposition, within_subspace=seeds == "roadmap")
         )
         self.sequencing_time_s = 0.0
-        self.decision_times_s: list[float] = []
+        self._n_tasks = 0
 
-    def reset(self, obs=None, info=None) -> None:
+    def reset(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> None:
         self.sequencing_time_s = 0.0
-        self.decision_times_s = []
+        self._n_tasks = episode_task_count(obs["task_status"])
+
+    def task_subspaces(self) -> np.ndarray:
+        """All -1: a policy assigns no task to a subspace."""
+        return np.full(self._n_tasks, -1, dtype=np.int64)
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> dict:
         t0 = time.perf_counter()
         i = self.policy.index(obs)
         action = self.to_action(i, obs)
-        dt = time.perf_counter() - t0
-        self.decision_times_s.append(dt)
-        self.sequencing_time_s += dt
+        self.sequencing_time_s += time.perf_counter() - t0
         return action
 
     def to_action(self, i: int, obs: dict[str, np.ndarray]) -> dict[str, Any]:

@@ -16,9 +16,7 @@ Only rows with status ok enter the metrics; failed trials are counted and listed
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -76,35 +74,43 @@ def load(out: Path) -> list[dict[str, Any]]:
     return pq.read_table(pq_path).to_pylist()
 
 
-def _ms(x: list[float]) -> tuple[float, float]:
-    return (float(np.mean(x)), float(np.std(x))) if len(x) else (float("nan"), float("nan"))
-
-
 def _segments(r: dict[str, Any]) -> list[dict[str, Any]]:
     s = r.get("segments_json")
     return json.loads(s) if isinstance(s, str) else list(s or [])
 
 
+SUMMARY_FIELDS = (
+    "success_rate",
+    "max_jerk_mean",
+    "max_jerk_std",
+    "max_jerk_toppra_mean",
+    "max_jerk_toppra_std",
+    "motion_planning_time_s",
+    "exec_time_per_task_s",
+    "exec_time_vmax_per_task_s",
+    "sequencing_time_s",
+    "subspaces_used",
+)
+
+
 def summary_table(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Per agent over its ok rows: jerk (both measures) over all successful trajectories, and
-    per-episode means of the time and success metrics."""
+    """Per agent over its ok rows (`runner.summarize` of the rows): jerk (both measures) over
+    all successful trajectories, and per-episode means of the time and success metrics; NaN
+    where an agent has no ok row or no trajectory."""
+    from hap_gym.runner import summarize
+
     out: dict[str, dict[str, Any]] = {}
     for a in agent_order(rows):
         ok = [r for r in rows if r["agent"] == a and r["status"] == "ok"]
-        jp = [j for r in ok for j in r["max_jerk"]]
-        jt = [j for r in ok for j in r["max_jerk_toppra"]]
-        tasks = sum(r["tasks"] for r in ok)
+        s = summarize(ok) if ok else {}
         m: dict[str, Any] = {
             "trials": len(ok),
             "failed_trials": sum(r["agent"] == a and r["status"] != "ok" for r in rows),
-            "trajectories": len(jp),
-            "success_rate": sum(r["tasks_done"] for r in ok) / tasks if tasks else float("nan"),
+            "trajectories": sum(len(r["max_jerk"]) for r in ok),
         }
-        m["max_jerk_mean"], m["max_jerk_std"] = _ms(jp)
-        m["max_jerk_toppra_mean"], m["max_jerk_toppra_std"] = _ms(jt)
-        for k in ("motion_planning_time_s", "exec_time_per_task_s", "exec_time_vmax_per_task_s",
-                  "sequencing_time_s", "subspaces_used"):  # fmt: skip
-            m[k] = _ms([float(r.get(k, np.nan)) for r in ok])[0]
+        for k in SUMMARY_FIELDS:
+            v = s.get(k)
+            m[k] = float("nan") if v is None else v
         out[a] = m
     return out
 
@@ -477,15 +483,3 @@ def _where_jerk(rows, tab, env: str) -> list[str]:
                 L.append(f"| {label(a, env)} | {g} | {n} | {_f(mean)} | {_f(med)} |")
         L.append("")
     return L
-
-
-def add_parser(subparsers: Any) -> None:
-    r = subparsers.add_parser("report", help="figures and tables of a benchmark sweep's rows")
-    r.add_argument("dir", type=Path, help="the --out directory of `hap-gym benchmark`")
-    r.set_defaults(func=run_cli)
-
-
-def run_cli(args: argparse.Namespace) -> int:
-    md = write_report(args.dir)
-    print(f"report: {md}", file=sys.stderr)
-    return 0

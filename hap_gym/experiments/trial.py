@@ -1,4 +1,5 @@
-"""One benchmark trial: an agent on one task set, as one flat row of the paper's metrics.
+"""One benchmark trial: an agent on one task set (`runner.run_episode`), as one flat row of the
+paper's metrics (the episode record's row, `runner.EpisodeRecord.row`, and its seed statistics).
 
 `TrialRunner` is what every executor runs (in-process, a local worker process, a Ray actor): it
 owns one env per worker and one agent per name, built on first use and reused across trials, so
@@ -14,9 +15,12 @@ import socket
 import time
 import traceback
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from hap_gym.runner import EpisodeRecord
 
 # Columns that are wall-clock measurements (or where a row ran): they differ between runs of the
 # same trial, every other column is a function of the trial's key and the code.
@@ -26,13 +30,20 @@ TIMING_COLUMNS = (
     "ik_time_s",
     "wall_time_s",
     "reset_time_s",
+    "decision_times_s",
     "worker",
     "host",
     "started_at",
     "worker_trial_index",
 )
 SEGMENT_TIMING_KEYS = ("planning_time_s", "optimizer_time_s", "fallback_time_s")
-LIST_COLUMNS = ("max_jerk", "max_jerk_toppra", "segments_json")
+LIST_COLUMNS = (
+    "max_jerk",
+    "max_jerk_toppra",
+    "unreachable_tasks",
+    "decision_times_s",
+    "segments_json",
+)
 
 
 @dataclass(frozen=True)
@@ -82,14 +93,11 @@ class TrialRunner:
 
     def _get_env(self) -> Any:
         if self._env is None:
-            import gymnasium as gym
-
-            import hap_gym  # noqa: F401  (registers the envs)
-            from hap_gym.rollout import gym_id
+            import hap_gym
 
             c = self.config
-            self._env = gym.make(
-                gym_id(c.env), num_tasks=c.max_tasks, max_tasks=c.max_tasks, motion=c.motion
+            self._env = hap_gym.make_env(
+                c.env, num_tasks=c.max_tasks, max_tasks=c.max_tasks, motion=c.motion
             )
             from hap_gym.motion.pipeline import warm_up
 
@@ -137,45 +145,31 @@ class TrialRunner:
         return row
 
     def _episode(self, key: TrialKey, seed: int) -> dict[str, Any]:
-        env = self._get_env()
-        agent = self._get_agent(key.agent)
-        tr = time.perf_counter()
-        obs, info = env.reset(seed=seed, options={"num_tasks": key.tasks})
-        subspace = env.unwrapped.task_subspaces()  # HAP's matching, for every agent's tasks
-        reset_time = time.perf_counter() - tr
-        agent.reset(obs, info)
-        segments, total, steps = [], 0.0, 0
-        terminated = truncated = False
-        while not (terminated or truncated):
-            obs, reward, terminated, truncated, info = env.step(agent.act(obs, info))
-            total += float(reward)
-            steps += 1
-            seg = dict(info["segment"])
-            seg["subspace"] = int(subspace[seg["task"]]) if seg["task"] >= 0 else -1
-            segments.append(seg)
-        metrics = dict(info["metrics"])
-        plan = getattr(agent, "plan", None)
-        task_segs = [s for s in segments if s["task"] >= 0]
-        agent_seeded = [s for s in segments if s.get("seed_kind") == "agent"]
-        out: dict[str, Any] = {
-            **{k: v for k, v in metrics.items() if not isinstance(v, (list, tuple))},
-            "max_jerk": [float(x) for x in metrics.get("max_jerk", [])],
-            "max_jerk_toppra": [float(x) for x in metrics.get("max_jerk_toppra", [])],
-            "return": total,
-            "steps": steps,
-            "truncated": bool(truncated),
-            "sequencing_time_s": float(agent.sequencing_time_s),
-            "subspaces_used": int(getattr(plan, "subspaces_used", 0)),
-            "reset_time_s": reset_time,
-            "resampled_tasks": int(info.get("resampled_tasks", 0) or 0),
-            "task_segments_seeded": len([s for s in task_segs if s.get("seed_kind") == "agent"]),
-            "segments_agent_seeded": len(agent_seeded),
-            "seeds_valid": sum(bool(s.get("seed_valid")) for s in agent_seeded),
-            "seeded_optimizer_success": sum(bool(s["optimizer_success"]) for s in agent_seeded),
-            "tasks_outside_subspaces": int((subspace[: key.tasks] < 0).sum()),
-            "segments_json": json.dumps(segments, default=_json_default),
-        }
-        return out
+        from hap_gym.runner import run_episode
+
+        record = run_episode(
+            self._get_env(), self._get_agent(key.agent), seed, {"num_tasks": key.tasks}
+        )
+        return trial_columns(record)
+
+
+def trial_columns(record: EpisodeRecord) -> dict[str, Any]:
+    """A trial's columns from its episode record: the record's row (metrics, reset fields,
+    return, the agent's figures) and the seed statistics of its segments, which are kept whole
+    as JSON text (each with the subspace the agent's own plan gave its task)."""
+    segments = record.segments
+    task_segs = [s for s in segments if s["task"] >= 0]
+    agent_seeded = [s for s in segments if s.get("seed_kind") == "agent"]
+    return {
+        **record.row(),
+        "reset_time_s": record.reset_time_s,
+        "task_segments_seeded": len([s for s in task_segs if s.get("seed_kind") == "agent"]),
+        "segments_agent_seeded": len(agent_seeded),
+        "seeds_valid": sum(bool(s.get("seed_valid")) for s in agent_seeded),
+        "seeded_optimizer_success": sum(bool(s["optimizer_success"]) for s in agent_seeded),
+        "tasks_outside_subspaces": int((record.task_subspaces < 0).sum()),
+        "segments_json": json.dumps(segments, default=_json_default),
+    }
 
 
 def deterministic_view(row: dict[str, Any]) -> dict[str, Any]:

@@ -1,4 +1,5 @@
-"""What the training loops share: seed splits, env factories, evaluation on validation seeds.
+"""What the training loops share: seed splits and env factories (episodes run through
+`runner.run_episode`, summarised by `runner.summarize`).
 
 Seed splits (disjoint, so no reported figure is on a training or validation episode):
 - training episodes: `TRAIN_SEED_BASE + 100_000 * S + i` for run seed S (BC/DAgger datasets),
@@ -9,17 +10,12 @@ Seed splits (disjoint, so no reported figure is on a training or validation epis
 
 from __future__ import annotations
 
-import math
-import time
 from dataclasses import dataclass
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from hap_gym.config.spec import load_env_spec
-from hap_gym.envs.bookshelf import BookshelfEnv
 from hap_gym.envs.wrappers import DiscreteActions, learner_masks
 from hap_gym.learning.features import SubspaceFeature
 
@@ -33,33 +29,25 @@ def train_seed(run_seed: int, i: int) -> int:
     return TRAIN_SEED_BASE + 100_000 * int(run_seed) + int(i)
 
 
-def episode_metrics(info: dict[str, Any]) -> dict[str, Any]:
-    """The env's end-of-episode metrics (`info["metrics"]` at the last step)."""
-    if "metrics" in info:
-        return info["metrics"]
-    raise KeyError("info has no episode metrics: 'metrics' is set at an episode's last step")
-
-
-def make_env(
-    env_name: str,
+def learner_env(
+    env: str,
     tasks: int,
     max_tasks: int | None = None,
     motion: str = "fast",
     subspace: bool = False,
     discrete: bool = False,
 ) -> gym.Env:
-    """A bookshelf env by its registered gym id (so `env.spec` says it is nondeterministic: step
-    infos carry wall-clock timings), optionally with the subspace feature and `DiscreteActions`."""
-    gym_id = load_env_spec(env_name).gym_id
-    if gym_id in gym.registry:
-        env: gym.Env = gym.make(gym_id, num_tasks=tasks, max_tasks=max_tasks, motion=motion)
-    else:
-        env = BookshelfEnv(env_name, num_tasks=tasks, max_tasks=max_tasks, motion=motion)
+    """A bookshelf env as `hap_gym.make_env` makes it (by its registered gym id, so `env.spec`
+    says it is nondeterministic: step infos carry wall-clock timings), optionally with the
+    subspace feature and `DiscreteActions`."""
+    import hap_gym
+
+    out = hap_gym.make_env(env, num_tasks=tasks, max_tasks=max_tasks, motion=motion)
     if subspace:
-        env = SubspaceFeature(env)
+        out = SubspaceFeature(out)
     if discrete:
-        env = DiscreteActions(env)
-    return env
+        out = DiscreteActions(out)
+    return out
 
 
 class NoIdleHome(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -87,52 +75,5 @@ class EnvFactory:
     def __call__(self) -> gym.Env:
         torch.set_num_threads(1)
         return NoIdleHome(
-            make_env(self.env_name, self.tasks, self.max_tasks, self.motion, self.subspace, True)
+            learner_env(self.env_name, self.tasks, self.max_tasks, self.motion, self.subspace, True)
         )
-
-
-def run_agent_episode(env: gym.Env, agent: Any, seed: int, num_tasks: int | None = None):
-    """One episode of an agent (reset/act); metrics + return + decision times."""
-    options = None if num_tasks is None else {"num_tasks": int(num_tasks)}
-    obs, info = env.reset(seed=int(seed), options=options)
-    agent.reset(obs, info)
-    total, steps, done = 0.0, 0, False
-    decisions = []
-    truncated = False
-    while not done:
-        t0 = time.perf_counter()
-        a = agent.act(obs, info)
-        decisions.append(time.perf_counter() - t0)
-        obs, r, term, truncated, info = env.step(a)
-        total += float(r)
-        steps += 1
-        done = term or truncated
-    m = episode_metrics(info)
-    own = getattr(agent, "decision_times_s", None)
-    return {
-        **m,
-        "seed": int(seed),
-        "return": total,
-        "steps": steps,
-        "truncated": bool(truncated),
-        "decision_times_s": list(own) if own else decisions,
-        "sequencing_time_s": float(getattr(agent, "sequencing_time_s", 0.0)),
-    }
-
-
-def summarize_episodes(eps: list[dict[str, Any]]) -> dict[str, Any]:
-    """Mean return, success rate, execution time per task, max jerk, decision time (median)."""
-    tasks = sum(e["tasks"] for e in eps)
-    jerk = [j for e in eps for j in e["max_jerk"] if math.isfinite(j)]
-    dec = [d for e in eps for d in e["decision_times_s"]]
-    return {
-        "episodes": len(eps),
-        "mean_return": float(np.mean([e["return"] for e in eps])),
-        "std_return": float(np.std([e["return"] for e in eps])),
-        "success_rate": sum(e["tasks_done"] for e in eps) / tasks if tasks else 0.0,
-        "exec_time_per_task_s": float(np.mean([e["exec_time_per_task_s"] for e in eps])),
-        "max_jerk_mean": float(np.mean(jerk)) if jerk else None,
-        "decision_time_ms": float(1000 * np.median(dec)) if dec else None,
-        "truncated_episodes": int(sum(e["truncated"] for e in eps)),
-        "failed_segments": int(sum(e["failed_segments"] for e in eps)),
-    }

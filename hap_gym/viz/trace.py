@@ -391,7 +391,8 @@ class EpisodeLogger:
 class TraceWrapper(EpisodeLogger, gym.Wrapper):
     """Logs every reset and step of a `BookshelfEnv` to a Rerun recording under `/<root>`
     (see `EpisodeLogger` for the arguments). Transparent: observations, rewards and infos pass
-    through unchanged."""
+    through unchanged. An `AgentObserver` of `runner.run_episode`: the task rings show the
+    acting agent's own subspaces (`task_subspace` None: none until `on_agent_reset`)."""
 
     def __init__(
         self,
@@ -399,7 +400,7 @@ class TraceWrapper(EpisodeLogger, gym.Wrapper):
         recording: rr.RecordingStream,
         root: str = "agent",
         samples_per_segment: int = 25,
-        task_subspace: Callable[[gym.Env], np.ndarray] | None = env_task_subspaces,
+        task_subspace: Callable[[gym.Env], np.ndarray] | None = None,
         color: Sequence[int] | None = None,
     ) -> None:
         gym.Wrapper.__init__(self, env)
@@ -418,6 +419,18 @@ class TraceWrapper(EpisodeLogger, gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.after_step(action, obs, float(reward), terminated, truncated, info)
         return obs, reward, terminated, truncated, info
+
+    def on_agent_reset(self, agent: Any) -> None:
+        """The agent has reset (and planned) on the episode just logged: its sequencing time
+        under `episode/sequencing_time_s`, and the task rings in the subspaces its own plan
+        gives the tasks (`agent.task_subspaces()`), at the episode's start."""
+        self.log_episode_metric("sequencing_time_s", agent.sequencing_time_s)
+        obs, n = self._obs, self._n_tasks
+        sub = np.asarray(agent.task_subspaces(), dtype=np.int64).reshape(n)
+        self._at(0.0)
+        log_tasks(
+            self.rec, self.root, task_poses(obs["task_poses"][:n]), obs["task_status"][:n], sub
+        )
 
 
 def entity_name(agent: str) -> str:
