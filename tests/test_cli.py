@@ -75,7 +75,7 @@ def test_bench_sequence_json(capsys):
 
 
 def test_poses_lattice_round_trips_into_decompose_input(tmp_path, capsys):
-    from hap_gym.inputs import load_user_poses
+    from hap_gym.cli.inputs import load_user_poses
 
     out = tmp_path / "lattice.npy"
     assert main(["poses", "bookshelf-ur5", "--out", str(out)]) == 0
@@ -175,3 +175,42 @@ def test_rollout_takes_an_env_file_by_path(tmp_path, capsys):
     assert rrd.stat().st_size > 0  # its folder was created
     cmd = shlex.split(out.rsplit("open it with: ", 1)[1].rstrip(")\n "))
     assert Path(cmd[0]).is_file() and cmd[-1] == str(rrd)
+
+
+TASK_PARSERS = [
+    ["rollout", "{env}", "--agent", "greedy"],
+    ["compare", "{env}", "--agents", "greedy"],
+    ["bench", "step", "{env}"],
+    ["bench", "policies", "{env}"],
+    ["bench", "train", "{env}"],
+    ["train", "{env}", "--out", "{out}"],
+]
+
+
+def test_tasks_default_to_the_envs_default_tasks(tmp_path, capsys):
+    """Without --tasks every command runs the env's `tasks.default_tasks` (an env file that says
+    2 runs 2), and its --help says so."""
+    import yaml
+
+    from hap_gym.cli import build_parser
+    from hap_gym.util.paths import envs_dir
+
+    raw = yaml.safe_load((envs_dir() / "bookshelf-ur5.yaml").read_text())
+    raw["tasks"]["default_tasks"] = 2
+    path = tmp_path / "two-tasks.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    for template in TASK_PARSERS:
+        argv = [a.format(env=path, out=tmp_path / "pol") for a in template]
+        args = build_parser().parse_args(argv)
+        assert args.tasks is None, argv
+        args.check(args)
+        assert (args.settings.tasks if argv[0] == "train" else args.tasks) == 2, argv
+        args = build_parser().parse_args([*argv, "--tasks", "3"])
+        args.check(args)
+        assert (args.settings.tasks if argv[0] == "train" else args.tasks) == 3, argv
+        with pytest.raises(SystemExit):
+            build_parser().parse_args([*argv[: 3 if argv[0] == "bench" else 2], "--help"])
+        assert "tasks.default_tasks" in " ".join(capsys.readouterr().out.split())
+    argv = ["rollout", str(path), "--agent", "greedy", "--episodes", "1", "--motion", "fast"]
+    d = _json(capsys, [*argv, "--json"])
+    assert d["tasks"] == 2 and d["agents"]["greedy"]["episodes"] == 1

@@ -22,8 +22,8 @@ import pytest
 import yaml
 
 import hap_gym
+from hap_gym.cli.inputs import UsageError, load_user_poses, output_path, parse_overrides
 from hap_gym.config.spec import EnvSpec, SpecError, load_env_spec
-from hap_gym.inputs import UsageError, load_user_poses, output_path, parse_overrides
 from hap_gym.util.paths import envs_dir
 
 REPO = Path(__file__).resolve().parent.parent
@@ -415,9 +415,9 @@ def test_cli_with_an_unusable_cache_root_warns_in_one_line_and_works(files, tmp_
 
 
 def test_json_never_holds_nan(capsys):
-    from hap_gym import cli
+    from hap_gym.cli.output import emit
 
-    cli._emit({"a": math.nan, "b": [1.0, math.inf], "c": np.float64("nan"), "d": 2.5}, True)
+    emit({"a": math.nan, "b": [1.0, math.inf], "c": np.float64("nan"), "d": 2.5}, True)
     out = capsys.readouterr().out
     assert json.loads(out) == {"a": None, "b": [1.0, None], "c": None, "d": 2.5}
     assert "NaN" not in out and "Infinity" not in out
@@ -429,7 +429,8 @@ def test_help_lists_envs_agents_and_defaults_and_version():
     for name in ("bookshelf-ur5", "bookshelf-sawyer", "hap-noprior", "cluster-rtsp"):
         assert name in r.stdout
     text = " ".join(_run(["compare", "--help"]).stdout.split())  # argparse wraps lines
-    assert "(default: 10)" in text and "(default: 0)" in text and "greedy" in text
+    assert "(default: its tasks.default_tasks)" in text and "(default: 0)" in text
+    assert "(default: 3)" in text and "greedy" in text
     r = _run(["--version"])
     assert r.returncode == 0 and r.stdout.strip() == f"hap-gym {hap_gym.__version__}"
 
@@ -437,7 +438,7 @@ def test_help_lists_envs_agents_and_defaults_and_version():
 def test_viewer_command_is_runnable():
     import shlex
 
-    from hap_gym.inputs import viewer_command
+    from hap_gym.cli.inputs import viewer_command
 
     cmd = shlex.split(viewer_command(Path("runs/x.rrd")))
     assert cmd[-1] == "runs/x.rrd"

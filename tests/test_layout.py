@@ -24,12 +24,12 @@ LAYERS = [
     "envs",
     "learning",  # policy networks, features, checkpoints (no expert, no training loop)
     "agents",
+    "runner",  # the one episode loop and summary of episodes
     "training",  # imitation and RL loops that need the expert agents
     "rollout",
     "experiments",
     "bench",
-    "inputs",  # checks of CLI arguments and input files, the CLI's helpers
-    "cli",
+    "cli",  # one module per command; `cli.inputs` checks their arguments and input files
     "__main__",
 ]
 

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
+from hap_gym.cli.inputs import load_user_poses  # a CLI input check (moved from hap.offline)
 from hap_gym.config.spec import load_env_spec
 from hap_gym.hap.offline import load_hap_params, run_decomposition
 from hap_gym.hap.roadmap import CacheMismatch, Decomposition
-from hap_gym.inputs import load_user_poses  # a CLI input check (moved from hap.offline)
 from hap_gym.scene.taskspace import grid_poses
 from hap_gym.scene.world import World
 

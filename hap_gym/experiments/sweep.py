@@ -11,7 +11,6 @@ Layout of `--out DIR`:
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -159,39 +158,3 @@ def run_benchmark(
     if interrupted:
         raise KeyboardInterrupt
     return state
-
-
-def add_parser(subparsers: Any, machine_reference: Callable[[], float] | None = None) -> None:
-    """Register `benchmark` (the CLI passes bench.machine_reference to record the load)."""
-    b = subparsers.add_parser(
-        "benchmark", help="the paper's sweep: agents x task counts x trials, resumable, to Parquet"
-    )
-    b.add_argument("env")
-    b.add_argument("--agents", default="hap,hap-noprior,robotsp,cluster-rtsp")
-    b.add_argument("--tasks", default=",".join(map(str, PAPER_TASKS)))
-    b.add_argument("--trials", type=int, default=50)
-    b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--motion", default="full", choices=["full", "fast"])
-    b.add_argument("--out", type=Path, required=True)
-    b.add_argument("--workers", type=int, help="local worker processes (default 2; 0: inline)")
-    b.add_argument("--ray", metavar="auto|ADDRESS", help="run the trials on a Ray cluster")
-    b.add_argument("--no-report", action="store_true", help="skip `report` at the end")
-    b.set_defaults(func=lambda a: run_cli(a, machine_reference))
-
-
-def run_cli(args: argparse.Namespace, machine_reference: Callable[[], float] | None) -> int:
-    agents = parse_list(args.agents, "--agents")
-    tasks = parse_list(args.tasks, "--tasks", int)
-    try:
-        run_benchmark(
-            args.env, agents, tasks, args.trials, args.seed, args.motion, args.out,
-            workers=args.workers, ray=args.ray, machine_reference=machine_reference,
-        )  # fmt: skip
-    except KeyboardInterrupt:
-        return 130
-    if not args.no_report:
-        from hap_gym.experiments.report import write_report
-
-        md = write_report(args.out)
-        print(f"report: {md}", file=sys.stderr)
-    return 0

@@ -1,5 +1,5 @@
-"""Checks of what a user hands the command line: argument values, env and agent names, pose
-files, output paths; and the CLI's own helpers (`--set` overrides, the decomposition bar).
+"""The CLI's argument checks: argument values, env and agent names, pose files, output paths;
+and its input helpers (`--set` overrides, the decomposition bar).
 
 Every check raises `UsageError` (a `ValueError`) naming the argument and what it accepts, before
 any env, kernel or decomposition work starts; the CLI prints it as one line and exits 2. The
@@ -161,8 +161,11 @@ def resolve_agents(text: str, argument: str = "--agents") -> list[str]:
     return names
 
 
-def task_count(spec: EnvSpec, n: int, argument: str = "--tasks") -> int:
-    """`n` tasks within the spec's bound `tasks.max_tasks`."""
+def task_count(spec: EnvSpec, n: int | None, argument: str = "--tasks") -> int:
+    """`n` tasks within the spec's bound `tasks.max_tasks`; None (the flag not given): the
+    env's `tasks.default_tasks`."""
+    if n is None:
+        return spec.tasks.default_tasks
     bound = spec.tasks.max_tasks
     if not 1 <= n <= bound:
         raise UsageError(

@@ -1,0 +1,144 @@
+"""`hap-gym bench BENCHMARK ENV`: kinematics, motion, sequence, step, policies and train."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from hap_gym.cli.inputs import (
+    UsageError,
+    count,
+    counts,
+    env_reference,
+    resolve_agents,
+    resolve_env,
+    seed,
+    task_count,
+)
+from hap_gym.cli.output import emit
+from hap_gym.cli.parser import env_arg, known, tasks_arg
+
+
+def run(args: argparse.Namespace) -> int:
+    from hap_gym import bench
+
+    env = env_reference(args.spec)
+    if args.what == "kinematics":
+        result = bench.bench_kinematics(env, checks=args.checks, seed=args.seed)
+    elif args.what == "motion":
+        result = bench.bench_motion(
+            env,
+            args.pairs,
+            seed=args.seed,
+            seed_kind=args.seed_kind,
+            mode=args.mode,
+            goals=args.goals,
+        )
+    elif args.what == "step":
+        result = bench.bench_step(
+            env, episodes=args.episodes, tasks=args.tasks, seed=args.seed, agent_name=args.agent
+        )
+    elif args.what in ("policies", "train"):
+        from hap_gym.training.bench import bench_policies, bench_train
+
+        if args.what == "policies":
+            result = bench_policies(
+                env, args.agent_list, args.episodes, args.tasks, args.seed, args.motion
+            )
+        else:
+            result = bench_train(
+                env,
+                args.policy,
+                args.envs,
+                args.timesteps,
+                args.tasks,
+                args.seed,
+                update_threads=args.update_threads,
+                init=args.init,
+            )
+    else:
+        result = bench.bench_sequence(env, args.tasks, args.trials, seed=args.seed)
+    result["machine_reference_s"] = bench.machine_reference()
+    emit(result, args.json)
+    return 0
+
+
+def check(args: argparse.Namespace) -> None:
+    args.spec = resolve_env(args.env)
+    if args.what == "sequence":
+        for n in args.tasks:
+            task_count(args.spec, n)
+    elif args.what == "step":
+        args.tasks = task_count(args.spec, args.tasks)
+        resolve_agents(args.agent, "--agent")
+    elif args.what == "policies":
+        args.tasks = task_count(args.spec, args.tasks)
+        args.agent_list = resolve_agents(args.agents)
+    elif args.what == "train":
+        args.tasks = task_count(args.spec, args.tasks)
+        if args.init is not None:
+            if args.policy != "pointer":
+                raise UsageError("--init", "only a pointer policy can be fine-tuned")
+            resolve_agents(f"policy:{args.init}", "--init")
+
+
+def add_parser(sub: Any) -> None:
+    b = sub.add_parser("bench", help="benchmarks, printed as JSON with --json", epilog=known())
+    which = b.add_subparsers(dest="what", required=True, metavar="BENCHMARK")
+    kin = which.add_parser(
+        "kinematics", epilog=known(), help="IK rate and accuracy, collision-check rate"
+    )
+    mot = which.add_parser("motion", epilog=known(), help="plan segments between random tasks")
+    seq = which.add_parser(
+        "sequence", epilog=known(), help="sequencing time of HAP and the baselines"
+    )
+    stp = which.add_parser("step", epilog=known(), help="env reset and step times with an agent")
+    pol = which.add_parser(
+        "policies", epilog=known(), help="learned policies beside HAP and the baselines"
+    )
+    trn = which.add_parser("train", epilog=known(), help="PPO training throughput")
+    for p in (kin, mot, seq, stp, pol, trn):
+        env_arg(p)
+        p.add_argument("--json", action="store_true", help="print the result as JSON")
+        p.add_argument("--seed", type=seed, default=0, help="seed of every random draw")
+        p.set_defaults(func=run, check=check)
+    kin.add_argument("--checks", type=count, default=20000, help="collision checks to time")
+    mot.add_argument("--pairs", type=count, default=50, help="segments to plan")
+    mot.add_argument(
+        "--seed-kind", default="straight", choices=["straight", "roadmap"], help="seed paths"
+    )
+    mot.add_argument("--mode", default="full", choices=["full", "fast"], help="motion pipeline")
+    mot.add_argument(
+        "--goals",
+        default="reachable",
+        choices=["reachable", "any"],
+        help="only goals an RRT-Connect reaches from home (solvable pairs), or any",
+    )
+    seq.add_argument(
+        "--tasks", type=counts, default="30", help="task count, or a list like 5,10,30"
+    )
+    seq.add_argument("--trials", type=count, default=10, help="task sets per count")
+    stp.add_argument("--episodes", type=count, default=3, help="episodes per motion mode")
+    tasks_arg(stp)
+    stp.add_argument("--agent", default="hap", help="the agent that acts")
+    pol.add_argument(
+        "--agents",
+        default="hap,bc-ur5,greedy,random",
+        help="comma-separated agents (agent files or policy:DIR)",
+    )
+    pol.add_argument("--episodes", type=count, default=50, help="episodes per agent")
+    tasks_arg(pol)
+    pol.add_argument("--motion", default="fast", choices=["full", "fast"], help="pipeline")
+    trn.add_argument("--policy", default="pointer", choices=["pointer", "mlp"], help="policy")
+    trn.add_argument("--envs", type=count, default=2, help="subprocess envs")
+    trn.add_argument("--timesteps", type=count, default=8192, help="PPO env steps")
+    tasks_arg(trn)
+    trn.add_argument(
+        "--init", default=None, help="a pointer policy directory to fine-tune (default: fresh)"
+    )
+    trn.add_argument(
+        "--update-threads",
+        type=count,
+        default=1,
+        help="torch threads in the PPO update (training uses 1: more is not bit-reproducible)",
+    )
