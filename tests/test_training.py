@@ -12,25 +12,26 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("sb3_contrib")
 
 from hap_gym.agents import make as make_agent  # noqa: E402
+from hap_gym.config.training import BCSpec  # noqa: E402
 from hap_gym.learning.checkpoint import env_shape, save_policy  # noqa: E402
 from hap_gym.learning.features import feature_spec_for  # noqa: E402
 from hap_gym.learning.networks import PointerNet  # noqa: E402
+from hap_gym.runner import run_episode  # noqa: E402
 from hap_gym.training.common import (  # noqa: E402
     VALIDATION_SEEDS,
     NoIdleHome,
-    make_env,
-    run_agent_episode,
+    learner_env,
     train_seed,
 )
 from hap_gym.training.dataset import Dataset, collect  # noqa: E402
-from hap_gym.training.imitation import BCSettings, agreement, bc_train  # noqa: E402
+from hap_gym.training.imitation import agreement, bc_train  # noqa: E402
 
 ENV = "bookshelf-ur5"
 
 
 @pytest.fixture(scope="module")
 def env():
-    e = make_env(ENV, 3, motion="fast")
+    e = learner_env(ENV, 3, motion="fast")
     yield e
     e.close()
 
@@ -44,7 +45,7 @@ def test_wrapped_envs_pass_gymnasium_and_sb3_check_env():
     from gymnasium.utils.env_checker import check_env as gym_check
     from stable_baselines3.common.env_checker import check_env as sb3_check
 
-    e = make_env(ENV, 2, motion="fast", subspace=True, discrete=True)
+    e = learner_env(ENV, 2, motion="fast", subspace=True, discrete=True)
     try:
         gym_check(e, skip_render_check=True)
         sb3_check(NoIdleHome(e), warn=False)
@@ -61,7 +62,7 @@ def test_bc_drives_loss_down_and_agrees_with_expert_on_held_out_episodes(env, da
     torch.manual_seed(0)
     net = PointerNet(feature_spec_for(env, subspace=True), hidden=32)
     before = agreement(net, held)
-    _, losses = bc_train(net, data, BCSettings(epochs=20, batch_size=16, lr=3e-3), seed=0)
+    _, losses = bc_train(net, data, BCSpec(epochs=20, batch_size=16, lr=3e-3), seed=0)
     assert losses[-1] < 0.5 * losses[0]
     rate = agreement(net, held)
     assert rate >= 0.7, f"agreement with the expert on held-out states {rate:.2f} (before {before})"
@@ -70,13 +71,16 @@ def test_bc_drives_loss_down_and_agrees_with_expert_on_held_out_episodes(env, da
 def test_policy_agent_from_a_directory_acts_and_seeds_along_the_roadmap(env, data, tmp_path):
     torch.manual_seed(0)
     net = PointerNet(feature_spec_for(env, subspace=True), hidden=32)
-    bc_train(net, data, BCSettings(epochs=6), seed=0)
+    bc_train(net, data, BCSpec(epochs=6), seed=0)
     man = {"env": ENV, "policy": "pointer", "net": net.config(), "env_shape": env_shape(env)}
     save_policy(tmp_path / "pol", net.state_dict(), man)
     agent = make_agent(f"policy:{tmp_path / 'pol'}", env)
-    ep = run_agent_episode(env, agent, VALIDATION_SEEDS[0])
-    assert ep["tasks"] == 3 and ep["tasks_done"] + ep["tasks_failed"] == 3
-    assert len(agent.decision_times_s) == ep["steps"]
+    ep = run_episode(env, agent, VALIDATION_SEEDS[0])
+    m = ep.metrics
+    assert m["tasks"] == 3 and m["tasks_done"] + m["tasks_failed"] == 3
+    assert len(ep.decision_times_s) == ep.steps and min(ep.decision_times_s) > 0
+    assert 0 < ep.sequencing_time_s <= sum(ep.decision_times_s)  # its inference, within acts
+    assert ep.subspaces_used == 0 and (ep.task_subspaces == -1).all()  # a policy has no plan
     obs, _ = env.reset(seed=VALIDATION_SEEDS[1])
     agent.reset(obs, {})
     seeded = 0
@@ -98,16 +102,27 @@ def test_policy_agent_from_a_directory_acts_and_seeds_along_the_roadmap(env, dat
 
 
 def test_train_ppo_resumes_from_its_checkpoint(tmp_path, capsys):
+    """`train --config FILE` with a flag over one of its fields: the manifest records the
+    resolved settings (the file's fields, the flag's value, the defaults), which reload as the
+    same model; a rerun with more steps resumes from the checkpoint."""
     from hap_gym.cli import main
+    from hap_gym.config.training import load_train_config
 
     out = tmp_path / "ppo"
-    common = [
-        "train", ENV, "--algo", "ppo", "--tasks", "2", "--envs", "1", "--eval-episodes", "1",
-        "--no-progress", "--out", str(out), "--checkpoint-every", "128",
-    ]  # fmt: skip
+    f = tmp_path / "ppo.yaml"
+    f.write_text(
+        "algo: ppo\ntasks: 2\nenvs: 1\neval_episodes: 1\ncheckpoint_every: 128\n"
+        "timesteps: 4096\nppo:\n  n_epochs: 2\n"
+    )
+    common = ["train", ENV, "--config", str(f), "--no-progress", "--out", str(out)]
     assert main([*common, "--timesteps", "128"]) == 0
     first = json.loads((out / "manifest.json").read_text())
     assert first["training"]["timesteps_done"] == 128
+    settings = load_train_config(f, {"env": ENV, "timesteps": 128})
+    assert first["settings"] == settings.model_dump(mode="json")
+    assert load_train_config(None, first["settings"]) == settings
+    assert first["settings"]["ppo"]["n_epochs"] == 2 == first["hyperparameters"]["ppo"]["n_epochs"]
+    assert first["settings"]["bc"]["epochs"] == 20  # a default the file left out
     assert (out / "checkpoints" / "ppo-000000128" / "optimizer.safetensors").is_file()
     capsys.readouterr()
     assert main([*common, "--timesteps", "256"]) == 0

@@ -6,7 +6,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from hap_gym.training.common import TEST_SEED_BASE, make_env, run_agent_episode, summarize_episodes
+from hap_gym.runner import run_episode, summarize
+from hap_gym.training.common import TEST_SEED_BASE, learner_env
 
 POLICY_FIELDS = (
     "mean_return",
@@ -14,6 +15,9 @@ POLICY_FIELDS = (
     "exec_time_per_task_s",
     "max_jerk_mean",
     "decision_time_ms",
+    "std_return",
+    "truncated_episodes",
+    "failed_segments",
 )
 
 
@@ -38,22 +42,18 @@ def bench_policies(
         raise ValueError("--agents: give at least one agent")
     if episodes < 1 or tasks < 1:
         raise ValueError("--episodes and --tasks must be >= 1")
-    env = make_env(env_name, tasks, motion=motion)
+    env = learner_env(env_name, tasks, motion=motion)
     out: dict[str, Any] = {}
     try:
         for name in agents:
             agent = make_agent(name, env)
             eps = []
             for e in range(episodes):
-                eps.append(run_agent_episode(env, _Timed(agent), seed + e))
+                eps.append(run_episode(env, agent, seed + e))
                 if progress:
                     print(f"  {name}: episode {e + 1}/{episodes}", file=sys.stderr, flush=True)
-            s = summarize_episodes(eps)
-            out[name] = {k: s[k] for k in POLICY_FIELDS} | {
-                "std_return": s["std_return"],
-                "truncated_episodes": s["truncated_episodes"],
-                "failed_segments": s["failed_segments"],
-            }
+            s = summarize(eps)
+            out[name] = {k: s[k] for k in POLICY_FIELDS}
     finally:
         env.close()
     return {
@@ -66,39 +66,12 @@ def bench_policies(
     }
 
 
-class _Timed:
-    """Times an agent's decisions: reset (a planner's whole plan) counts towards its first
-    step, so planners and learned policies are timed alike."""
-
-    def __init__(self, agent) -> None:
-        self.agent = agent
-        self.decision_times_s: list[float] = []
-        self._pending = 0.0
-
-    @property
-    def sequencing_time_s(self) -> float:
-        return float(getattr(self.agent, "sequencing_time_s", 0.0))
-
-    def reset(self, obs, info) -> None:
-        t0 = time.perf_counter()
-        self.agent.reset(obs, info)
-        self._pending = time.perf_counter() - t0
-        self.decision_times_s = []
-
-    def act(self, obs, info):
-        t0 = time.perf_counter()
-        a = self.agent.act(obs, info)
-        self.decision_times_s.append(time.perf_counter() - t0 + self._pending)
-        self._pending = 0.0
-        return a
-
-
 def bench_train(
     env_name: str,
     policy: str,
     envs: int,
     timesteps: int,
-    tasks: int = 10,
+    tasks: int | None = None,
     seed: int = 0,
     update_threads: int = 1,
     init: str | None = None,
@@ -108,21 +81,26 @@ def bench_train(
     update is not bit-reproducible on a loaded machine). `init`: a pointer policy
     directory to start from (fine-tuning, with `bc+ppo`'s settings), else fresh weights.
     `env_only_steps_per_s`: the same vector env stepped with uniformly random valid actions and
-    no learner, the ceiling the envs alone set on this machine."""
+    no learner, the ceiling the envs alone set on this machine. `tasks` None: the env's
+    `tasks.default_tasks`; the PPO settings are `config.training.TrainConfig`'s (`fine_tune`
+    with `init`)."""
     import torch
 
     from hap_gym.agents.policy import resolve_policy_path
+    from hap_gym.config.training import TrainConfig
     from hap_gym.learning.features import feature_spec_for
     from hap_gym.learning.inference import LoadedPolicy
     from hap_gym.learning.networks import PointerNet
     from hap_gym.training.common import EnvFactory
-    from hap_gym.training.ppo import PPOSettings, UpdateThreads, make_model, make_vec_env
+    from hap_gym.training.ppo import UpdateThreads, make_model, make_vec_env
 
     torch.set_num_threads(1)
-    st = PPOSettings.fine_tuning() if init else PPOSettings()
+    config = TrainConfig(env=env_name, tasks=tasks).resolved()
+    tasks = config.tasks
+    st = config.ppo_settings(from_weights=init is not None)
     net_cfg, start = None, None
     if policy == "pointer":
-        probe = make_env(env_name, tasks, motion="fast")
+        probe = learner_env(env_name, tasks, motion="fast")
         if init:
             start = LoadedPolicy.from_dir(resolve_policy_path(init), probe)
             if start.kind != "pointer":
@@ -157,7 +135,7 @@ def bench_train(
         "env_only_steps_per_s": env_only,
         "setup_s": setup,
         "update_threads": update_threads,
-        "ppo": st.to_dict(),
+        "ppo": st.model_dump(mode="json"),
     }
 
 

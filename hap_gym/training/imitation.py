@@ -11,23 +11,13 @@ is executed with probability β_i, the learner's otherwise, and the expert label
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 
+from hap_gym.config.training import BCSpec
 from hap_gym.learning.networks import PointerNet
 from hap_gym.training.dataset import Dataset
-
-
-@dataclass
-class BCSettings:
-    epochs: int = 30
-    batch_size: int = 32
-    lr: float = 1e-3
-    weight_decay: float = 0.0
-    value_coef: float = 0.05
-    gamma: float = 0.99
 
 
 def bc_loss(
@@ -54,13 +44,14 @@ def batch_tensors(data: Dataset, idx: np.ndarray) -> dict[str, torch.Tensor]:
 def bc_train(
     net: PointerNet,
     data: Dataset,
-    settings: BCSettings,
+    settings: BCSpec,
     seed: int,
     optimizer: torch.optim.Optimizer | None = None,
     on_epoch: Callable[[int, float, float], None] | None = None,
     start_epoch: int = 0,
 ) -> tuple[torch.optim.Optimizer, list[float]]:
-    """Train `net` on `data` for epochs start_epoch .. settings.epochs - 1; returns the optimizer
+    """Train `net` on `data` for epochs start_epoch .. settings.epochs - 1 (settings: the
+    `bc` section of `config.training.TrainConfig`); returns the optimizer
     and the mean cross-entropy per epoch. `on_epoch(epoch, ce, agreement)` after each."""
     opt = optimizer or torch.optim.Adam(
         net.parameters(), lr=settings.lr, weight_decay=settings.weight_decay

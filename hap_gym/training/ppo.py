@@ -4,8 +4,6 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
-from typing import Any
 
 import numpy as np
 import torch
@@ -13,34 +11,10 @@ from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnvWrapper, VecMonitor
 
+from hap_gym.config.training import PPOSpec
 from hap_gym.envs.wrappers import learner_masks
 from hap_gym.learning.networks import PointerPolicy
 from hap_gym.training.common import EnvFactory
-
-
-@dataclass
-class PPOSettings:
-    n_steps: int = 128  # per env, per rollout
-    batch_size: int = 64
-    n_epochs: int = 4
-    learning_rate: float = 3e-4
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    ent_coef: float = 0.01
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    mlp_net_arch: tuple[int, ...] = (64, 64)
-
-    @classmethod
-    def fine_tuning(cls) -> PPOSettings:
-        """From cloned weights: gentler steps, so the cloned policy is not undone."""
-        return cls(learning_rate=1e-4, clip_range=0.1, ent_coef=0.0)
-
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["mlp_net_arch"] = list(d["mlp_net_arch"])
-        return d
 
 
 class ObsActionMasks(VecEnvWrapper):
@@ -83,8 +57,9 @@ def make_vec_env(factory: EnvFactory, n_envs: int, seed: int, subprocess: bool =
 
 
 def make_model(
-    vec, policy: str, settings: PPOSettings, seed: int, net_config: dict | None, tb_dir=None
+    vec, policy: str, settings: PPOSpec, seed: int, net_config: dict | None, tb_dir=None
 ) -> MaskablePPO:
+    """MaskablePPO on `vec` with `settings` (`TrainConfig.ppo` or `.fine_tune`)."""
     kw = dict(
         n_steps=settings.n_steps,
         batch_size=settings.batch_size,

@@ -1,115 +1,72 @@
 """`hap-gym train ENV`: BC, DAgger, PPO or BC then PPO, into a policy directory.
 
-`--out DIR` becomes a policy directory (`policy:DIR`): `weights.safetensors` + `manifest.json`
-(env, policy kind, network, hyperparameters, the command, the code version, the validation
-figures), with `checkpoints/` (periodic, each with its optimizer state; a rerun of the same
-command resumes from the latest), `curve.csv` / `curve.png` (mean return on the validation
+`Trainer(config, out)` runs one training with the settings of a `config.training.TrainConfig`
+(from a settings file, the CLI's flags, or Python with the model's defaults). `out` becomes a
+policy directory (`policy:DIR`): `weights.safetensors` + `manifest.json` (env, policy kind,
+network, hyperparameters, the resolved settings and the command, the code version, the
+validation figures), with `checkpoints/` (periodic, each with its optimizer state; a rerun of the
+same command resumes from the latest), `curve.csv` / `curve.png` (mean return on the validation
 seeds, with HAP's, greedy's and random's as reference lines), `reference.json`, the dataset
 (`dataset.npz`, BC/DAgger) and `tb/` (TensorBoard, if installed).
 
-`--timesteps N` counts env steps: PPO's training steps; BC's expert dataset size; DAgger's total
-over its iterations. For `bc+ppo`, `--bc-timesteps` sizes the BC dataset and `--timesteps` the PPO
+`timesteps` counts env steps: PPO's training steps; BC's expert dataset size; DAgger's total
+over its iterations. For `bc+ppo`, `bc_timesteps` sizes the BC dataset and `timesteps` the PPO
 phase. Training episodes use the seeds of `common.train_seed`; validation `VALIDATION_SEEDS`.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
-import shlex
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hap_gym.learning.seeds import SEED_KINDS
+from hap_gym.config.training import TrainConfig
 
 CHECKPOINTS = "checkpoints"
-ALGOS = ("bc", "dagger", "ppo", "bc+ppo")
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("train", help="train a sequencing policy (BC, DAgger, PPO, BC+PPO)")
-    p.add_argument("env")
-    p.add_argument("--algo", default="bc", choices=ALGOS)
-    p.add_argument("--policy", default="pointer", choices=["pointer", "mlp"])
-    p.add_argument("--timesteps", type=int, default=3000, help="env steps (see the docs)")
-    p.add_argument("--bc-timesteps", type=int, default=2000, help="bc+ppo: BC dataset steps")
-    p.add_argument("--tasks", type=int, default=10)
-    p.add_argument("--envs", type=int, default=2, help="subprocess envs (PPO)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--subspace", action="store_true", help="add the HAP-subspace slot feature")
-    p.add_argument("--hidden", type=int, default=32, help="pointer width")
-    p.add_argument("--epochs", type=int, default=20, help="BC epochs (DAgger: per iteration)")
-    p.add_argument("--dagger-iters", type=int, default=4)
-    p.add_argument("--dagger-decay", type=float, default=0.5, help="β_i = decay^i")
-    p.add_argument("--lr", type=float, default=None, help="learning rate (default per algo)")
-    p.add_argument("--eval-episodes", type=int, default=4, help="validation episodes per point")
-    p.add_argument(
-        "--checkpoint-every", type=int, default=0, help="PPO env steps / BC epochs; 0 = auto"
-    )
-    p.add_argument(
-        "--seeds",
-        default="roadmap",
-        choices=list(SEED_KINDS),
-        help="the policy's motion seeds when it acts as an agent",
-    )
-    p.add_argument("--no-progress", action="store_true")
-    p.set_defaults(func=run)
-    return p
-
-
-def _check(args) -> None:
-    for name in (
-        "timesteps",
-        "bc_timesteps",
-        "tasks",
-        "envs",
-        "epochs",
-        "dagger_iters",
-        "eval_episodes",
-        "hidden",
-    ):
-        if getattr(args, name) < 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
-    if args.policy == "mlp" and args.algo != "ppo":
-        raise ValueError("--policy mlp is the flat PPO baseline: use it with --algo ppo")
-    if args.policy == "mlp" and args.subspace:
-        raise ValueError("--subspace is a pointer-policy feature")
-    if not 0.0 < args.dagger_decay <= 1.0:
-        raise ValueError(f"--dagger-decay must be in (0, 1], got {args.dagger_decay}")
-
-
-def run(args: argparse.Namespace) -> int:
-    _check(args)
+def train(
+    config: TrainConfig, out: str | Path, command: str | None = None, progress: bool = True
+) -> Path:
+    """Train with `config` into the policy directory `out` (resumed if it holds checkpoints of
+    the same run); returns `out`. One torch thread, seeded by `config.seed`."""
     import torch
 
     torch.set_num_threads(1)
-    torch.manual_seed(args.seed)
-    trainer = Trainer(args, command="hap-gym " + shlex.join(sys.argv[1:]))
+    torch.manual_seed(config.seed)
+    trainer = Trainer(config, out, command=command, progress=progress)
     trainer.run()
-    return 0
+    return trainer.out
 
 
 class Trainer:
-    """One `hap-gym train` run (resumable: its state is the latest checkpoint on disk)."""
+    """One training run (resumable: its state is the latest checkpoint on disk). `config`'s
+    `tasks` None is resolved to the env's `tasks.default_tasks`; `command` is recorded in the
+    manifest beside the resolved settings."""
 
-    def __init__(self, args: argparse.Namespace, command: str) -> None:
+    def __init__(
+        self,
+        config: TrainConfig,
+        out: str | Path,
+        command: str | None = None,
+        progress: bool = True,
+    ) -> None:
         from hap_gym.learning.features import feature_spec_for
         from hap_gym.learning.networks import PointerNet
-        from hap_gym.training.common import make_env
+        from hap_gym.training.common import learner_env
 
-        self.args, self.command = args, command
-        self.out = Path(args.out)
+        self.config = c = config.resolved()
+        self.command, self.progress = command, progress
+        self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
-        self.env = make_env(args.env, args.tasks, motion="fast")
-        self.spec = feature_spec_for(self.env, subspace=args.subspace)
-        self.net = PointerNet(self.spec, hidden=args.hidden) if args.policy == "pointer" else None
+        self.env = learner_env(c.env, c.tasks, motion="fast")
+        self.spec = feature_spec_for(self.env, subspace=c.subspace)
+        self.net = PointerNet(self.spec, hidden=c.hidden) if c.policy == "pointer" else None
         self.curve_path = self.out / "curve.csv"
         self.tb = _tb_writer(self.out / "tb")
         self.evaluation: dict[str, Any] = {}
@@ -119,7 +76,7 @@ class Trainer:
 
     # --- orchestration ----------------------------------------------------------------------
     def run(self) -> None:
-        a = self.args
+        a = self.config
         self.reference = self._reference()
         if a.algo == "bc":
             self._bc(a.timesteps)
@@ -137,34 +94,35 @@ class Trainer:
     def _reference(self) -> dict[str, Any]:
         """HAP's, greedy's and random's validation figures (computed once per out dir)."""
         from hap_gym.agents import make as make_agent
-        from hap_gym.training.common import VALIDATION_SEEDS, run_agent_episode, summarize_episodes
+        from hap_gym.runner import run_episode, summarize
+        from hap_gym.training.common import VALIDATION_SEEDS
 
         path = self.out / "reference.json"
-        seeds = list(VALIDATION_SEEDS[: self.args.eval_episodes])
+        seeds = list(VALIDATION_SEEDS[: self.config.eval_episodes])
         if path.is_file():
             ref = json.loads(path.read_text())
-            if ref.get("seeds") == seeds and ref.get("tasks") == self.args.tasks:
+            if ref.get("seeds") == seeds and ref.get("tasks") == self.config.tasks:
                 return ref
         self.log(f"reference agents on validation seeds {seeds}")
         agents = {}
         for name in ("hap", "greedy", "random"):
             agent = make_agent(name, self.env)
-            eps = [run_agent_episode(self.env, agent, s) for s in seeds]
-            agents[name] = summarize_episodes(eps)
-        ref = {"seeds": seeds, "tasks": self.args.tasks, "motion": "fast", "agents": agents}
+            agents[name] = summarize([run_episode(self.env, agent, s) for s in seeds])
+        ref = {"seeds": seeds, "tasks": self.config.tasks, "motion": "fast", "agents": agents}
         path.write_text(json.dumps(ref, indent=2) + "\n")
         return ref
 
     def evaluate(self, module, kind: str) -> dict[str, Any]:
         from hap_gym.agents.policy import PolicyAgent
         from hap_gym.learning.inference import LoadedPolicy
-        from hap_gym.training.common import VALIDATION_SEEDS, run_agent_episode, summarize_episodes
+        from hap_gym.runner import run_episode, summarize
+        from hap_gym.training.common import VALIDATION_SEEDS
 
         man = {"policy": kind}
         policy = LoadedPolicy(module, man, self.env, "training")
         agent = PolicyAgent(policy, self.env, "learner", seeds="straight")
-        seeds = VALIDATION_SEEDS[: self.args.eval_episodes]
-        s = summarize_episodes([run_agent_episode(self.env, agent, sd) for sd in seeds])
+        seeds = VALIDATION_SEEDS[: self.config.eval_episodes]
+        s = summarize([run_episode(self.env, agent, sd) for sd in seeds])
         module.train(False)
         return s
 
@@ -203,13 +161,14 @@ class Trainer:
             "policy": kind,
             "net": net,
             "env_shape": env_shape(self.env),
-            "algo": self.args.algo,
+            "algo": self.config.algo,
             "hyperparameters": hyper,
             "training": progress,
-            "tasks": self.args.tasks,
-            "seeds": self.args.seeds,
-            "subspace_feature": bool(self.args.subspace),
+            "tasks": self.config.tasks,
+            "seeds": self.config.seeds,
+            "subspace_feature": bool(self.config.subspace),
             "command": self.command,
+            "settings": self.config.model_dump(mode="json"),
             "code_version": code_version(),
             "evaluation": {"validation": self.evaluation, "reference": self.reference["agents"]},
         }
@@ -269,7 +228,7 @@ class Trainer:
     def _collect(self, seeds, steps, learner=None, beta=1.0, rng=None):
         from hap_gym.training.dataset import collect
 
-        bar = _bar(steps, f"expert data (β={beta:.2f})", self.args.no_progress)
+        bar = _bar(steps, f"expert data (β={beta:.2f})", not self.progress)
         d = collect(
             self.env,
             self._expert(),
@@ -284,11 +243,6 @@ class Trainer:
             bar.close()
         return d
 
-    def _bc_settings(self):
-        from hap_gym.training.imitation import BCSettings
-
-        return BCSettings(epochs=self.args.epochs, lr=self.args.lr or 1e-3)
-
     def _bc(self, steps: int) -> None:
         import torch
 
@@ -296,7 +250,7 @@ class Trainer:
         from hap_gym.training.dataset import Dataset
         from hap_gym.training.imitation import bc_train
 
-        a = self.args
+        a = self.config
         path = self.out / "dataset.npz"
         if path.is_file():
             data = Dataset.load_npz(path)
@@ -306,7 +260,7 @@ class Trainer:
             data = self._collect(seeds, steps)
             data.save_npz(path)
             self.log(f"dataset: {len(data)} rows from {data.meta['episodes']} expert episodes")
-        st = self._bc_settings()
+        st = a.bc
         opt = torch.optim.Adam(self.net.parameters(), lr=st.lr)
         start = 0
         ck = self.latest_checkpoint("bc")
@@ -314,12 +268,12 @@ class Trainer:
             self.load_checkpoint(ck[0], self.net, opt)
             start = int(ck[1]["training"]["epochs_done"])
         every = a.checkpoint_every or max(1, st.epochs // 5)
-        hyper = {"bc": st.__dict__, "hidden": a.hidden, "dataset_rows": len(data)}
+        hyper = {"bc": st.model_dump(), "hidden": a.hidden, "dataset_rows": len(data)}
         for epoch in range(start, st.epochs):
             _, losses = bc_train(
                 self.net,
                 data,
-                replace(st, epochs=epoch + 1),
+                st.model_copy(update={"epochs": epoch + 1}),
                 seed=a.seed * 1000 + epoch,
                 optimizer=opt,
                 start_epoch=epoch,
@@ -346,9 +300,9 @@ class Trainer:
         from hap_gym.training.dataset import Dataset
         from hap_gym.training.imitation import bc_train, dagger_beta
 
-        a = self.args
-        st = self._bc_settings()
-        per_iter = max(1, a.timesteps // a.dagger_iters)
+        a = self.config
+        st, dg = a.bc, a.dagger
+        per_iter = max(1, a.timesteps // dg.iterations)
         opt = torch.optim.Adam(self.net.parameters(), lr=st.lr)
         path = self.out / "dataset.npz"
         start, data = 0, None
@@ -358,15 +312,15 @@ class Trainer:
             start = int(ck[1]["training"]["iterations_done"])
             data = Dataset.load_npz(path)
         hyper = {
-            "bc": st.__dict__,
+            "bc": st.model_dump(),
             "hidden": a.hidden,
-            "dagger_iters": a.dagger_iters,
-            "dagger_decay": a.dagger_decay,
+            "dagger_iters": dg.iterations,
+            "dagger_decay": dg.decay,
             "steps_per_iter": per_iter,
         }
         policy = LoadedPolicy(self.net, {"policy": "pointer"}, self.env, "learner")
-        for it in range(start, a.dagger_iters):
-            beta = dagger_beta(it, 1.0, a.dagger_decay)
+        for it in range(start, dg.iterations):
+            beta = dagger_beta(it, 1.0, dg.decay)
             rng = np.random.default_rng([a.seed, it])
             seeds = [train_seed(a.seed, 10_000 * it + i) for i in range(10 * per_iter)]
             new = self._collect(
@@ -387,24 +341,16 @@ class Trainer:
             self.net,
             "pointer",
             {**hyper, "dataset_rows": len(data)},
-            {"iterations_done": a.dagger_iters},
+            {"iterations_done": dg.iterations},
         )
 
     # --- PPO --------------------------------------------------------------------------------
     def _ppo(self, timesteps: int, init: str | None) -> None:
         from hap_gym.training.common import EnvFactory
-        from hap_gym.training.ppo import (
-            EveryN,
-            PPOSettings,
-            make_model,
-            make_vec_env,
-            policy_module,
-        )
+        from hap_gym.training.ppo import EveryN, make_model, make_vec_env, policy_module
 
-        a = self.args
-        st = PPOSettings.fine_tuning() if init == "bc" else PPOSettings()
-        if a.lr:
-            st.learning_rate = a.lr
+        a = self.config
+        st = a.ppo_settings(from_weights=init == "bc")
         factory = EnvFactory(a.env, a.tasks, None, "fast", a.subspace)
         vec = make_vec_env(factory, a.envs, seed=a.seed * 100_000 + 60_000 + 10_000)
         tb = self.out / "tb" if self.tb is not None else None
@@ -419,7 +365,7 @@ class Trainer:
         elif init == "bc":
             module.load_state_dict(self.net.state_dict())
             self.log("PPO starts from the BC weights")
-        hyper = {"ppo": st.to_dict(), "hidden": a.hidden, "envs": a.envs}
+        hyper = {"ppo": st.model_dump(mode="json"), "hidden": a.hidden, "envs": a.envs}
         every = a.checkpoint_every or max(st.n_steps * a.envs, timesteps // 5)
 
         def point(n: int) -> None:
@@ -434,7 +380,7 @@ class Trainer:
 
         if done == 0:
             point(0)
-        bar = _bar(timesteps, "PPO env steps", a.no_progress, initial=done)
+        bar = _bar(timesteps, "PPO env steps", not self.progress, initial=done)
         model.num_timesteps = done
         t0 = time.perf_counter()
         if timesteps > done:
@@ -483,7 +429,8 @@ class Trainer:
             ax.set_ylabel("validation mean return")
             ax.legend(fontsize=8)
         fig.suptitle(
-            f"{self.args.env}, {self.args.tasks} tasks, {self.args.algo} ({self.args.policy})"
+            f"{self.config.env}, {self.config.tasks} tasks, {self.config.algo} "
+            f"({self.config.policy})"
         )
         fig.tight_layout()
         fig.savefig(self.out / "curve.png", dpi=90)

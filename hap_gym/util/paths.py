@@ -1,4 +1,4 @@
-"""Resolve the project's data folders (envs/, agents/, assets/) in one place.
+"""Resolve the project's data folders (envs/, agents/, hyperparams/, assets/) in one place.
 
 From a source checkout they are the top-level folders next to `hap_gym/`; in an installed wheel they
 are shipped inside the package as `hap_gym/_data/`.
@@ -15,7 +15,7 @@ _PKG = Path(__file__).resolve().parent.parent  # the hap_gym package
 
 
 def data_root() -> Path:
-    """Folder that holds `envs/`, `agents/` and `assets/`."""
+    """Folder that holds `envs/`, `agents/`, `hyperparams/` and `assets/`."""
     shipped = _PKG / "_data"
     if (shipped / "envs").is_dir():
         return shipped
@@ -28,6 +28,11 @@ def envs_dir() -> Path:
 
 def agents_dir() -> Path:
     return data_root() / "agents"
+
+
+def hyperparams_dir() -> Path:
+    """The shipped training settings (`hap-gym train --config`), one file per shipped policy."""
+    return data_root() / "hyperparams"
 
 
 def assets_dir() -> Path:

@@ -1,0 +1,57 @@
+# Training settings of the shipped policy assets/policies/ppo-ur5 (code git:9543103):
+# every setting its manifest's command resolves to, and its manifest's hyperparameters.
+#   hap-gym train bookshelf-ur5 --config hyperparams/ppo-ur5.yaml --out runs/ppo-ur5
+# trains with exactly these settings. The command it was trained with:
+#   hap-gym train bookshelf-ur5 --algo ppo --policy pointer --timesteps 100000 --tasks 10 --envs 2
+#   --seed 0 --lr 1e-3 --eval-episodes 4 --seeds straight --no-progress --out runs/ppo-ur5
+env: bookshelf-ur5
+algo: ppo
+policy: pointer
+timesteps: 100000
+bc_timesteps: 2000
+tasks: 10
+envs: 2
+seed: 0
+subspace: false
+hidden: 32
+eval_episodes: 4
+checkpoint_every: 0
+seeds: straight
+bc:
+  epochs: 20
+  batch_size: 32
+  lr: 0.001
+  weight_decay: 0.0
+  value_coef: 0.05
+  gamma: 0.99
+dagger:
+  iterations: 4
+  decay: 0.5
+ppo:
+  n_steps: 128
+  batch_size: 64
+  n_epochs: 4
+  learning_rate: 0.001
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.01
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  mlp_net_arch:
+  - 64
+  - 64
+fine_tune:
+  n_steps: 128
+  batch_size: 64
+  n_epochs: 4
+  learning_rate: 0.0001
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.1
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  mlp_net_arch:
+  - 64
+  - 64

@@ -1,0 +1,115 @@
+"""Training settings (`hap-gym train --config FILE`): one validated model with the only
+defaults, flags over file fields, errors naming file, line and field (or flag), and the shipped
+policies' settings files equal to what their manifests' commands resolve to."""
+
+from __future__ import annotations
+
+import json
+import shlex
+from pathlib import Path
+
+import pytest
+import yaml
+
+from hap_gym.cli import build_parser, main
+from hap_gym.config.training import TrainConfig, TrainConfigError, load_train_config
+from hap_gym.util.paths import assets_dir, hyperparams_dir
+
+ENV = "bookshelf-ur5"
+
+
+def _settings(argv: list[str]) -> TrainConfig:
+    args = build_parser().parse_args(["train", *argv])
+    args.check(args)
+    return args.settings
+
+
+@pytest.mark.parametrize("policy", sorted(p.name for p in (assets_dir() / "policies").iterdir()))
+def test_shipped_settings_files_are_what_the_manifests_commands_resolve_to(policy):
+    """`hyperparams/<policy>.yaml` gives the settings of the shipped policy's own command (so
+    retraining from the file is retraining the shipped weights), and those settings are the
+    hyperparameters its manifest recorded when it was trained."""
+    man = json.loads((assets_dir() / "policies" / policy / "manifest.json").read_text())
+    argv = shlex.split(man["command"])[2:]  # after `hap-gym train`
+    from_command = _settings(argv)
+    from_file = load_train_config(hyperparams_dir() / f"{policy}.yaml")
+    assert from_file == from_command
+    assert _settings([man["env"], "--config", f"hyperparams/{policy}.yaml", "--out", "x"]) == (
+        from_file
+    )
+    hyper = man["hyperparameters"]
+    for phase in ("bc", "ppo"):
+        if phase in hyper:
+            assert hyper[phase] == from_file.model_dump(mode="json")[phase]
+    assert hyper["hidden"] == from_file.hidden and hyper.get("envs", 2) == from_file.envs
+    assert (man["algo"], man["policy"], man["tasks"], man["seeds"], man["subspace_feature"]) == (
+        from_file.algo,
+        from_file.policy,
+        from_file.tasks,
+        from_file.seeds,
+        from_file.subspace,
+    )
+
+
+def test_defaults_live_in_the_model_and_tasks_follow_the_env():
+    c = TrainConfig(env=ENV)
+    assert c.tasks is None and c.resolved().tasks == 10  # envs/bookshelf-ur5.yaml's default
+    assert c.bc.epochs == 20 and c.ppo.learning_rate == 3e-4
+    assert c.ppo_settings(from_weights=True).clip_range == 0.1  # bc+ppo's gentler phase
+    assert _settings([ENV, "--out", "x"]) == c.resolved()  # no flag: the model's defaults
+    with pytest.raises(TrainConfigError, match="max_tasks"):
+        TrainConfig(env=ENV, tasks=31).resolved()
+
+
+def test_flags_override_the_files_fields(tmp_path):
+    f = tmp_path / "mine.yaml"
+    f.write_text("algo: bc+ppo\ntimesteps: 64\nbc:\n  epochs: 3\n  batch_size: 8\n")
+    c = _settings([ENV, "--config", str(f), "--out", "x", "--timesteps", "128", "--epochs", "5"])
+    assert (c.algo, c.timesteps, c.bc.epochs, c.bc.batch_size) == ("bc+ppo", 128, 5, 8)
+    c = _settings([ENV, "--config", str(f), "--out", "x", "--lr", "0.002"])
+    assert (c.bc.lr, c.fine_tune.learning_rate) == (0.002, 0.002)  # both phases of bc+ppo
+    assert c.ppo.learning_rate == TrainConfig(env=ENV).ppo.learning_rate  # not this run's
+    c = _settings([ENV, "--config", str(f), "--out", "x", "--algo", "ppo", "--lr", "0.002"])
+    assert (c.ppo.learning_rate, c.bc.lr) == (0.002, 1e-3)
+
+
+@pytest.mark.parametrize(
+    ("text", "where"),
+    [
+        ("algo: bc\nbc:\n  epoch: 3\n", ":3: bc.epoch: unknown field (did you mean 'epochs'?)"),
+        ("timesteps: 0\n", ":1: timesteps: Input should be greater than or equal to 1"),
+        ("algo: bc\nppo:\n  clip_range: -1\n", ":3: ppo.clip_range: Input should be greater"),
+        ("policy: mlp\n", ": policy mlp is the flat PPO baseline: use it with algo ppo"),
+        ("algo: [bc\n", ":2: not valid YAML"),
+    ],
+)
+def test_bad_fields_are_named_with_file_and_line(tmp_path, capsys, text, where):
+    f = tmp_path / "bad.yaml"
+    f.write_text(text)
+    with pytest.raises(TrainConfigError) as e:
+        load_train_config(f, {"env": ENV})
+    assert f"{f}{where}" in str(e.value)
+    assert main(["train", ENV, "--config", str(f), "--out", str(tmp_path / "o")]) == 2
+    assert f"{f}{where}" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # checked before any work
+
+
+def test_a_bad_flag_is_named_as_the_flag(tmp_path, capsys):
+    f = tmp_path / "ok.yaml"
+    f.write_text("bc:\n  epochs: 3\n")
+    assert main(["train", ENV, "--config", str(f), "--epochs", "0", "--out", "o"]) == 2
+    err = capsys.readouterr().err
+    assert "--epochs: Input should be greater than or equal to 1 (bc.epochs)" in err
+    assert main(["train", ENV, "--config", "no-such-settings", "--out", "o"]) == 2
+    assert "no-such-settings: not found (shipped: bc-mobile" in capsys.readouterr().err
+
+
+def test_the_settings_file_round_trips(tmp_path):
+    """file -> model -> its dump -> the same model (what a manifest records reloads)."""
+    f = tmp_path / "a.yaml"
+    f.write_text("algo: dagger\ndagger:\n  iterations: 2\nsubspace: true\nseeds: hybrid\n")
+    c = load_train_config(f, {"env": ENV})
+    g = tmp_path / "b.yaml"
+    g.write_text(yaml.safe_dump(c.model_dump(mode="json")))
+    assert load_train_config(g) == c and c.dagger.iterations == 2 and c.subspace
+    assert Path(g).read_text().count("\n") > 30  # every field written out
