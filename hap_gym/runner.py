@@ -38,7 +38,7 @@ class AgentObserver(Protocol):
     def on_agent_reset(self, agent: Agent) -> None: ...
 
 
-@dataclass
+@dataclass(eq=False)  # holds an array: compare records by their rows
 class EpisodeRecord:
     """One episode of one agent, as `run_episode` saw it.
 
