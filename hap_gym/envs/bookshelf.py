@@ -62,7 +62,7 @@ PUBLIC_API = (
     "env_spec", "motion_mode", "max_tasks", "max_candidates", "max_seed_waypoints", "dof",
     "n_bases", "q_home", "num_tasks", "n_tasks", "at_home", "decomposition", "planner", "view",
     "failure_penalty", "action_masks", "problem", "episode_metrics", "last_trajectory", "reset",
-    "step", "render", "close", "unwrapped", "task_subspaces",
+    "step", "render", "close", "unwrapped",
 )  # fmt: skip
 
 
@@ -208,21 +208,6 @@ class BookshelfEnv(gym.Env):
         ep = self._require_episode()
         home_base = self.env_spec.base.home_index
         return ep.problem(self.q_home, home_base, self.planner.limits.vmax, self._home_position)
-
-    def task_subspaces(self) -> np.ndarray:
-        """HAP's subspace of each task of the episode (-1: none, or not pending), by the
-        default online matching on the env's decomposition."""
-        from hap_gym.config.agents import HAPOnlineSpec
-        from hap_gym.hap.subspaces import Subspaces
-
-        ep = self._require_episode()
-        out = np.full(self.n_tasks, -1, dtype=np.int64)
-        if self.decomposition.n_subspaces == 0 or not ep.pending:
-            return out
-        problem, pending = self.problem()
-        sub, _, _ = Subspaces.of(self.decomposition, HAPOnlineSpec()).match(problem)
-        out[pending] = sub
-        return out
 
     def _require_episode(self) -> Episode:
         if self.ep is None:

@@ -16,7 +16,9 @@ from typing import Any
 _WHERE = {
     "FallbackResult": "fallback",
     "plan_bitstar": "fallback",
-    "MotionSettings": "pipeline",
+    "JointLimits": "pipeline",
+    "SegmentMeasures": "pipeline",
+    "SegmentPlanner": "pipeline",
     "SegmentResult": "pipeline",
     "check_path": "pipeline",
     "dense_checkpoints": "pipeline",
@@ -36,7 +38,6 @@ _WHERE = {
     "path_checker": "model",
     "planning_model": "model",
     "TrajOptResult": "trajopt",
-    "TrajOptSettings": "trajopt",
     "densify": "trajopt",
     "optimize": "trajopt",
     "path_length": "trajopt",

@@ -74,11 +74,6 @@ STEP_METRICS = (
 )
 
 
-def env_task_subspaces(env: gym.Env) -> np.ndarray:
-    """Each task's HAP subspace as the env reports it (-1: none, or not pending)."""
-    return np.asarray(env.unwrapped.task_subspaces(), dtype=np.int64)
-
-
 def task_poses(poses7: np.ndarray) -> np.ndarray:
     """(n, 4, 4) poses of the observation's (n, 7) task poses (position, quaternion xyzw)."""
     P = np.zeros((len(poses7), 4, 4))
@@ -105,9 +100,10 @@ class EpisodeLogger:
     around it; the env's `render_mode="human"` streams through one to a live viewer.
 
     `samples_per_segment` bounds how many robot poses are logged per executed trajectory.
-    `task_subspace(env)` gives each task's subspace for the rings (default: the env's
-    `task_subspaces()`). `color` colours this root's time series (useful when overlaying agents).
-    `logging_time_s` accumulates the time spent logging."""
+    `task_subspace(env)` gives each task's subspace for the rings at a reset (default None:
+    none, until an agent's own come through `TraceWrapper.on_agent_reset`). `color` colours
+    this root's time series (useful when overlaying agents). `logging_time_s` accumulates the
+    time spent logging."""
 
     def __init__(
         self,
@@ -115,7 +111,7 @@ class EpisodeLogger:
         recording: rr.RecordingStream,
         root: str = "agent",
         samples_per_segment: int = 25,
-        task_subspace: Callable[[gym.Env], np.ndarray] | None = env_task_subspaces,
+        task_subspace: Callable[[gym.Env], np.ndarray] | None = None,
         color: Sequence[int] | None = None,
     ) -> None:
         if not isinstance(getattr(env, "view", None), SceneView):
@@ -392,7 +388,8 @@ class EpisodeLogger:
 class TraceWrapper(EpisodeLogger, gym.Wrapper):
     """Logs every reset and step of a `BookshelfEnv` to a Rerun recording under `/<root>`
     (see `EpisodeLogger` for the arguments). Transparent: observations, rewards and infos pass
-    through unchanged."""
+    through unchanged. An `AgentObserver` of `runner.run_episode`: the task rings show the
+    acting agent's own subspaces (`task_subspace` None: none until `on_agent_reset`)."""
 
     def __init__(
         self,
@@ -400,7 +397,7 @@ class TraceWrapper(EpisodeLogger, gym.Wrapper):
         recording: rr.RecordingStream,
         root: str = "agent",
         samples_per_segment: int = 25,
-        task_subspace: Callable[[gym.Env], np.ndarray] | None = env_task_subspaces,
+        task_subspace: Callable[[gym.Env], np.ndarray] | None = None,
         color: Sequence[int] | None = None,
     ) -> None:
         gym.Wrapper.__init__(self, env)
@@ -419,6 +416,18 @@ class TraceWrapper(EpisodeLogger, gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.after_step(action, obs, float(reward), terminated, truncated, info)
         return obs, reward, terminated, truncated, info
+
+    def on_agent_reset(self, agent: Any) -> None:
+        """The agent has reset (and planned) on the episode just logged: its sequencing time
+        under `episode/sequencing_time_s`, and the task rings in the subspaces its own plan
+        gives the tasks (`agent.task_subspaces()`), at the episode's start."""
+        self.log_episode_metric("sequencing_time_s", agent.sequencing_time_s)
+        obs, n = self._obs, self._n_tasks
+        sub = np.asarray(agent.task_subspaces(), dtype=np.int64).reshape(n)
+        self._at(0.0)
+        log_tasks(
+            self.rec, self.root, task_poses(obs["task_poses"][:n]), obs["task_status"][:n], sub
+        )
 
 
 def entity_name(agent: str) -> str:
