@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from hap_gym.config.spec import load_env_spec
+from hap_gym.hap.decomposition import Decomposition
 from hap_gym.hap.offline import run_decomposition
-from hap_gym.hap.roadmap import Decomposition
 from hap_gym.scene.taskspace import lattice_poses
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "decomposition_digests.json").read_text())

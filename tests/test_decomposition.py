@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from hap_gym.hap.decomposition import (
+from hap_gym.hap.decompose import (
     HAPParams,
     IKSet,
     ProgressInfo,
@@ -23,7 +23,7 @@ from hap_gym.hap.decomposition import (
     radius_edges,
     task_distances,
 )
-from hap_gym.hap.roadmap import CacheCorrupt, CacheMismatch, Decomposition
+from hap_gym.hap.decomposition import CacheCorrupt, CacheMismatch, Decomposition
 
 L1, L2 = 1.0, 0.8
 TWO_PI = 2.0 * math.pi
@@ -484,7 +484,8 @@ def test_twin_groups_dedupe_checks_without_changing_result():
 def test_segment_class_keys_identify_segments_up_to_a_common_2pi_shift():
     """Segments that are the same motion shifted by a common 2π vector (either direction) share
     a class key, and only those: the cache checks one per class."""
-    from hap_gym.hap.decomposition import _build_ik, _pair_key
+    from hap_gym.hap.decompose.ik import build_ik
+    from hap_gym.hap.decompose.kernels import pair_key
 
     base = np.array([[0.1, -0.2, 0.3], [0.4, 0.5, -0.6]])  # two nodes, one solution group each
     shifts = [np.array(k) for k in np.ndindex(2, 1, 2)]  # twins in joints 0 and 2
@@ -493,12 +494,12 @@ def test_segment_class_keys_identify_segments_up_to_a_common_2pi_shift():
         for k in shifts:
             sols.append(q - TWO_PI * k)
             groups.append(i)
-    ik, _ = _build_ik(IKSet(np.array(sols), np.array([0, 4, 8]), np.array(groups)), 2)
+    ik, _ = build_ik(IKSet(np.array(sols), np.array([0, 4, 8]), np.array(groups)), 2)
     ext_of = {tuple(np.round(ik.sols[i], 9)): i for i in range(len(ik.sols))}
 
     def key(qa, qb):
         a, b = ext_of[tuple(np.round(qa, 9))], ext_of[tuple(np.round(qb, 9))]
-        return _pair_key(a, b, ik.cls)
+        return pair_key(a, b, ik.cls)
 
     a, b = base
     k1 = np.array([1.0, 0.0, 0.0])
@@ -517,19 +518,20 @@ def test_early_stop_bound_is_below_every_final_cost():
     """Runs stop once J provably exceeds the best finished J; the per-node bound they use (d_C
     from the root solution to the node's nearest solution, capped at c_max) is below the node's
     final cost in every run, with twin tables (twins) and without (plain)."""
-    from hap_gym.hap.decomposition import _build_ik, _root_lower_bounds
+    from hap_gym.hap.decompose.ik import build_ik
+    from hap_gym.hap.decompose.kernels import root_lower_bounds
 
     p = grid_positions()
     e = radius_edges(p, TOY.edge_radius)
     for twins in (True, False):
         ik = two_link_ik(p, twins=twins)
-        iks, _ = _build_ik(ik, len(p))
+        iks, _ = build_ik(ik, len(p))
         assert iks.tw.on == twins
         for root in (0, 101, 250, len(p) - 1):
             for s in range(ik.offsets[root], ik.offsets[root + 1]):
                 res = generate_map(p, ik, e, wall_free, TOY, root, s)
                 lb = np.empty(len(p))
-                _root_lower_bounds(iks.inv[s], 0, iks, 0, TOY.c_max, lb)
+                root_lower_bounds(iks.inv[s], 0, iks, 0, TOY.c_max, lb)
                 assert np.all(lb <= res.cost + 1e-12)
                 assert lb[root] == 0.0 and np.all(lb <= TOY.c_max)
 

@@ -160,7 +160,7 @@ def test_world_validity_requires_both_models(ur5_world):
 def test_batched_segment_check_matches_the_per_configuration_check(ur5_world):
     """`segments_free` (compiled, coarse to fine, ends not checked) gives the verdict of checking
     every interior point of the interpolation `interpolated_segment_checker` uses, one by one."""
-    from hap_gym.hap.decomposition import interpolated_segment_checker
+    from hap_gym.hap.decompose import interpolated_segment_checker
 
     world = ur5_world
     geo = world.geometry

@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from hap_gym.config.spec import SpecError, available_envs, load_env_spec
-from hap_gym.hap.decomposition import HAPParams
+from hap_gym.hap.decompose import HAPParams
 from hap_gym.hap.offline import decomposition_key, load_hap_params
 from hap_gym.scene.taskspace import grid_poses
 from hap_gym.util.paths import assets_dir, envs_dir

@@ -13,8 +13,17 @@ from hap_gym.util import numba_cache as nc
 
 
 def test_importing_hap_gym_points_numba_at_the_current_sources():
-    names = {p.name for p in nc.kernel_sources()}
-    assert {"geometry.py", "decomposition.py", "rrt.py", "trajopt.py"} <= names
+    names = {p.relative_to(nc._PKG).as_posix() for p in nc.kernel_sources()}
+    assert {
+        "scene/geometry.py",
+        "hap/decompose/hashset.py",
+        "hap/decompose/kernels.py",
+        "hap/decompose/lazy.py",
+        "hap/decompose/twins.py",
+        "motion/rrt.py",
+        "motion/trajopt.py",
+    } <= names
+    assert "hap/decompose/alg1.py" not in names  # no kernel: editing it keeps the cache
     if nc.active is None:
         pytest.skip("NUMBA_CACHE_DIR is set by the user")
     assert nc.active.name == nc.source_hash()

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from hap_gym.config.spec import load_env_spec
+from hap_gym.hap.decomposition import CacheMismatch, Decomposition
 from hap_gym.hap.offline import load_hap_params, run_decomposition
-from hap_gym.hap.roadmap import CacheMismatch, Decomposition
 from hap_gym.inputs import load_user_poses  # a CLI input check (moved from hap.offline)
 from hap_gym.scene.taskspace import grid_poses
 from hap_gym.scene.world import World
@@ -159,7 +159,7 @@ def test_edge_interpolation_shortcut_is_exact():
     slerp per fraction: bit-identical to the slerp (their relative rotation is exactly 0)."""
     from scipy.spatial.transform import Rotation
 
-    from hap_gym.hap.decomposition import radius_edges
+    from hap_gym.hap.decompose import radius_edges
     from hap_gym.hap.offline import _slerp_points
 
     rng = np.random.default_rng(3)

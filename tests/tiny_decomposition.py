@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from hap_gym.hap.roadmap import Decomposition
+from hap_gym.hap.decomposition import Decomposition
 
 
 def tiny_decomposition(

@@ -4,7 +4,7 @@ The env computes its HAP decomposition, so its parameters belong to the env, nex
 they were tuned for. This model validates them (an unknown key, a wrong type or an out-of-range
 value is an error naming the file and field); `hap_gym.hap.offline.load_hap_params` applies
 `--set key=value` overrides through the same model and builds the array core's
-`hap_gym.hap.decomposition.HAPParams` from it.
+`hap_gym.hap.decompose.HAPParams` from it.
 """
 
 from __future__ import annotations

@@ -48,8 +48,8 @@ from hap_gym.config.spec import EnvSpec, load_env_spec
 from hap_gym.envs.actions import action_masks, action_space, parse_action
 from hap_gym.envs.episode import Episode, TaskSampler
 from hap_gym.envs.view import SceneView
+from hap_gym.hap.decomposition import Decomposition
 from hap_gym.hap.offline import run_decomposition
-from hap_gym.hap.roadmap import Decomposition
 from hap_gym.motion.pipeline import SegmentPlanner, SegmentResult
 from hap_gym.motion.rrt import warm_up as rrt_warm_up
 from hap_gym.scene.world import World

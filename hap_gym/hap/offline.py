@@ -1,6 +1,6 @@
 """HAP's offline stage on a real world: task space T̂, graph G, the decomposition, and its cache.
 
-This adapts the PyBullet world to the array core in `hap_gym.hap.decomposition`: IK solution
+This adapts the PyBullet world to the array core in `hap_gym.hap.decompose`: IK solution
 sets (with 2π-twin groups), edge feasibility by IK at interpolated poses, and a batched C-space
 segment checker. Results are cached as npz (no pickle) under `$HAP_GYM_CACHE` (default
 `~/.cache/hap-gym`), keyed by the spec, robot file, poses, parameters and format version.
@@ -39,14 +39,8 @@ import numpy as np
 
 from hap_gym.config.hap import with_overrides
 from hap_gym.config.spec import EnvSpec
-from hap_gym.hap.decomposition import (
-    HAPParams,
-    IKSet,
-    ProgressInfo,
-    decompose,
-    radius_edges,
-)
-from hap_gym.hap.roadmap import FORMAT_VERSION, CacheError, Decomposition
+from hap_gym.hap.decompose import HAPParams, IKSet, ProgressInfo, decompose, radius_edges
+from hap_gym.hap.decomposition import FORMAT_VERSION, CacheError, Decomposition
 from hap_gym.scene.reach import any_valid_ik, valid_ik
 from hap_gym.scene.taskspace import grid_poses
 from hap_gym.scene.world import COLLISION_MODEL_VERSION, World

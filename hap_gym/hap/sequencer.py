@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from hap_gym.config.agents import HAPOnlineSpec
-from hap_gym.hap.roadmap import Decomposition
+from hap_gym.hap.decomposition import Decomposition
 from hap_gym.hap.subspaces import Subspaces
 from hap_gym.sequencing.problem import (
     HOME,

@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from hap_gym.config.agents import HAPOnlineSpec
-from hap_gym.hap.roadmap import Decomposition
+from hap_gym.hap.decomposition import Decomposition
 from hap_gym.motion.timing import dedupe_path
 from hap_gym.sequencing.problem import Problem
 

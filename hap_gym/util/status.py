@@ -59,7 +59,7 @@ def status(message: str) -> None:
 
 
 def subspace_status(name: str, total: int) -> Callable[[Any], None]:
-    """A decomposition progress callback (see `hap.decomposition.ProgressInfo`: `subspace`,
+    """A decomposition progress callback (see `hap.decompose.ProgressInfo`: `subspace`,
     `size`, `kept`, `coverage`, `base_index`, `elapsed`) that reports each subspace as a line."""
 
     def cb(p: Any) -> None:

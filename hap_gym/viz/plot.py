@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from hap_gym.config.spec import EnvSpec
-from hap_gym.hap.roadmap import Decomposition
+from hap_gym.hap.decomposition import Decomposition
 from hap_gym.scene.layout import shelf_boxes
 from hap_gym.viz.style import SUBSPACE_PALETTE
 
