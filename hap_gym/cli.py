@@ -160,7 +160,7 @@ def _cmd_decompose(args: argparse.Namespace) -> int:
         "seconds": float(info["seconds"]),
         "cache": info["cache"],
         "stop_reason": dec.stats.get("stop_reason"),
-        "params": params.to_dict(),
+        "params": params.model_dump(),
     }
     _emit(result, args.json)
     return 0

@@ -10,16 +10,18 @@ import time
 
 import numpy as np
 import pytest
+from hap_params import toy_params
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from hap_gym.hap.decompose import (
-    HAPParams,
     IKSet,
     ProgressInfo,
+    cache_key,
     decompose,
     generate_map,
     home_config,
     interpolated_segment_checker,
+    params_json,
     radius_edges,
     task_distances,
 )
@@ -125,7 +127,15 @@ class Spy:
         return res
 
 
-TOY = HAPParams(epsilon=0.5, edge_radius=0.15, num_roots=5, c_max=50.0, zeta=None, seed=3)
+TOY_ARGS = {
+    "epsilon": 0.5,
+    "edge_radius": 0.15,
+    "num_roots": 5,
+    "c_max": 50.0,
+    "zeta": None,
+    "seed": 3,
+}
+TOY = toy_params(**TOY_ARGS)
 
 
 @pytest.fixture(scope="module")
@@ -256,20 +266,19 @@ def eager_decompose(positions, ik, edges, segments_free, params):
 # ---------------------------------------------------------------------------------------------
 
 
-def test_params_from_dict_and_validation():
-    p = HAPParams.from_dict({"epsilon": 0.35, "num_roots": 10, "zeta": None})
-    assert p.epsilon == 0.35 and p.num_roots == 10 and p.zeta is None
-    assert HAPParams.from_dict(json.loads(p.to_json())) == p
-    with pytest.raises(ValueError, match="epsilonn"):
-        HAPParams.from_dict({"epsilonn": 0.3})
-    with pytest.raises(ValueError, match="num_roots"):
-        HAPParams.from_dict({"num_roots": 0})
-    with pytest.raises(ValueError, match="metric_c"):
-        HAPParams.from_dict({"metric_c": "l1"})
-    with pytest.raises(ValueError, match="coverage_target"):
-        HAPParams(coverage_target=1.5)
-    with pytest.raises(ValueError, match="max_subspaces"):
-        HAPParams(max_subspaces=2.5)
+def test_params_json_is_canonical_and_the_key_follows_every_value():
+    """A decomposition's stored JSON and its cache key depend on the values only: sorted keys,
+    numbers of the model's types (an int given for a float field is the same parameter)."""
+    p = toy_params(rho=1, c_max=5)
+    assert params_json(p) == params_json(toy_params(rho=1.0, c_max=5.0))
+    d = json.loads(params_json(p))
+    assert list(d) == sorted(d) and d == p.model_dump() and isinstance(d["rho"], float)
+    assert type(p)(**d) == p  # the stored JSON gives the parameters back
+    base = cache_key(p, np.arange(3))
+    assert cache_key(toy_params(rho=1.0, c_max=5.0), np.arange(3)) == base
+    for name, value in (("epsilon", 0.9), ("seed", 1), ("zeta", None), ("metric_c", "l2")):
+        assert cache_key(toy_params(**{"rho": 1, "c_max": 5, name: value}), np.arange(3)) != base
+    assert cache_key(p, np.arange(3.0)) != base  # the arrays' dtype is hashed too
 
 
 def test_radius_edges_matches_brute_force():
@@ -354,7 +363,7 @@ def test_other_side_of_gha_is_enforced():
     """With edges longer than ε, d_C < ε + d_T alone would admit edges with d_T − d_C ≥ ε."""
     p = grid_positions(h=0.1)
     ik = two_link_ik(p)
-    params = HAPParams(epsilon=0.12, edge_radius=0.31, num_roots=3, c_max=50.0, zeta=None)
+    params = toy_params(epsilon=0.12, edge_radius=0.31, num_roots=3, c_max=50.0, zeta=None)
     e = radius_edges(p, params.edge_radius)
     dt = task_distances(p, e)
     sols, offs = ik.solutions, ik.offsets
@@ -375,7 +384,7 @@ def test_same_seed_same_result(toy):
     a = decompose(p, ik, e, wall_free, TOY)
     b = decompose(p, ik, e, wall_free, TOY)
     assert a.equals(b)
-    c = decompose(p, ik, e, wall_free, HAPParams(**{**TOY.to_dict(), "seed": 4}))
+    c = decompose(p, ik, e, wall_free, toy_params(**{**TOY_ARGS, "seed": 4}))
     assert not np.array_equal(a.root, c.root) or a.equals(c)
 
 
@@ -446,7 +455,7 @@ def test_generate_map_lazy_equals_eager(toy):
 
 def test_decompose_lazy_equals_eager_with_penalties(toy):
     p, ik, e = toy
-    params = HAPParams(
+    params = toy_params(
         epsilon=0.5,
         edge_radius=0.15,
         num_roots=4,
@@ -469,7 +478,7 @@ def test_decompose_lazy_equals_eager_with_penalties(toy):
 
 def test_twin_groups_dedupe_checks_without_changing_result():
     p = grid_positions()
-    params = HAPParams(epsilon=0.5, edge_radius=0.15, num_roots=4, c_max=50.0, zeta=None)
+    params = toy_params(epsilon=0.5, edge_radius=0.15, num_roots=4, c_max=50.0, zeta=None)
     e = radius_edges(p, params.edge_radius)
     ik = two_link_ik(p, twins=True)
     plain = IKSet(ik.solutions, ik.offsets)
@@ -546,7 +555,7 @@ def test_mobile_base_gives_each_subspace_to_a_distinct_base():
     p = np.concatenate([grid_positions(phi_max=1.2), grid_positions(phi_max=0.4, center=bases[1])])
     p = np.unique(np.round(p, 9), axis=0)
     iks = [two_link_ik(p, base=b, t1_limit=3.0) for b in bases]
-    params = HAPParams(epsilon=0.5, edge_radius=0.15, num_roots=3, c_max=50.0, zeta=None, rho=1.0)
+    params = toy_params(epsilon=0.5, edge_radius=0.15, num_roots=3, c_max=50.0, zeta=None, rho=1.0)
     e = radius_edges(p, params.edge_radius)
     events: list[ProgressInfo] = []
     d = decompose(p, iks, e, [always_free, always_free], params, progress=events.append)
@@ -565,21 +574,19 @@ def test_mobile_base_gives_each_subspace_to_a_distinct_base():
 
 def test_stopping_rules(toy):
     p, ik, e = toy
-    one = decompose(p, ik, e, always_free, HAPParams(**{**TOY.to_dict(), "max_subspaces": 1}))
+    one = decompose(p, ik, e, always_free, toy_params(**{**TOY_ARGS, "max_subspaces": 1}))
     assert one.n_subspaces == 1 and one.stats["stop_reason"] == "max_subspaces"
-    cov = decompose(p, ik, e, always_free, HAPParams(**{**TOY.to_dict(), "coverage_target": 0.5}))
+    cov = decompose(p, ik, e, always_free, toy_params(**{**TOY_ARGS, "coverage_target": 0.5}))
     assert cov.n_subspaces == 1 and cov.stats["stop_reason"] == "coverage_target"
-    big = decompose(
-        p, ik, e, always_free, HAPParams(**{**TOY.to_dict(), "min_subspace_size": 10**6})
-    )
+    big = decompose(p, ik, e, always_free, toy_params(**{**TOY_ARGS, "min_subspace_size": 10**6}))
     assert big.n_subspaces == 0 and big.stats["stop_reason"] == "min_subspace_size"
-    zeta = decompose(p, ik, e, always_free, HAPParams(**{**TOY.to_dict(), "zeta": 1e-6}))
+    zeta = decompose(p, ik, e, always_free, toy_params(**{**TOY_ARGS, "zeta": 1e-6}))
     assert zeta.n_subspaces == 1 and zeta.stats["stop_reason"] == "no_admissible_root"
 
 
 def test_empty_decomposition_round_trip(toy, tmp_path):
     p, ik, e = toy
-    params = HAPParams(**{**TOY.to_dict(), "min_subspace_size": 10**6})
+    params = toy_params(**{**TOY_ARGS, "min_subspace_size": 10**6})
     d = decompose(p, ik, e, always_free, params)
     assert d.n_subspaces == 0 and d.gha_violations() == 0
     d.save_npz(tmp_path / "empty.npz")
@@ -705,7 +712,7 @@ def synthetic_6dof(n: int = 3000, seed: int = 0):
     return pos, IKSet(q[keep], offs, groups[keep].astype(np.int64))
 
 
-BENCH = HAPParams(
+BENCH = toy_params(
     epsilon=0.35,
     edge_radius=0.108,
     num_roots=10,

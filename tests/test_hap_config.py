@@ -8,7 +8,6 @@ import pytest
 import yaml
 
 from hap_gym.config.spec import SpecError, available_envs, load_env_spec
-from hap_gym.hap.decompose import HAPParams
 from hap_gym.hap.offline import decomposition_key, load_hap_params
 from hap_gym.scene.taskspace import grid_poses
 from hap_gym.util.paths import assets_dir, envs_dir
@@ -26,9 +25,7 @@ def _write_spec(tmp_path: Path, mutate) -> Path:
 def test_every_env_states_its_parameters():
     for name in available_envs():
         spec = load_env_spec(name)
-        params = load_hap_params(spec)
-        assert isinstance(params, HAPParams)
-        assert params.to_dict() == spec.hap.model_dump()
+        assert load_hap_params(spec) is spec.hap  # the core takes the env's own model
     assert load_hap_params(load_env_spec("bookshelf-sawyer")).epsilon == 0.85
     assert load_hap_params(load_env_spec("bookshelf-ur5")).epsilon == 0.35
 

@@ -3,8 +3,8 @@
 The env computes its HAP decomposition, so its parameters belong to the env, next to the scene
 they were tuned for. This model validates them (an unknown key, a wrong type or an out-of-range
 value is an error naming the file and field); `hap_gym.hap.offline.load_hap_params` applies
-`--set key=value` overrides through the same model and builds the array core's
-`hap_gym.hap.decompose.HAPParams` from it.
+`--set key=value` overrides through the same model, and the array core (`hap_gym.hap.decompose`)
+takes the model as it is: these fields, with no defaults, are its only parameter list.
 """
 
 from __future__ import annotations

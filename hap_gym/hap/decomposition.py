@@ -15,7 +15,7 @@ field              dtype, shape    meaning
 =================  ==============  =========================================================
 format_version     int64 ()        format version, must equal ``FORMAT_VERSION``
 key                str ()          cache key (spec / input hash); checked by ``expected_key``
-params_json        str ()          :class:`hap_gym.hap.decompose.HAPParams` as JSON
+params_json        str ()          :class:`hap_gym.config.hap.HAPSpec` as canonical JSON
 stats_json         str ()          run statistics (stop reason, counts, seconds) as JSON
 configs            float64 (K,N,d) θ^k(n), NaN where node n is unmapped in subspace k
 solution_index     int64 (K,N)     index of θ^k(n) in the IK set of base ``base_index[k]``, -1

@@ -37,9 +37,9 @@ from typing import Any
 
 import numpy as np
 
-from hap_gym.config.hap import with_overrides
+from hap_gym.config.hap import HAPSpec, with_overrides
 from hap_gym.config.spec import EnvSpec
-from hap_gym.hap.decompose import HAPParams, IKSet, ProgressInfo, decompose, radius_edges
+from hap_gym.hap.decompose import IKSet, ProgressInfo, decompose, params_json, radius_edges
 from hap_gym.hap.decomposition import FORMAT_VERSION, CacheError, Decomposition
 from hap_gym.scene.reach import any_valid_ik, valid_ik
 from hap_gym.scene.taskspace import grid_poses
@@ -58,12 +58,11 @@ def cache_dir() -> Path:
     return cache_root()
 
 
-def load_hap_params(spec: EnvSpec, overrides: dict[str, Any] | None = None) -> HAPParams:
+def load_hap_params(spec: EnvSpec, overrides: dict[str, Any] | None = None) -> HAPSpec:
     """The env's decomposition parameters (its spec's `hap:` section) with `overrides` (e.g.
-    `--set key=value`) applied and validated by the same model; a bad override raises a
-    ValueError naming the spec file and the field."""
-    hap = with_overrides(spec.source or spec.name, spec.hap, overrides or {})
-    return HAPParams.from_dict(hap.model_dump())
+    `--set key=value`) applied and validated by the same model, which the core takes as it is;
+    a bad override raises a ValueError naming the spec file and the field."""
+    return with_overrides(spec.source or spec.name, spec.hap, overrides or {})
 
 
 def _slerp_points(
@@ -132,7 +131,7 @@ def feasible_edges(world: World, poses: np.ndarray, edges: np.ndarray) -> np.nda
 class OfflineProblem:
     """T̂ with its IK sets per base pose and the feasible graph, ready for `decompose`."""
 
-    def __init__(self, world: World, poses: np.ndarray, params: HAPParams) -> None:
+    def __init__(self, world: World, poses: np.ndarray, params: HAPSpec) -> None:
         self.world, self.params = world, params
         spec = world.spec
         self.iksets: list[IKSet] = []
@@ -199,11 +198,11 @@ def subspace_reachability(
 NOT_IN_DECOMPOSITION = ("gym_id", "tasks", "objects", "motion", "hap")
 
 
-def decomposition_key(spec: EnvSpec, poses: np.ndarray, params: HAPParams, empty: bool) -> str:
+def decomposition_key(spec: EnvSpec, poses: np.ndarray, params: HAPSpec, empty: bool) -> str:
     h = hashlib.sha256()
     parts = (
         spec.digest(exclude=NOT_IN_DECOMPOSITION),
-        params.to_json(),
+        params_json(params),
         f"v{FORMAT_VERSION}",
         f"collision={COLLISION_MODEL_VERSION}",
         f"checks={OFFLINE_CHECKS_VERSION}",
@@ -219,7 +218,7 @@ def decomposition_key(spec: EnvSpec, poses: np.ndarray, params: HAPParams, empty
 def run_decomposition(
     spec: EnvSpec,
     *,
-    params: HAPParams | None = None,
+    params: HAPSpec | None = None,
     poses: np.ndarray | None = None,
     empty_scene: bool = False,
     use_cache: bool = True,

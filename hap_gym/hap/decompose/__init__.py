@@ -8,15 +8,16 @@ This package is PyBullet-free. It works on arrays and one callback:
   (N + 1,), optional ``twin_group`` (S,)), or a list of them, one per base pose (mobile variant);
 * ``segments_free(qa (B, dof), qb (B, dof)) -> bool (B,)``: whether the straight configuration-space
   segments qa→qb are collision-free (checked at ``params.cspace_resolution``; see
-  :func:`interpolated_segment_checker` to build one from a per-configuration checker).
+  :func:`interpolated_segment_checker` to build one from a per-configuration checker);
+* the parameters: :class:`hap_gym.config.hap.HAPSpec`, the env's own validated model.
 
 :func:`decompose` returns a :class:`hap_gym.hap.decomposition.Decomposition`.
 
-Modules, by job: ``params`` (the parameters as the core reads them, the cache key), ``graph``
-(radius edges, d_T, the CSR task graph), ``ik`` (the IK sets as internal tables), ``twins`` (2π
-twin groups: segment classes and twin tables), ``hashset`` and ``kernels`` (numba hash sets; the
-Alg. 2 Dijkstra kernel and the bundles it takes), ``lazy`` (lazy collision checking of all runs of
-an iteration) and ``alg1`` (Alg. 1 and assembling the result).
+Modules, by job: ``params`` (how the core reads the parameters, their JSON, the cache key),
+``graph`` (radius edges, d_T, the CSR task graph), ``ik`` (the IK sets as internal tables),
+``twins`` (2π twin groups: segment classes and twin tables), ``hashset`` and ``kernels`` (numba
+hash sets; the Alg. 2 Dijkstra kernel and the bundles it takes), ``lazy`` (lazy collision checking
+of all runs of an iteration) and ``alg1`` (Alg. 1 and assembling the result).
 
 Readings chosen where the paper / hap.md are loose (all documented again where they are used):
 
@@ -60,10 +61,9 @@ from hap_gym.hap.decompose.alg1 import (
 from hap_gym.hap.decompose.graph import radius_edges, task_distances
 from hap_gym.hap.decompose.ik import IKSet
 from hap_gym.hap.decompose.lazy import SegmentsFree, interpolated_segment_checker
-from hap_gym.hap.decompose.params import HAPParams, cache_key
+from hap_gym.hap.decompose.params import cache_key, params_json
 
 __all__ = [
-    "HAPParams",
     "IKSet",
     "MapResult",
     "ProgressInfo",
@@ -73,6 +73,7 @@ __all__ = [
     "generate_map",
     "home_config",
     "interpolated_segment_checker",
+    "params_json",
     "radius_edges",
     "task_distances",
 ]

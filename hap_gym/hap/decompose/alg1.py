@@ -12,11 +12,12 @@ from typing import Any
 
 import numpy as np
 
+from hap_gym.config.hap import HAPSpec
 from hap_gym.hap.decompose.graph import build_graph, check_positions, map_edges
 from hap_gym.hap.decompose.ik import IKSet, as_ikset, build_ik
 from hap_gym.hap.decompose.kernels import Graph, IKTables, Runs
 from hap_gym.hap.decompose.lazy import SegmentCache, SegmentsFree, per_base_checkers, solve_runs
-from hap_gym.hap.decompose.params import HAPParams, cache_key
+from hap_gym.hap.decompose.params import cache_key, params_json
 from hap_gym.hap.decomposition import Decomposition
 
 __all__ = ["MapResult", "ProgressInfo", "decompose", "generate_map", "home_config"]
@@ -61,7 +62,7 @@ def generate_map(
     ik: IKSet | tuple,
     edges: np.ndarray,
     segments_free: SegmentsFree,
-    params: HAPParams,
+    params: HAPSpec,
     root: int,
     root_solution: int,
     *,
@@ -159,7 +160,7 @@ class _Alg1State:
         """Share of valid nodes mapped by a kept subspace."""
         return float(self.covered.sum() / max(int(self.valid.sum()), 1))
 
-    def stop_reason(self, params: HAPParams) -> str | None:
+    def stop_reason(self, params: HAPSpec) -> str | None:
         """Why Alg. 1 stops before its next iteration, or None to go on."""
         if len(self.subspaces) >= params.max_subspaces:
             return "max_subspaces"
@@ -186,7 +187,7 @@ class _Alg1State:
 
 
 def _entry_costs(
-    ik: IKTables, state: _Alg1State, params: HAPParams
+    ik: IKTables, state: _Alg1State, params: HAPSpec
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """This iteration's node penalty ρ·ω (N,), solution bias ρ_s·‖θ − q_avg⁰‖₂ (S,) and which
     solutions may be a root (‖θ − q_avg⁰‖₂ < ζ) (S,): no bias and every root for subspace 0."""
@@ -206,7 +207,7 @@ def _sample_runs(
     state: _Alg1State,
     root_ok: np.ndarray,
     rng: np.random.Generator,
-    params: HAPParams,
+    params: HAPSpec,
 ) -> Runs | None:
     """Alg. 1 line 5: per remaining base pose (ascending), ``num_roots`` roots drawn without
     replacement from the open nodes with a root-admissible solution; one run per admissible
@@ -249,7 +250,7 @@ def _node_poses(poses: np.ndarray | None, pos: np.ndarray) -> np.ndarray:
     return out
 
 
-def _input_key(params: HAPParams, pos: np.ndarray, graph: Graph, ik: IKTables) -> str:
+def _input_key(params: HAPSpec, pos: np.ndarray, graph: Graph, ik: IKTables) -> str:
     """:func:`cache_key` over the parameters and the inputs, in the caller's solution order."""
     inv = ik.inv
     parts: list[Any] = [pos, graph.edges, graph.dt, ik.sols[inv], ik.sol_ptr]
@@ -261,7 +262,7 @@ def _input_key(params: HAPParams, pos: np.ndarray, graph: Graph, ik: IKTables) -
 def _assemble(
     state: _Alg1State,
     ik: IKTables,
-    params: HAPParams,
+    params: HAPSpec,
     poses: np.ndarray,
     home_ik_solutions: np.ndarray | None,
     key: str,
@@ -307,7 +308,7 @@ def _assemble(
         poses=poses,
         valid=state.valid,
         subspace_reachable=np.ones(k, dtype=bool),
-        params_json=params.to_json(),
+        params_json=params_json(params),
         key=key,
         stats_json=json.dumps(stats, sort_keys=True),
     )
@@ -318,7 +319,7 @@ def decompose(
     ik_sets: IKSet | tuple | list,
     edges: np.ndarray,
     segments_free: SegmentsFree | Sequence[SegmentsFree],
-    params: HAPParams,
+    params: HAPSpec,
     progress: Callable[[ProgressInfo], None] | None = None,
     *,
     edge_lengths: np.ndarray | None = None,

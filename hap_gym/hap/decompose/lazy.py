@@ -21,6 +21,7 @@ import numba
 import numpy as np
 from numba import njit
 
+from hap_gym.config.hap import HAPSpec
 from hap_gym.hap.decompose.hashset import HashTable, KeySet, hs_contains, hs_insert
 from hap_gym.hap.decompose.kernels import (
     Costs,
@@ -34,7 +35,7 @@ from hap_gym.hap.decompose.kernels import (
     pair_key,
     sum_lower_bounds,
 )
-from hap_gym.hap.decompose.params import METRICS, HAPParams
+from hap_gym.hap.decompose.params import METRICS
 from hap_gym.util.threads import pool
 
 __all__ = [
@@ -291,7 +292,7 @@ def solve_runs(
     runs: Runs,
     node_pen: np.ndarray,
     sol_bias: np.ndarray,
-    params: HAPParams,
+    params: HAPSpec,
 ) -> BestRun:
     """All Alg. 2 runs of one iteration with lazy collision checking; keeps the first lowest J.
 
