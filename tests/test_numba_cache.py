@@ -4,6 +4,7 @@ code)."""
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numba
 import pytest
@@ -38,6 +39,55 @@ def test_editing_any_kernel_module_changes_the_directory(tmp_path, monkeypatch):
     before = nc.source_hash()
     b.write_text("@njit\ndef g(): return 1\n")  # a helper another kernel calls changed
     assert nc.source_hash() != before
+
+
+def _bundle_classes(t) -> set[type]:
+    """The NamedTuple classes inside a numba type (nested tuples included)."""
+    out = {t.instance_class} if isinstance(t, numba.types.BaseNamedTuple) else set()
+    for sub in getattr(t, "types", ()) if isinstance(t, numba.types.BaseTuple) else ():
+        out |= _bundle_classes(sub)
+    return out
+
+
+def test_kernel_argument_bundles_are_defined_in_hashed_modules():
+    """numba keys a cached kernel by a NamedTuple argument's class and field types, not its field
+    names: a bundle defined outside the hashed modules could swap two fields of one type without
+    a new cache directory, and stale code would load. Checked on every kernel compiled so far,
+    after a small decomposition that runs the core's kernels (twin tables on, some segments
+    blocked, early stops)."""
+    import sys
+
+    import numpy as np
+    from hap_params import toy_params
+
+    from hap_gym.hap.decompose import IKSet, decompose, radius_edges
+
+    rng = np.random.default_rng(0)
+    pos = np.column_stack([rng.uniform(0, 1, (60, 2)), np.zeros(60)])
+    base = rng.uniform(-1, 1, (60, 2))
+    sols = np.stack([base, base - [2 * np.pi, 0]], axis=1).reshape(-1, 2)
+    ik = IKSet(sols, np.arange(0, 121, 2), np.zeros(120, dtype=np.int64))
+    params = toy_params(epsilon=2.0, edge_radius=0.3, num_roots=2, max_subspaces=2, zeta=None)
+    short = lambda qa, qb: np.abs(qa - qb).max(axis=1) < 0.6  # noqa: E731
+    dec = decompose(pos, ik, radius_edges(pos, 0.3), short, params)
+    assert dec.n_subspaces >= 1 and dec.stats["blocked_pairs"] > 0
+    hashed = {p.resolve() for p in nc.kernel_sources()}
+    kernels = {
+        id(obj): obj
+        for name, mod in list(sys.modules.items())
+        if name.startswith("hap_gym.")
+        for obj in vars(mod).values()
+        if isinstance(obj, numba.core.registry.CPUDispatcher)
+    }
+    seen, bad = set(), []
+    for k in kernels.values():
+        for cls in set().union(*(_bundle_classes(t) for sig in k.signatures for t in sig)):
+            seen.add(cls.__name__)
+            where = Path(sys.modules[cls.__module__].__file__).resolve()
+            if where not in hashed:
+                bad.append(f"{k.py_func.__module__}.{k.__name__} takes {cls.__name__} ({where})")
+    assert {"Graph", "IKTables", "Costs", "RunRows", "Scratch", "HashTable"} <= seen
+    assert not bad, "\n".join(bad)
 
 
 def test_configure_keys_the_directory_and_prunes_old_versions(tmp_path, monkeypatch):
