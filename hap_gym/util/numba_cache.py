@@ -5,6 +5,10 @@ calls: a kernel in `motion/rrt.py` kept running the old `geometry.py` helpers it
 with after those changed (a benchmark once timed that stale code). So the cache directory is
 keyed by a hash of every package module that defines compiled kernels: editing any of them
 starts a fresh cache (one recompilation, about 30-40 s), and nothing stale can be loaded.
+The modules are found by their `@njit` / `@jit` decorator lines, so a new kernel module joins the
+key by itself. What kernels read from elsewhere must live in such a module too: the NamedTuple
+bundles they take (numba keys a cached kernel by a bundle's class and field types, not its field
+names; tests/test_numba_cache.py checks every compiled kernel's) and the constants they use.
 
 The directory is `$HAP_GYM_CACHE/numba/<hash>` (default `~/.cache/hap-gym`); the newest few are
 kept. A `NUMBA_CACHE_DIR` set by the user wins.

@@ -87,6 +87,7 @@ def interpolated_segment_checker(
 def per_base_checkers(
     segments_free: SegmentsFree | Sequence[SegmentsFree], n_bases: int
 ) -> list[SegmentsFree]:
+    """One segment checker per base pose: the one callable for all, or the list checked."""
     if callable(segments_free):
         return [segments_free] * n_bases
     cbs = list(segments_free)
@@ -225,6 +226,8 @@ def _runs_hit(idx, rows, graph, cls, keys):
 
 @dataclass
 class BestRun:
+    """The first lowest-J run of an iteration (index into its runs, rows) and the work it took."""
+
     index: int = -1
     objective: float = math.inf
     assign: np.ndarray | None = None
