@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         "seconds": float(info["seconds"]),
         "cache": info["cache"],
         "stop_reason": dec.stats.get("stop_reason"),
-        "params": params.to_dict(),
+        "params": params.model_dump(),
     }
     emit(result, args.json)
     return 0
