@@ -13,7 +13,7 @@ from hap_gym.motion.measure import (
     subdivide,
     vmax_times,
 )
-from hap_gym.motion.timing import max_jerk
+from hap_gym.motion.timing import dedupe_path, max_jerk
 
 A = 0.2  # joint 1's amplitude: A·π < 1, so joint 0 is the limiting joint everywhere
 
@@ -100,3 +100,24 @@ def test_bad_input():
         paper_measure(smooth(4), 1.0, 1)
     with pytest.raises(ValueError, match="increasing"):
         jerk_norms(np.zeros(5), np.zeros((5, 2)))
+
+
+def test_compiled_measure_equals_its_definition():
+    """`paper_measure` (compiled) is `subdivide`, `vmax_times` and `jerk_norms` composed."""
+    rng = np.random.default_rng(3)
+    vmax = np.array([3.15, 3.15, 3.15, 3.2, 3.2, 3.2])
+    for _ in range(40):
+        n = int(rng.integers(2, 20))
+        path = np.cumsum(rng.normal(size=(n, 6)) * rng.uniform(0.001, 0.5), axis=0)
+        dup = np.flatnonzero(rng.random(n - 1) < 0.15) + 1
+        path[dup] = path[dup - 1]  # repeated waypoints
+        for grid in (None, 16, 32):
+            ref = dedupe_path(path)
+            if grid is not None:
+                ref = subdivide(ref, grid, vmax)
+            t = vmax_times(ref, vmax)
+            j = jerk_norms(t, ref)
+            m = paper_measure(path, vmax, grid)
+            assert m.points == len(ref)
+            assert m.exec_time_s == pytest.approx(t[-1], rel=1e-12, abs=1e-15)
+            assert m.max_jerk == pytest.approx(j.max() if len(j) else 0.0, rel=1e-9, abs=1e-9)

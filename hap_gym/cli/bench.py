@@ -1,4 +1,5 @@
-"""`hap-gym bench BENCHMARK ENV`: kinematics, motion, sequence, step, policies and train."""
+"""`hap-gym bench BENCHMARK ENV`: kinematics, motion, sequence, step, policies, train and
+fidelity."""
 
 from __future__ import annotations
 
@@ -38,6 +39,10 @@ def run(args: argparse.Namespace) -> int:
         result = bench.bench_step(
             env, episodes=args.episodes, tasks=args.tasks, seed=args.seed, agent_name=args.agent
         )
+    elif args.what == "fidelity":
+        from hap_gym.experiments.fidelity import bench_fidelity
+
+        result = bench_fidelity(env, args.agent_list, args.episodes, args.tasks, args.seed)
     elif args.what in ("policies", "train"):
         from hap_gym.training.bench import bench_policies, bench_train
 
@@ -71,7 +76,7 @@ def check(args: argparse.Namespace) -> None:
     elif args.what == "step":
         args.tasks = task_count(args.spec, args.tasks)
         resolve_agents(args.agent, "--agent")
-    elif args.what == "policies":
+    elif args.what in ("policies", "fidelity"):
         args.tasks = task_count(args.spec, args.tasks)
         args.agent_list = resolve_agents(args.agents)
     elif args.what == "train":
@@ -97,7 +102,10 @@ def add_parser(sub: Any) -> None:
         "policies", epilog=known(), help="learned policies beside HAP and the baselines"
     )
     trn = which.add_parser("train", epilog=known(), help="PPO training throughput")
-    for p in (kin, mot, seq, stp, pol, trn):
+    fid = which.add_parser(
+        "fidelity", epilog=known(), help="agents in both motion modes: does fast rank as full?"
+    )
+    for p in (kin, mot, seq, stp, pol, trn, fid):
         env_arg(p)
         p.add_argument("--json", action="store_true", help="print the result as JSON")
         p.add_argument("--seed", type=seed, default=0, help="seed of every random draw")
@@ -129,6 +137,13 @@ def add_parser(sub: Any) -> None:
     pol.add_argument("--episodes", type=count, default=50, help="episodes per agent")
     tasks_arg(pol)
     pol.add_argument("--motion", default="fast", choices=["full", "fast"], help="pipeline")
+    fid.add_argument(
+        "--agents",
+        default="hap,hap-noprior,robotsp,cluster-rtsp,greedy,bc-ur5,ppo-ur5,random",
+        help="comma-separated agents (agent files or policy:DIR)",
+    )
+    fid.add_argument("--episodes", type=count, default=20, help="episodes per agent and mode")
+    tasks_arg(fid)
     trn.add_argument("--policy", default="pointer", choices=["pointer", "mlp"], help="policy")
     trn.add_argument("--envs", type=count, default=2, help="subprocess envs")
     trn.add_argument("--timesteps", type=count, default=8192, help="PPO env steps")

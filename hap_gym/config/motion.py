@@ -18,7 +18,10 @@ MODES = ("full", "fast")
 
 
 class TrajOptSpec(BaseModel):
-    """The optimiser's settings (TrajOpt-style SQP; defaults follow TrajOpt's where it has one).
+    """The optimiser's settings (TrajOpt-style SQP). The defaults are TrajOpt's own where it has
+    one (`trajopt::OptimizeProblem`: max_iter 40, min_approx_improve_frac 1e-3, improve ratio
+    0.2, merit coefficient 20; sco's defaults: trust box 0.1, shrink 0.1, expand 1.5, minimum
+    box 1e-4, min_approx_improve 1e-4, constraint tolerance 1e-4, 5 merit increases of 10).
 
     `min_gradient_norm` (m per rad): distance rows with a smaller gradient are ignored.
     `slack_scale`, `slack_quadratic`: QP conditioning. `qp_solver`: "daqp" (dense dual active
@@ -34,17 +37,19 @@ class TrajOptSpec(BaseModel):
     distance_margin: float = Field(0.05, ge=0, description="clearance at which hinges act (m)")
     w_velocity: float = Field(1.0, gt=0, description="weight of the squared joint steps")
     w_acceleration: float = Field(0.0, ge=0)
-    penalty_initial: float = Field(10.0, gt=0)
+    penalty_initial: float = Field(20.0, gt=0, description="TrajOpt's merit_error_coeff")
     penalty_increase: float = Field(10.0, gt=1)
-    penalty_max: float = Field(1e4, gt=0)
+    penalty_max: float = Field(2e6, gt=0, description="5 increases of 10 from 20: TrajOpt's")
     trust_region_initial: float = Field(0.1, gt=0, description="rad")
     trust_region_max: float = Field(1.0, gt=0, description="rad")
     trust_expand: float = Field(1.5, ge=1, description="factor after an accepted step")
     trust_shrink: float = Field(0.1, gt=0, lt=1, description="factor after a rejected step")
     trust_min: float = Field(1e-4, gt=0, description="rad")
-    improve_ratio: float = 0.25
+    improve_ratio: float = Field(0.2, description="accept a step above this true/model ratio")
     min_approx_improve: float = 1e-4
-    min_approx_improve_frac: float = 1e-2
+    min_approx_improve_frac: float = Field(
+        1e-3, description="converged below this model improvement relative to the merit"
+    )
     constraint_tol: float = Field(1e-4, ge=0, description="m")
     max_iterations: int = Field(40, gt=0)
     max_contacts_per_point: int = Field(4, gt=0)
@@ -91,8 +96,22 @@ class MotionSpec(TrajOptSpec):
         math.pi / 2, gt=0, description="BIT* joint box around start and goal (rad); None: all"
     )
     fast_fallback_time_limit: float = Field(0.2, gt=0, description="s, fast mode without geometry")
-    fast_fallback_samples: int = Field(300, gt=0, description="fast mode's RRT-Connect budget")
-    straight_shortcut: bool = True
+    fast_fallback_samples: int = Field(600, gt=0, description="fast mode's RRT-Connect budget")
+    fast_smoothing_passes: int = Field(
+        2, ge=0, description="fast mode: smoothing passes of a bent path before it is timed"
+    )
+    fast_repair_tries: int = Field(
+        60, ge=0, description="fast mode: via-point draws per blocked edge before RRT-Connect"
+    )
+    straight_shortcut: bool = Field(
+        True, description="try the straight line first (free: it is the optimum; no optimiser)"
+    )
+    seed_shortcut: bool = Field(
+        True, description="shortcut a seed on the compiled geometry before using it"
+    )
+    shortcut_attempts: int = Field(
+        60, ge=0, description="random partial shortcuts after the greedy pass (OMPL-style)"
+    )
     validation_resolution: float = Field(0.02, gt=0, description="max joint gap, dense check (rad)")
     sample_rate: float = Field(250.0, gt=0, description="Hz of the executed trajectory")
     toppra_gridpoints: int = Field(100, ge=2)

@@ -44,6 +44,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from hap_gym.motion.timing import dedupe_path
 
@@ -119,17 +120,76 @@ def paper_measure(
     """Execution time and max jerk of `path` under the max-velocity law (module docstring).
 
     `n_points`: the grid (the optimiser's waypoint count); a path with fewer points is subdivided
-    to it first. None: the path's own points."""
-    path = dedupe_path(np.atleast_2d(np.asarray(path, float)))
-    if n_points is not None:
-        if int(n_points) < 2:
-            raise ValueError(f"n_points must be >= 2, got {n_points}")
-        path = subdivide(path, int(n_points), vmax)
-    t = vmax_times(path, vmax)
-    j = jerk_norms(t, path)
-    return PaperMeasure(
-        float(t[-1]) if len(t) else 0.0, float(j.max()) if len(j) else 0.0, len(path)
-    )
+    to it first. None: the path's own points. Compiled (`_measure`: every segment of every
+    episode is measured); `tests/test_measure.py` checks it against `subdivide`, `vmax_times` and
+    `jerk_norms`."""
+    path = np.ascontiguousarray(np.atleast_2d(np.asarray(path, float)))
+    v = _vmax(vmax, path.shape[1])
+    if n_points is not None and int(n_points) < 2:
+        raise ValueError(f"n_points must be >= 2, got {n_points}")
+    t_end, jerk, points = _measure(path, v, -1 if n_points is None else int(n_points))
+    return PaperMeasure(float(t_end), float(jerk), int(points))
+
+
+@njit(cache=True)
+def _measure(path, vmax, n_points):
+    """(execution time, max jerk, points) of the law on `path`: `dedupe_path`, `subdivide` to
+    n_points (< 0: none), `vmax_times`, the max of `jerk_norms`."""
+    d = path.shape[1]
+    keep = np.ones(len(path), dtype=np.bool_)
+    for i in range(1, len(path)):
+        gap = 0.0
+        for j in range(d):
+            gap = max(gap, abs(path[i, j] - path[i - 1, j]))
+        keep[i] = gap > 1e-9
+    P = path[keep].copy()
+    if len(P) and not np.array_equal(P[-1], path[-1]):
+        P[-1] = path[-1]
+    m = len(P) - 1
+    if m >= 1 and 0 < len(P) < n_points:
+        dt = np.empty(m)
+        for i in range(m):
+            dt[i] = 0.0
+            for j in range(d):
+                dt[i] = max(dt[i], abs(P[i + 1, j] - P[i, j]) / vmax[j])
+        extra = n_points - len(P)
+        total = dt.sum()
+        share = extra * dt / total if total > 0 else np.full(m, extra / m)
+        k = np.floor(share).astype(np.int64)
+        rest = extra - k.sum()
+        if rest > 0:
+            order = np.argsort(-(share - k), kind="mergesort")
+            for r in range(rest):
+                k[order[r]] += 1
+        Q = np.empty((n_points, d))
+        Q[0] = P[0]
+        c = 1
+        for i in range(m):
+            for f in range(1, k[i] + 2):
+                Q[c] = P[i] + (f / (k[i] + 1)) * (P[i + 1] - P[i])
+                c += 1
+        P = Q
+    n = len(P)
+    t = np.zeros(n)
+    for i in range(1, n):
+        step = 0.0
+        for j in range(d):
+            step = max(step, abs(P[i, j] - P[i - 1, j]) / vmax[j])
+        t[i] = t[i - 1] + step
+    jerk = 0.0
+    if n >= 4:
+        d1 = np.empty((n - 1, d))
+        for i in range(n - 1):
+            for j in range(d):
+                d1[i, j] = (P[i + 1, j] - P[i, j]) / (t[i + 1] - t[i])
+        for i in range(n - 3):
+            norm = 0.0
+            for j in range(d):
+                a = (d1[i + 1, j] - d1[i, j]) / (t[i + 2] - t[i])
+                b = (d1[i + 2, j] - d1[i + 1, j]) / (t[i + 3] - t[i + 1])
+                norm += (6.0 * (b - a) / (t[i + 3] - t[i])) ** 2
+            jerk = max(jerk, np.sqrt(norm))
+    return t[-1] if n else 0.0, jerk, n
 
 
 def sampled_max_jerk(path: np.ndarray, vmax: np.ndarray | float, rate: float) -> float:

@@ -24,9 +24,10 @@ from hap_gym.motion.model import (
     path_checker,
     planning_model,
 )
-from hap_gym.motion.rrt import plan_rrt_connect
-from hap_gym.motion.timing import max_jerk, retime_simple, retime_toppra
-from hap_gym.motion.trajopt import TrajOptResult, densify, optimize, path_length
+from hap_gym.motion.rrt import plan_rrt_connect, repair, shortcut
+from hap_gym.motion.timing import max_jerk, retime_simple
+from hap_gym.motion.topp import retime_topp
+from hap_gym.motion.trajopt import TrajOptResult, densify, optimize, path_length, resample_path
 
 
 @dataclass(frozen=True)
@@ -111,6 +112,7 @@ class SegmentResult:
     seed_free: bool | None = None  # fast mode: did the seed (or straight line) pass the check
     notes: list[str] = field(default_factory=list)
     measures: SegmentMeasures = field(default_factory=SegmentMeasures)
+    timed_path: np.ndarray | None = None  # the waypoints timed and measured (fast: smoothed)
 
     def to_dict(self, arrays: bool = False) -> dict[str, Any]:
         """JSON-friendly dict; trajectories only if `arrays`."""
@@ -260,35 +262,133 @@ def _optimised(q: _Query, interior: np.ndarray | None, led: _Ledger) -> TrajOptR
     return opt
 
 
-def _plan_fast(q: _Query, led: _Ledger) -> _Path | None:
-    """Fast mode: the seed if the planning model finds it free (the compiled geometry, which is
-    conservative against PyBullet: see tests/test_geometry.py), else the compiled RRT-Connect if
-    the planning model is compiled, else a short BIT*; the fallback's path is checked too."""
-    res_m = q.settings.validation_resolution
-    led.seed_free = _checked(q.planner, q.seed, res_m, led)
-    if led.seed_free:
-        return _Path(q.seed, "seed")
+def _shortcut_seed(q: _Query, led: _Ledger) -> np.ndarray:
+    """The seed shortcut on the planning model, as MoveIt and OMPL shortcut a path before they
+    use it: greedily, then `shortcut_attempts` random partial shortcuts (`rrt.shortcut`), so a
+    seed that goes around an obstacle keeps its side and is pulled taut around it; edges that
+    are not free are kept as they are. Unseeded moves (the straight line) and
+    `seed_shortcut: false` pass the seed through."""
+    seed, s = q.seed, q.settings
+    if not q.seeded or len(seed) <= 2 or not s.seed_shortcut:
+        return seed
+    tc = time.perf_counter()
+    out = _shortened(q, seed)
+    led.validation_time_s += time.perf_counter() - tc
+    return out
+
+
+def _shortened(q: _Query, path: np.ndarray) -> np.ndarray:
+    """`path` shortcut on the planning model (compiled, or through its validity checks); the
+    random draws come from the segment's rng seed."""
+    s = q.settings
+    rng = np.random.default_rng((q.rng_seed, 1))
     kernel = compiled(q.planner)
+    if kernel is not None:
+        out = shortcut(kernel, path, s.validation_resolution, rng, s.shortcut_attempts)
+    else:
+        out = _python_shortcut(q.planner, path, s.validation_resolution, rng, s.shortcut_attempts)
+    out[0], out[-1] = q.q_start, q.q_goal
+    return out
+
+
+def _python_shortcut(
+    model: CollisionModel, path: np.ndarray, res: float, rng: np.random.Generator, attempts: int
+) -> np.ndarray:
+    """`rrt.shortcut` for models without compiled geometry, through `check_path`: the greedy
+    pass, then the random partial shortcuts, drawn as the compiled kernels draw them."""
+    keep, i, n = [0], 0, len(path)
+    while i < n - 1:
+        j = n - 1
+        while j > i + 1 and not check_path(model, path[[i, j]], res):
+            j -= 1
+        keep.append(j)
+        i = j
+    P = path[keep].copy()
+    if len(P) <= 2:
+        return P
+    free = [check_path(model, P[[i, i + 1]], res) for i in range(len(P) - 1)]
+    for _ in range(attempts):
+        cum = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
+        if cum[-1] <= 0.0:
+            break
+        a, b = sorted((rng.random() * cum[-1], rng.random() * cum[-1]))
+        ka = max(min(int(np.searchsorted(cum, a, side="left")) - 1, len(P) - 2), 0)
+        kb = max(min(int(np.searchsorted(cum, b, side="left")) - 1, len(P) - 2), 0)
+        if kb <= ka or not (free[ka] and free[kb]):
+            continue
+        pa = P[ka] + (a - cum[ka]) / (cum[ka + 1] - cum[ka]) * (P[ka + 1] - P[ka])
+        pb = P[kb] + (b - cum[kb]) / (cum[kb + 1] - cum[kb]) * (P[kb + 1] - P[kb])
+        parts = (np.vstack([pa, pb]), np.vstack([P[ka], pa]), np.vstack([pb, P[kb + 1]]))
+        if all(check_path(model, e, res) for e in parts):
+            P = np.vstack([P[: ka + 1], pa, pb, P[kb + 1 :]])
+            free = [*free[: ka + 1], True, *free[kb:]]
+    return P
+
+
+def _straight_free(q: _Query, checker: CollisionModel, led: _Ledger) -> bool:
+    """Is the straight line between the segment's ends free on `checker` (if straight lines
+    are tried first at all)?"""
+    if not q.settings.straight_shortcut:
+        return False
+    return _checked(checker, q.seed[[0, -1]], q.settings.validation_resolution, led)
+
+
+def _plan_fast(q: _Query, led: _Ledger) -> _Path | None:
+    """Fast mode, the full mode's steps with cheap stand-ins for its optimiser and its BIT*: the
+    straight line if the planning model finds it free (the compiled geometry, which is
+    conservative against PyBullet: see tests/test_geometry.py); else the seed, shortcut as full
+    mode shortcuts it, if it is free; else that path (or the straight line) repaired, each
+    blocked edge bent through one via point (`rrt.repair`: the optimiser's local push out of
+    collision); else the compiled RRT-Connect; a repaired or fallback path is pulled taut
+    (`rrt.shortcut`, as the optimiser pulls full mode's) and checked. Models without compiled
+    geometry skip the repair and fall back to a short BIT*."""
+    s, res_m = q.settings, q.settings.validation_resolution
+    if _straight_free(q, q.planner, led):
+        led.seed_free = True if not q.seeded else None
+        return _Path(q.seed[[0, -1]], "straight")
+    seed = q.seed[[0, -1]]
+    if q.seeded:
+        seed = _shortcut_seed(q, led)
+        if _checked(q.planner, seed, res_m, led):
+            return _Path(seed, "seed")
+    else:
+        led.seed_free = False
+    kernel = compiled(q.planner)
+    if kernel is not None and s.fast_repair_tries > 0:
+        tc = time.perf_counter()
+        rng = np.random.default_rng((q.rng_seed, 2))
+        fixed = repair(kernel, seed, res_m, rng, s.fast_repair_tries)
+        if fixed is not None:
+            fixed = _shortened(q, fixed)
+        led.validation_time_s += time.perf_counter() - tc
+        if fixed is not None and _checked(q.planner, fixed, res_m, led):
+            return _Path(fixed, "repair")
+        led.notes.append("repair: no detour")
     if kernel is not None:
         path = _rrt_connect(q, kernel, led)
     else:
-        path = _bitstar(q, q.settings.fast_fallback_time_limit, "shortcut", led)
+        path = _bitstar(q, s.fast_fallback_time_limit, "shortcut", led)
+    if path is not None and len(path) > 2:
+        tc = time.perf_counter()
+        path = _shortened(q, path)  # pulled taut, as the optimiser pulls full mode's paths
+        led.fallback_time_s += time.perf_counter() - tc
     if path is not None and _checked(q.planner, path, res_m, led):
         return _Path(path, "fallback")
     return None
 
 
 def _plan_full(q: _Query, led: _Ledger) -> _Path | None:
-    """Full mode: a valid straight line as it is (if allowed); else the optimiser from the seed;
-    if it fails, BIT* and the optimiser from BIT*'s simplified path, or that path itself."""
+    """Full mode: a valid straight line as it is (if allowed: it is the optimum of the
+    optimiser's smoothness cost in free space, so it is checked once instead of optimised to);
+    else the optimiser from the seed, shortcut first; if it fails, BIT* and the optimiser from
+    BIT*'s simplified path, or that path itself."""
     s, res_m = q.settings, q.settings.validation_resolution
-    # a collision-free straight line is already the optimum of the smoothness cost: keep it, as a
-    # straight-line-first planner does, instead of paying for the optimiser's distance queries
-    if not q.seeded and s.straight_shortcut and _checked(q.model, q.seed, res_m, led):
+    if _straight_free(q, q.model, led):
         led.optimizer_success = True
         led.notes.append("straight line valid: optimiser skipped")
-        return _Path(q.seed, "straight", checked=True)
-    opt = _optimised(q, q.seed[1:-1] if len(q.seed) > 2 else None, led)
+        return _Path(q.seed[[0, -1]], "straight", checked=True)
+    seed = _shortcut_seed(q, led)
+    opt = _optimised(q, seed[1:-1] if len(seed) > 2 else None, led)
     if opt.success and opt.densely_validated:
         led.optimizer_success = True
         return _Path(opt.waypoints, "optimizer")
@@ -315,6 +415,44 @@ def _retimed_simple(
     return out
 
 
+def _retime_fast(
+    q: _Query, path: _Path, vlim: np.ndarray, alim: np.ndarray, led: _Ledger
+) -> tuple[np.ndarray, np.ndarray, str, np.ndarray | None]:
+    """TOPP-RA, the full mode's law. A straight line is timed as it is (its samples lie on it);
+    a bent path as the optimiser would have left it (`_as_optimised`: evenly spaced, smoothed)
+    if TOPP-RA's samples of that are free on the planning model, else evenly spaced only, else
+    the simple retimer on the path itself (samples on the checked path), as full mode falls back
+    when TOPP-RA's spline leaves its validated corridor. Also returns the waypoints timed."""
+    s = q.settings
+    P = path.waypoints
+    cands = [P] if len(P) <= 2 else _as_optimised(P, s)
+    for i, C in enumerate(cands):
+        tr = time.perf_counter()
+        timed = retime_topp(C, vlim, alim, s.sample_rate, s.toppra_gridpoints)
+        led.retime_time_s += time.perf_counter() - tr
+        if timed is None:
+            led.notes.append("toppra failed")
+            continue
+        if len(P) <= 2 or _checked(q.planner, timed[1], s.validation_resolution, led):
+            return timed[0], timed[1], "toppra", C
+        led.notes.append(f"toppra samples of the {('smoothed', 'even')[i]} path not free")
+    return (*_retimed_simple(P, vlim, alim, s.sample_rate, led), "simple", None)
+
+
+def _as_optimised(path: np.ndarray, s: MotionSpec) -> list[np.ndarray]:
+    """A bent fast-mode path as the optimiser would have left it, to be timed: evenly spaced
+    waypoints (the optimiser's `n_waypoints`) smoothed by `fast_smoothing_passes` binomial
+    passes, each a Jacobi step on the optimiser's smoothness cost (its obstacle term is replaced
+    by checking the timed samples); and the evenly spaced ones without smoothing."""
+    even = resample_path(path, s.n_waypoints)
+    if not s.fast_smoothing_passes:
+        return [even]
+    smooth = even.copy()
+    for _ in range(s.fast_smoothing_passes):
+        smooth[1:-1] = 0.25 * smooth[:-2] + 0.5 * smooth[1:-1] + 0.25 * smooth[2:]
+    return [smooth, even]
+
+
 def _retime_full(
     q: _Query, path: _Path, vlim: np.ndarray, alim: np.ndarray, led: _Ledger
 ) -> tuple[np.ndarray, np.ndarray, str] | None:
@@ -322,7 +460,7 @@ def _retime_full(
     once the path itself has passed it (None if it does not)."""
     s = q.settings
     tr = time.perf_counter()
-    timed = retime_toppra(path.waypoints, vlim, alim, s.sample_rate, s.toppra_gridpoints)
+    timed = retime_topp(path.waypoints, vlim, alim, s.sample_rate, s.toppra_gridpoints)
     led.retime_time_s += time.perf_counter() - tr
     if timed is not None and _checked(q.model, timed[1], s.validation_resolution, led):
         return timed[0], timed[1], "toppra"
@@ -405,8 +543,7 @@ class SegmentPlanner:
                 return _failed(
                     t0, dof, led, "seed_invalid_and_fallback_failed", validator=validator
                 )
-            times, Q = _retimed_simple(path.waypoints, vlim, alim, s.sample_rate, led)
-            return _succeeded(t0, led, path, validator, times, Q, "simple")
+            return _succeeded(t0, led, path, validator, *_retime_fast(q, path, vlim, alim, led))
         path = _plan_full(q, led)
         if path is None:
             return _failed(t0, dof, led, "optimizer_and_fallback_failed")
@@ -418,15 +555,17 @@ class SegmentPlanner:
     def measure(
         self, res: SegmentResult, seed_path: np.ndarray | None, q_start, q_goal
     ) -> SegmentMeasures:
-        """The paper's measures of a planned segment (`motion.measure`, on the optimiser's grid
-        of `n_waypoints`, at this planner's velocity limits) and how its seed fared: whether the
+        """The paper's measures of a planned segment's timed waypoints (`motion.measure`, on the
+        optimiser's grid of `n_waypoints`, at this planner's velocity limits: full mode's are the
+        optimiser's output, fast mode's the path as it was timed, evenly spaced and smoothed) and
+        how its seed fared: whether the
         seed and the straight line between its ends are collision-free on the planning model at
         the validation resolution (fast mode checked the seed already: reused), and the seed's
         own paper-measure jerk."""
         vmax, n = self.limits.vmax, self.spec.n_waypoints
         out = SegmentMeasures()
         if res.success:
-            m = paper_measure(res.waypoints, vmax, n)
+            m = paper_measure(res.timed_path, vmax, n)
             out.max_jerk, out.exec_time_vmax_s = m.max_jerk, m.exec_time_s
         if seed_path is not None:
             seed_path = _seed_polyline(
@@ -474,13 +613,16 @@ def _failed(
 
 def _succeeded(
     t0: float, led: _Ledger, path: _Path, validator: str, times: np.ndarray, Q: np.ndarray,
-    retimer: str,
+    retimer: str, timed_path: np.ndarray | None = None,
 ) -> SegmentResult:  # fmt: skip
-    """The accepted path retimed. Every returned sample was checked densely: TOPP-RA's directly,
-    the simple retimer's lie on the checked path."""
+    """The accepted path retimed. In full mode every returned sample was checked densely:
+    TOPP-RA's directly, the simple retimer's lie on the checked path. `timed_path`: the
+    waypoints the retimer timed where they are not the path's own (fast mode)."""
     jerk, length = max_jerk(times, Q), path_length(Q)  # part of the planning time
     return SegmentResult(
         True, times, Q, path.waypoints, time.perf_counter() - t0, validator=validator,
         source=path.source, retimer=retimer, exec_time_s=float(times[-1]), max_jerk=jerk,
-        path_length=length, validated=True, **dataclasses.asdict(led),
+        path_length=length, validated=True,
+        timed_path=path.waypoints if timed_path is None else timed_path,
+        **dataclasses.asdict(led),
     )  # fmt: skip

@@ -121,6 +121,149 @@ def _rrt_connect(q_start, q_goal, lo, hi, G, resolution, step, max_samples, max_
     return np.empty((0, dof)), 1, max_samples, n[0] + n[1]
 
 
+def shortcut(
+    model: CompiledModel,
+    path: np.ndarray,
+    resolution: float,
+    rng: np.random.Generator | None = None,
+    attempts: int = 0,
+) -> np.ndarray:
+    """`path` shortcut on the model's compiled geometry: greedily (`_shortcut`: vertices are
+    dropped wherever a free straight edge skips them; an edge of `path` that is not free is kept
+    as it is), then `attempts` random partial shortcuts (`_partial_shortcuts`, drawn from `rng`),
+    which pull the path taut around what it goes around. Ends unchanged."""
+    path = np.ascontiguousarray(path, dtype=float)
+    if len(path) <= 2:
+        return path.copy()
+    G = model.kernel_args()
+    out = _shortcut(path, G, float(resolution))
+    if attempts > 0 and len(out) > 2 and rng is not None:
+        out = _partial_shortcuts(out, G, float(resolution), rng, int(attempts))
+    return out
+
+
+def repair(
+    model: CompiledModel,
+    path: np.ndarray,
+    resolution: float,
+    rng: np.random.Generator,
+    tries: int,
+) -> np.ndarray | None:
+    """`path` with each edge that is not free replaced by a detour through one via point
+    (`_detour`), the fast mode's stand-in for the optimiser's local push out of collision; None
+    if an edge finds no detour within `tries` draws."""
+    path = np.ascontiguousarray(path, dtype=float)
+    lo = np.ascontiguousarray(model.lower, dtype=float)
+    hi = np.ascontiguousarray(model.upper, dtype=float)
+    out, ok = _repair(path, model.kernel_args(), float(resolution), rng, int(tries), lo, hi)
+    return out if ok else None
+
+
+@njit(cache=True)
+def _detour(a, b, G, resolution, rng, tries, lo, hi, W):
+    """A via point v with a→v and v→b free, drawn around the edge a→b: at a uniform position
+    along it, displaced by a Gaussian whose spread grows from 5 % to 60 % of the edge's length
+    over the draws (a small push first, as the optimiser's); the shortest of the first three
+    found, or an empty array."""
+    dof = len(a)
+    L = np.sqrt(np.sum((b - a) ** 2))
+    best = np.empty(0)
+    best_len = np.inf
+    found = 0
+    v = np.empty(dof)
+    for t in range(tries):
+        sigma = L * (0.05 + 0.55 * t / max(tries - 1, 1))
+        u = rng.random()
+        for j in range(dof):
+            v[j] = min(max(a[j] + u * (b[j] - a[j]) + rng.normal() * sigma, lo[j]), hi[j])
+        if not (edge_free(a, v, G, resolution, W) and edge_free(v, b, G, resolution, W)):
+            continue
+        length = np.sqrt(np.sum((v - a) ** 2)) + np.sqrt(np.sum((b - v) ** 2))
+        if length < best_len:
+            best_len, best = length, v.copy()
+        found += 1
+        if found >= 3:
+            break
+    return best
+
+
+@njit(cache=True)
+def _repair(path, G, resolution, rng, tries, lo, hi):
+    """`repair`'s kernel: (the path with a via point in every blocked edge, ok)."""
+    W = workspace(path.shape[1], len(G[3]))
+    out = np.empty((2 * len(path), path.shape[1]))
+    out[0] = path[0]
+    m = 1
+    for i in range(len(path) - 1):
+        if not edge_free(path[i], path[i + 1], G, resolution, W):
+            v = _detour(path[i], path[i + 1], G, resolution, rng, tries, lo, hi, W)
+            if len(v) == 0:
+                return out[:m].copy(), False
+            out[m] = v
+            m += 1
+        out[m] = path[i + 1]
+        m += 1
+    return out[:m].copy(), True
+
+
+@njit(cache=True)
+def _point_at(path, cum, s):
+    """(segment index, point) at arc length s along the polyline (cumulative lengths cum)."""
+    k = 0
+    while k < len(path) - 2 and cum[k + 1] < s:
+        k += 1
+    seg = cum[k + 1] - cum[k]
+    f = (s - cum[k]) / seg if seg > 0 else 0.0
+    return k, path[k] + min(max(f, 0.0), 1.0) * (path[k + 1] - path[k])
+
+
+@njit(cache=True)
+def _partial_shortcuts(path, G, resolution, rng, attempts):
+    """OMPL's `shortcutPath`: `attempts` times, two points at random arc lengths along the path,
+    on different edges that are both free, are joined by a straight edge if it is free (and so
+    are the kept parts of those two edges), which replaces what lies between them. Every edge
+    the result marks free was checked itself; edges of `path` that are not free stay as they
+    are unless a shortcut skips them; the path only gets shorter."""
+    P = path.copy()
+    W = workspace(path.shape[1], len(G[3]))
+    free = np.empty(len(P) - 1, dtype=np.bool_)
+    for i in range(len(P) - 1):
+        free[i] = edge_free(P[i], P[i + 1], G, resolution, W)
+    for _ in range(attempts):
+        m = len(P)
+        cum = np.zeros(m)
+        for i in range(1, m):
+            cum[i] = cum[i - 1] + np.sqrt(np.sum((P[i] - P[i - 1]) ** 2))
+        if cum[-1] <= 0.0:
+            break
+        a, b = rng.random() * cum[-1], rng.random() * cum[-1]
+        if a > b:
+            a, b = b, a
+        ka, pa = _point_at(P, cum, a)
+        kb, pb = _point_at(P, cum, b)
+        if kb <= ka or not (free[ka] and free[kb]):  # one edge, or a point on a blocked one
+            continue
+        if not edge_free(pa, pb, G, resolution, W):
+            continue
+        # the kept parts of the two edges, checked themselves: their points between the edges'
+        # own checked points were never checked
+        if not (
+            edge_free(P[ka], pa, G, resolution, W) and edge_free(pb, P[kb + 1], G, resolution, W)
+        ):
+            continue
+        out = np.empty((ka + 3 + (m - kb - 1), P.shape[1]))
+        out[: ka + 1] = P[: ka + 1]
+        out[ka + 1] = pa
+        out[ka + 2] = pb
+        out[ka + 3 :] = P[kb + 1 :]
+        nf = np.empty(len(out) - 1, dtype=np.bool_)
+        nf[: ka + 1] = free[: ka + 1]  # ..., P[ka] → pa (part of a free edge)
+        nf[ka + 1] = True  # pa → pb
+        nf[ka + 2 :] = free[kb:]  # pb → P[kb + 1] (part of a free edge), ...
+        P, free = out, nf
+    return P
+
+
 @njit(cache=True)
 def _shortcut(path, G, resolution):
     """Greedy shortcuts: from each vertex, jump to the farthest later vertex reachable by a free
@@ -186,4 +329,5 @@ def warm_up(model: CompiledModel) -> None:
     rng = np.random.default_rng(0)
     _rrt_connect(q, q, model.lower, model.upper, G, 0.02, 0.5, 1, 8, rng)
     _shortcut(np.vstack([q, q, q]), G, 0.02)
+    _partial_shortcuts(np.vstack([q, q + 0.01, q]), G, 0.02, rng, 1)
     model.path_free(np.vstack([q, q]), 0.02)

@@ -552,6 +552,14 @@ def optimize(
             model_merit = _smooth(Xn, s) + mu * float(lin.predicted_hinge(pts, pts.at(Xn)).sum())
             approx = merit - model_merit
             if approx < s.min_approx_improve or approx < s.min_approx_improve_frac * abs(merit):
+                # converged (TrajOpt's test). TrajOpt stops before this last step; it is the
+                # local model's solution, so take it if the true merit agrees: in free space it
+                # is the exact optimum (the evenly spaced straight line), not one step short
+                if approx > 0 and np.abs(Xn - X).max() > 1e-9:
+                    lin_n = linearise(Xn)
+                    merit_n = merit_of(Xn, lin_n)
+                    if merit - merit_n > s.improve_ratio * approx:
+                        X, lin, merit = Xn, lin_n, merit_n
                 break
             lin_n = linearise(Xn)
             merit_n = merit_of(Xn, lin_n)
