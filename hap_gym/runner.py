@@ -152,6 +152,10 @@ def _finite(values: list[float]) -> list[float]:
     return [v for v in values if math.isfinite(v)]
 
 
+def _quantile(values: list[float], q: float) -> float | None:
+    return float(np.quantile(values, q)) if values else None
+
+
 def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
     return (float(np.mean(values)), float(np.std(values))) if values else (None, None)
 
@@ -161,17 +165,20 @@ def summarize(records: Sequence[EpisodeRecord | dict[str, Any]]) -> dict[str, An
     (`EpisodeRecord.row()`, e.g. a sweep's rows read back; at least one episode).
 
     success over all tasks; per-episode means of the time metrics; max jerk mean and std over
-    every successful trajectory, in the paper's measure (`max_jerk_*`, `motion.measure`) and of
-    the TOPP-RA samples (`max_jerk_toppra_*`); return mean and std; segment counts; the median
-    decision time (the agent's own time per step, in ms; None if the rows have none)."""
+    every successful trajectory, with their median and 95th percentile, in the paper's measure
+    (`max_jerk_*`, `motion.measure`) and of the TOPP-RA samples (`max_jerk_toppra_*`); return
+    mean and std; segment counts; the median decision time (the agent's own time per step, in
+    ms; None if the rows have none)."""
     if not records:
         raise ValueError("summarize needs at least one episode")
     rows = [r.row() if isinstance(r, EpisodeRecord) else r for r in records]
     tasks = sum(r["tasks"] for r in rows)
     segments = int(sum(r["segments"] for r in rows))
     failed = int(sum(r["failed_segments"] for r in rows))
-    jerk_mean, jerk_std = _mean_std(_finite([j for r in rows for j in r["max_jerk"]]))
-    toppra_mean, toppra_std = _mean_std(_finite([j for r in rows for j in r["max_jerk_toppra"]]))
+    jerk = _finite([j for r in rows for j in r["max_jerk"]])
+    toppra = _finite([j for r in rows for j in r["max_jerk_toppra"]])
+    jerk_mean, jerk_std = _mean_std(jerk)
+    toppra_mean, toppra_std = _mean_std(toppra)
     decisions = [d for r in rows for d in r.get("decision_times_s") or ()]
     returns = [r["return"] for r in rows]
     return {
@@ -182,8 +189,12 @@ def summarize(records: Sequence[EpisodeRecord | dict[str, Any]]) -> dict[str, An
         "exec_time_vmax_per_task_s": float(np.mean([r["exec_time_vmax_per_task_s"] for r in rows])),
         "max_jerk_mean": jerk_mean,
         "max_jerk_std": jerk_std,
+        "max_jerk_median": _quantile(jerk, 0.5),
+        "max_jerk_p95": _quantile(jerk, 0.95),
         "max_jerk_toppra_mean": toppra_mean,
         "max_jerk_toppra_std": toppra_std,
+        "max_jerk_toppra_median": _quantile(toppra, 0.5),
+        "max_jerk_toppra_p95": _quantile(toppra, 0.95),
         "sequencing_time_s": float(np.mean([r["sequencing_time_s"] for r in rows])),
         "subspaces_used": float(np.mean([r["subspaces_used"] for r in rows])),
         "decision_time_ms": float(1000 * np.median(decisions)) if decisions else None,

@@ -83,8 +83,12 @@ SUMMARY_FIELDS = (
     "success_rate",
     "max_jerk_mean",
     "max_jerk_std",
+    "max_jerk_median",
+    "max_jerk_p95",
     "max_jerk_toppra_mean",
     "max_jerk_toppra_std",
+    "max_jerk_toppra_median",
+    "max_jerk_toppra_p95",
     "motion_planning_time_s",
     "exec_time_per_task_s",
     "exec_time_vmax_per_task_s",
@@ -341,18 +345,22 @@ def write_report(out: Path) -> Path:
         L.append("")
     L.append("![times](times.png)\n\n![success](success.png)\n\n![jerk](jerk.png)\n")
     L.append(
-        "## Max trajectory jerk (Tables I-II), rad/s³, mean ± std over successful trajectories\n"
+        "## Max trajectory jerk (Tables I-II), rad/s³, over successful trajectories: mean ± std, "
+        "median, 95th percentile\n"
     )
     L.append(
-        "| method | trajectories | paper's measure (ours) | the paper | TOPP-RA 250 Hz (ours) |"
+        "| method | trajectories | paper's measure: mean ± std | median | p95 | the paper | "
+        "TOPP-RA 250 Hz: mean ± std | median | p95 |"
     )
-    L.append("| --- | --- | --- | --- | --- |")
+    L.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for a, m in tab.items():
         p = PAPER_JERK.get(env, {}).get(a)
         L.append(
             f"| {label(a, env)} | {m['trajectories']} | {_f(m['max_jerk_mean'])} ± "
-            f"{_f(m['max_jerk_std'])} | {f'{p[0]:,.0f} ± {p[1]:,.0f}' if p else '–'} | "
-            f"{_f(m['max_jerk_toppra_mean'])} ± {_f(m['max_jerk_toppra_std'])} |"
+            f"{_f(m['max_jerk_std'])} | {_f(m['max_jerk_median'])} | {_f(m['max_jerk_p95'])} | "
+            f"{f'{p[0]:,.0f} ± {p[1]:,.0f}' if p else '–'} | "
+            f"{_f(m['max_jerk_toppra_mean'])} ± {_f(m['max_jerk_toppra_std'])} | "
+            f"{_f(m['max_jerk_toppra_median'])} | {_f(m['max_jerk_toppra_p95'])} |"
         )
     L.append("")
     L.append("## Per method, mean over trials\n")
@@ -429,13 +437,23 @@ def _orderings(rows, tab, env: str, counts: list[int]) -> list[str]:
         p = f"{pj[b][0] / pj['hap'][0]:.2f}×" if b in pj and "hap" in pj else "–"
         L.append(f"| {label(b, env)} / {hap} | {r:.2f}× (TOPP-RA: {rt:.2f}×) | {p} |")
     if "hap-noprior" in tab:
-        j = {a: tab[a]["max_jerk_mean"] for a in tab}
-        base = [j[b] for b in BASELINES if b in j]
-        between = bool(base) and j["hap"] <= j["hap-noprior"] <= min(base)
+        for stat in ("mean", "p95"):
+            j = {a: tab[a][f"max_jerk_{stat}"] for a in tab}
+            base = [j[b] for b in BASELINES if b in j and j[b] is not None]
+            between = bool(base) and j["hap"] <= j["hap-noprior"] <= min(base)
+            ratio = j["hap"] / min(base) if base else float("nan")
+            L.append(
+                f"\nThe paper's jerk ordering, {stat} (paper's measure): {hap} {_f(j['hap'])} ≤ "
+                f"HAP-no-prior {_f(j['hap-noprior'])} ≤ min(baselines) "
+                f"{_f(min(base)) if base else '–'}: {'yes' if between else '**no**'}; "
+                f"{hap} / best baseline {ratio:.2f} (the goal ≤ 0.5; the paper 0.48 against "
+                f"RoboTSP)."
+            )
+        t = {a: tab[a]["exec_time_vmax_per_task_s"] for a in tab}
+        best = min(t[b] for b in BASELINES if b in t)
         L.append(
-            f"\nHAP-no-prior between HAP and the baselines in jerk (paper's measure): "
-            f"{hap} {_f(j['hap'])} ≤ HAP-no-prior {_f(j['hap-noprior'])} ≤ "
-            f"min(baselines) {_f(min(base)) if base else '–'}: {'yes' if between else '**no**'}."
+            f"\nExecution time per task at vmax: {hap} {_f(t['hap'], 3)} s against the best "
+            f"baseline's {_f(best, 3)} s: {'at most' if t['hap'] <= best else '**above**'}."
         )
     return L + [""]
 
