@@ -14,6 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hap_gym.experiments import sweep as sweep_mod
@@ -274,7 +275,8 @@ def test_report_from_rows(inline_sweep, tmp_path):
             (tmp_path / p.name).write_bytes(p.read_bytes())
     md = write_report(tmp_path)
     text = md.read_text()
-    assert "Tables I-II" in text and "TOPP-RA 250 Hz (ours)" in text
+    assert "Tables I-II" in text and "TOPP-RA 250 Hz: mean ± std" in text
+    assert "The paper's jerk ordering, mean" in text and "The paper's jerk ordering, p95" in text
     for name in ("times.png", "success.png", "jerk.png"):
         assert (tmp_path / "report" / name).stat().st_size > 5000
     rows = load(tmp_path)  # from rows.parquet: no rows/ copied
@@ -283,3 +285,5 @@ def test_report_from_rows(inline_sweep, tmp_path):
     hap = tab["hap"]
     jerk = [j for r in rows if r["agent"] == "hap" for j in r["max_jerk"]]
     assert hap["max_jerk_mean"] == pytest.approx(sum(jerk) / len(jerk))
+    assert hap["max_jerk_median"] == pytest.approx(float(np.median(jerk)))
+    assert hap["max_jerk_p95"] == pytest.approx(float(np.quantile(jerk, 0.95)))

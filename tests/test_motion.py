@@ -28,6 +28,18 @@ B = np.array([0.8, 0.0])
 FINE = 0.004  # independent check, 5x finer than the pipeline's resolution
 
 
+def assert_valid_fast_segment(model: PointRobot, res, q_start, q_goal) -> None:
+    """Fast mode's guarantee: the path it decided the move on (`waypoints`) is free at the
+    pipeline's resolution; the executed samples follow the timed curve (checked or not:
+    `validated`), from start to goal."""
+    assert res.success and res.failure_reason is None
+    assert check_path(model, res.waypoints, 0.02)
+    np.testing.assert_allclose(res.Q[[0, -1]], [q_start, q_goal], atol=1e-9)
+    assert res.exec_time_s == pytest.approx(res.times[-1])
+    if res.validated:
+        assert check_path(model, res.Q, 0.02)
+
+
 def assert_valid_trajectory(model: PointRobot, res, q_start, q_goal) -> None:
     assert res.success and res.validated
     assert res.failure_reason is None
@@ -72,8 +84,8 @@ def test_thin_board_is_not_tunnelled_and_is_repaired(mode: str) -> None:
     if mode == "full":
         assert_valid_trajectory(model, res, A, B)
     else:  # fast mode's taut path may graze the board's corner between its 0.02 checks
-        assert res.success and check_path(model, res.waypoints, 0.02)
-        assert res.Q[np.abs(res.Q[:, 0]) < 0.02, 1].max() < -0.38  # round its end, not through
+        assert_valid_fast_segment(model, res, A, B)
+        assert res.Q[np.abs(res.Q[:, 0]) < 0.02, 1].max() < -0.35  # round its end, not through
     assert res.fallback_used and res.fallback_time_s > 0
     assert res.source in ("fallback+optimizer", "fallback")
     assert res.path_length > np.linalg.norm(B - A)
@@ -177,14 +189,20 @@ def _box_world() -> PointRobot:
 @pytest.mark.parametrize("side", [1.0, -1.0])
 def test_a_seed_around_a_box_keeps_its_side(mode: str, side: float) -> None:
     """The straight line is blocked; a seed that passes above (below) the box stays above
-    (below) it after the shortcut and the optimiser, and the trajectory is collision-free."""
+    (below) it after the shortcut and the optimiser, and the trajectory is collision-free (in
+    fast mode: the path it checked; its timed curve may graze the box's corners)."""
     model = _box_world()
     seed = np.array([A, [-0.4, 0.6 * side], [0.0, 0.7 * side], [0.4, 0.6 * side], B])
     res = plan_segment(model, A, B, seed_path=seed, mode=mode)
-    assert_valid_trajectory(model, res, A, B)
+    if mode == "full":
+        assert_valid_trajectory(model, res, A, B)
+    else:
+        assert_valid_fast_segment(model, res, A, B)
     assert res.source in ("optimizer", "seed"), res.source
-    over = res.Q[np.abs(res.Q[:, 0]) < 0.15]  # the samples level with the box
-    assert len(over) and np.all(over[:, 1] * side > 0.3), over[:, 1].min()
+    for P in (res.waypoints, res.Q):
+        dense = densify(P, FINE)
+        over = dense[np.abs(dense[:, 0]) < 0.15]  # level with the box
+        assert len(over) and np.all(over[:, 1] * side > 0.25), over[:, 1].min()
     assert res.path_length < 0.9 * paper_path_length(seed), "shortened"
 
 
@@ -264,7 +282,7 @@ def test_seed_path_is_used_and_resampled() -> None:
     assert_valid_trajectory(model, res, A, B)
     assert res.source == "optimizer" and not res.fallback_used
     fast = plan_segment(model, A, B, seed_path=detour[1:-1], mode="fast")
-    assert_valid_trajectory(model, fast, A, B)
+    assert_valid_fast_segment(model, fast, A, B)
     assert fast.source == "seed" and fast.path_length < 0.9 * paper_path_length(detour)
     line = np.array([A, A + 0.1 * (B - A), A + 0.7 * (B - A), B])
     R = resample_path(line, 9)
@@ -429,7 +447,7 @@ PINNED = {
     "free_fast_seed": (True, False, "straight", None, 2, 1.24499, [0.1, -0.1, 0.5]),
     "disc_full": (True, False, "optimizer", None, 20, 1.647361, [-0.0, -1.9]),
     "wall_full": (True, True, "fallback+optimizer", None, 20, 1.819118, [-0.0, -4.2]),
-    "wall_fast": (True, True, "fallback", None, 12, 1.79552, [-0.830978, -2.319733]),
+    "wall_fast": (True, True, "fallback", None, 12, 1.775755, [-0.830978, -2.319733]),
     "wall_full_detour": (True, False, "optimizer", None, 20, 1.819118, [-0.0, -4.2]),
     "wall_fast_detour": (True, False, "seed", None, 9, 1.817035, [1.859872, -1.70936]),
     "wall_goal_inside": (False, False, "", 'goal_invalid', 0, None, []),
@@ -440,7 +458,7 @@ PINNED = {
         [-8.34935, -40.196939, 44.879215, -4.301798, 20.987494, -31.415949],
     ),
     "ur5_0_fast": (
-        True, False, "repair", None, 8, 1.644947,
+        True, False, "repair", None, 8, 1.632721,
         [-3.727443, -15.797134, 18.193974, -1.925746, 8.313903, -12.844953],
     ),
     "ur5_2_full": (
@@ -448,7 +466,7 @@ PINNED = {
         [-14.327393, -30.511269, 38.959887, -9.744813, 27.04115, -31.415876],
     ),
     "ur5_2_fast": (
-        True, True, "fallback", None, 13, 5.203007,
+        True, True, "fallback", None, 13, 4.812246,
         [-9.826012, -17.355396, 22.777359, -2.822864, 11.425284, -18.938227],
     ),
 }  # fmt: skip

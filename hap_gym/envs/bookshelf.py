@@ -329,6 +329,7 @@ def _segment_info(
         "source": res.source,
         "path_length": float(res.path_length) if res.success else float("nan"),
         "seeded": seed_path is not None,
+        "validated": bool(res.validated),
         "failure": "" if res.success else (res.failure_reason or "failed"),
         "seed_kind": seed_kind,
     }

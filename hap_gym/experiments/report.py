@@ -436,18 +436,18 @@ def _orderings(rows, tab, env: str, counts: list[int]) -> list[str]:
         rt = tab[b]["max_jerk_toppra_mean"] / tab["hap"]["max_jerk_toppra_mean"]
         p = f"{pj[b][0] / pj['hap'][0]:.2f}×" if b in pj and "hap" in pj else "–"
         L.append(f"| {label(b, env)} / {hap} | {r:.2f}× (TOPP-RA: {rt:.2f}×) | {p} |")
-    if "hap-noprior" in tab:
+    if any(b in tab for b in BASELINES):
         for stat in ("mean", "p95"):
             j = {a: tab[a][f"max_jerk_{stat}"] for a in tab}
             base = [j[b] for b in BASELINES if b in j and j[b] is not None]
-            between = bool(base) and j["hap"] <= j["hap-noprior"] <= min(base)
-            ratio = j["hap"] / min(base) if base else float("nan")
+            chain = [j["hap"]] + ([j["hap-noprior"]] if "hap-noprior" in j else []) + [min(base)]
+            holds = all(x <= y for x, y in zip(chain[:-1], chain[1:], strict=True))
+            noprior = f"HAP-no-prior {_f(j['hap-noprior'])} ≤ " if "hap-noprior" in j else ""
             L.append(
                 f"\nThe paper's jerk ordering, {stat} (paper's measure): {hap} {_f(j['hap'])} ≤ "
-                f"HAP-no-prior {_f(j['hap-noprior'])} ≤ min(baselines) "
-                f"{_f(min(base)) if base else '–'}: {'yes' if between else '**no**'}; "
-                f"{hap} / best baseline {ratio:.2f} (the goal ≤ 0.5; the paper 0.48 against "
-                f"RoboTSP)."
+                f"{noprior}min(baselines) {_f(min(base))}: {'yes' if holds else '**no**'}; "
+                f"{hap} / best baseline {j['hap'] / min(base):.2f} (the goal ≤ 0.5; the paper "
+                f"0.48 against RoboTSP)."
             )
         t = {a: tab[a]["exec_time_vmax_per_task_s"] for a in tab}
         best = min(t[b] for b in BASELINES if b in t)

@@ -417,40 +417,38 @@ def _retimed_simple(
 
 def _retime_fast(
     q: _Query, path: _Path, vlim: np.ndarray, alim: np.ndarray, led: _Ledger
-) -> tuple[np.ndarray, np.ndarray, str, np.ndarray | None]:
-    """TOPP-RA, the full mode's law. A straight line is timed as it is (its samples lie on it);
-    a bent path as the optimiser would have left it (`_as_optimised`: evenly spaced, smoothed)
-    if TOPP-RA's samples of that are free on the planning model, else evenly spaced only, else
-    the simple retimer on the path itself (samples on the checked path), as full mode falls back
-    when TOPP-RA's spline leaves its validated corridor. Also returns the waypoints timed."""
+) -> tuple[np.ndarray, np.ndarray, str, np.ndarray | None, bool]:
+    """TOPP-RA, the full mode's law. A straight line is timed as it is (its samples lie on it); a
+    bent path as the optimiser would have left it (`_as_optimised`), and its samples are checked
+    on the planning model: where they are not free (a taut path grazes what it goes around, where
+    the optimiser keeps its clearance), the timing stands in for full mode's all the same, with
+    the samples unchecked (`validated` False: the move's success rests on its checked path, the
+    result's `waypoints`). The simple retimer only if TOPP-RA finds no parameterisation.
+    Returns (times, Q, retimer, waypoints timed, samples checked)."""
     s = q.settings
     P = path.waypoints
-    cands = [P] if len(P) <= 2 else _as_optimised(P, s)
-    for i, C in enumerate(cands):
-        tr = time.perf_counter()
-        timed = retime_topp(C, vlim, alim, s.sample_rate, s.toppra_gridpoints)
-        led.retime_time_s += time.perf_counter() - tr
-        if timed is None:
-            led.notes.append("toppra failed")
-            continue
-        if len(P) <= 2 or _checked(q.planner, timed[1], s.validation_resolution, led):
-            return timed[0], timed[1], "toppra", C
-        led.notes.append(f"toppra samples of the {('smoothed', 'even')[i]} path not free")
-    return (*_retimed_simple(P, vlim, alim, s.sample_rate, led), "simple", None)
+    C = P if len(P) <= 2 else _as_optimised(P, s)
+    tr = time.perf_counter()
+    timed = retime_topp(C, vlim, alim, s.sample_rate, s.toppra_gridpoints)
+    led.retime_time_s += time.perf_counter() - tr
+    if timed is None:
+        led.notes.append("toppra failed")
+        return (*_retimed_simple(P, vlim, alim, s.sample_rate, led), "simple", None, True)
+    checked = len(P) <= 2 or _checked(q.planner, timed[1], s.validation_resolution, led)
+    if not checked:
+        led.notes.append("timed curve not free: its samples are unchecked")
+    return timed[0], timed[1], "toppra", C, checked
 
 
-def _as_optimised(path: np.ndarray, s: MotionSpec) -> list[np.ndarray]:
+def _as_optimised(path: np.ndarray, s: MotionSpec) -> np.ndarray:
     """A bent fast-mode path as the optimiser would have left it, to be timed: evenly spaced
     waypoints (the optimiser's `n_waypoints`) smoothed by `fast_smoothing_passes` binomial
-    passes, each a Jacobi step on the optimiser's smoothness cost (its obstacle term is replaced
-    by checking the timed samples); and the evenly spaced ones without smoothing."""
-    even = resample_path(path, s.n_waypoints)
-    if not s.fast_smoothing_passes:
-        return [even]
-    smooth = even.copy()
+    passes, each a Jacobi step on the optimiser's smoothness cost (its obstacle term left out:
+    `_retime_fast` checks the timed samples instead)."""
+    P = resample_path(path, s.n_waypoints)
     for _ in range(s.fast_smoothing_passes):
-        smooth[1:-1] = 0.25 * smooth[:-2] + 0.5 * smooth[1:-1] + 0.25 * smooth[2:]
-    return [smooth, even]
+        P[1:-1] = 0.25 * P[:-2] + 0.5 * P[1:-1] + 0.25 * P[2:]
+    return P
 
 
 def _retime_full(
@@ -543,7 +541,10 @@ class SegmentPlanner:
                 return _failed(
                     t0, dof, led, "seed_invalid_and_fallback_failed", validator=validator
                 )
-            return _succeeded(t0, led, path, validator, *_retime_fast(q, path, vlim, alim, led))
+            times, Q, retimer, timed_path, checked = _retime_fast(q, path, vlim, alim, led)
+            return _succeeded(
+                t0, led, path, validator, times, Q, retimer, timed_path, validated=checked
+            )
         path = _plan_full(q, led)
         if path is None:
             return _failed(t0, dof, led, "optimizer_and_fallback_failed")
@@ -613,7 +614,7 @@ def _failed(
 
 def _succeeded(
     t0: float, led: _Ledger, path: _Path, validator: str, times: np.ndarray, Q: np.ndarray,
-    retimer: str, timed_path: np.ndarray | None = None,
+    retimer: str, timed_path: np.ndarray | None = None, validated: bool = True,
 ) -> SegmentResult:  # fmt: skip
     """The accepted path retimed. In full mode every returned sample was checked densely:
     TOPP-RA's directly, the simple retimer's lie on the checked path. `timed_path`: the
@@ -622,7 +623,7 @@ def _succeeded(
     return SegmentResult(
         True, times, Q, path.waypoints, time.perf_counter() - t0, validator=validator,
         source=path.source, retimer=retimer, exec_time_s=float(times[-1]), max_jerk=jerk,
-        path_length=length, validated=True,
+        path_length=length, validated=validated,
         timed_path=path.waypoints if timed_path is None else timed_path,
         **dataclasses.asdict(led),
     )  # fmt: skip
