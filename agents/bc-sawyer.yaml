@@ -2,4 +2,4 @@
 # trained by the command in assets/policies/bc-sawyer/manifest.json (README: "Learned policies").
 kind: policy
 path: assets/policies/bc-sawyer
-seeds: hybrid            # straight within one HAP subspace, roadmap paths otherwise
+seed_paths: hybrid            # straight within one HAP subspace, roadmap paths otherwise

@@ -2,4 +2,4 @@
 # within one HAP subspace, roadmap paths to, from and (through home) between subspaces.
 kind: policy
 path: assets/policies/bc-ur5
-seeds: hybrid
+seed_paths: hybrid

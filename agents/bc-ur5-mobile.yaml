@@ -3,4 +3,4 @@
 # policies").
 kind: policy
 path: assets/policies/bc-mobile
-seeds: hybrid            # straight within one HAP subspace, roadmap paths otherwise
+seed_paths: hybrid            # straight within one HAP subspace, roadmap paths otherwise

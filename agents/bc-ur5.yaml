@@ -2,4 +2,4 @@
 # trained by the command in assets/policies/bc-ur5/manifest.json (README: "Learned policies").
 kind: policy
 path: assets/policies/bc-ur5
-seeds: roadmap            # roadmap paths seed moves between mapped configurations of one subspace
+seed_paths: roadmap            # roadmap paths seed moves between mapped configurations of one subspace

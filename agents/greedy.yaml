@@ -1,3 +1,3 @@
 # Greedy reference: next task = the one whose closest candidate is nearest (L2) in C-space.
 kind: greedy
-seeds: straight
+seed_paths: straight

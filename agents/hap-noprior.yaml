@@ -1,6 +1,6 @@
 # HAP-no-prior: the same plan as HAP (same decomposition, matching and TSPs) with straight-line seeds.
 kind: hap
-seeds: straight
+seed_paths: straight
 online:
   k_nearest: 10
   match_threshold: 0.7

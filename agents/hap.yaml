@@ -1,7 +1,7 @@
 # HAP (Sukkar et al.): online sequencing settings. The offline decomposition's parameters are the
 # env's (the `hap:` section of envs/*.yaml): the env computes the decomposition.
 kind: hap
-seeds: roadmap            # roadmap paths seed the trajectory optimiser (hap-noprior: straight)
+seed_paths: roadmap            # roadmap paths seed the trajectory optimiser (hap-noprior: straight)
 online:
   k_nearest: 10
   match_threshold: 0.7    # L2 in C-space

@@ -2,4 +2,4 @@
 # the command in assets/policies/ppo-ur5/manifest.json (README: "Learned policies").
 kind: policy
 path: assets/policies/ppo-ur5
-seeds: straight           # the seeds PPO trained with (flat actions move in straight lines)
+seed_paths: straight           # the seeds PPO trained with (flat actions move in straight lines)

@@ -1,4 +1,4 @@
 # Random floor: a uniformly random order and random candidate per task, straight seeds.
 kind: random
-seeds: straight
+seed_paths: straight
 seed: 0

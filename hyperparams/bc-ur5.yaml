@@ -16,7 +16,7 @@ subspace: true
 hidden: 32
 eval_episodes: 4
 checkpoint_every: 0
-seeds: roadmap
+seed_paths: roadmap
 bc:
   epochs: 20
   batch_size: 32

@@ -16,7 +16,7 @@ subspace: false
 hidden: 32
 eval_episodes: 4
 checkpoint_every: 0
-seeds: straight
+seed_paths: straight
 bc:
   epochs: 20
   batch_size: 32

@@ -145,8 +145,8 @@ def test_every_shipped_agent_file_validates():
     for n in names:
         cfg = load_agent_config(n)
         assert cfg.source.endswith(f"{n}.yaml")
-    assert load_agent_config("hap").seeds == "roadmap"
-    assert load_agent_config("hap-noprior").seeds == "straight"
+    assert load_agent_config("hap").seed_paths == "roadmap"
+    assert load_agent_config("hap-noprior").seed_paths == "straight"
 
 
 def test_sequencers_follow_their_files():
@@ -168,12 +168,12 @@ def test_sequencers_follow_their_files():
         ("kind: hap\nonline:\n  k_nearst: 3\n", "online.k_nearst"),
         ("kind: hap\nonline:\n  k_nearest: 0\n", "online.k_nearest"),
         ("kind: hap\nonline:\n  match_threshold: near\n", "online.match_threshold"),
-        ("kind: hap\nseeds: curvy\n", "seeds"),
-        ("kind: robotsp\nseeds: roadmap\n", "seeds"),  # no roadmap to seed from
+        ("kind: hap\nseed_paths: curvy\n", "seed_paths"),
+        ("kind: robotsp\nseed_paths: roadmap\n", "seed_paths"),  # no roadmap to seed from
         ("kind: cluster-rtsp\nkmax_cluster: 0\n", "kmax_cluster"),
         ("kind: greedy\nepsilon: 0.3\n", "epsilon"),
         ("kind: teleport\n", "kind"),
-        ("seeds: straight\n", "kind"),
+        ("seed_paths: straight\n", "kind"),
         ("kind: policy\n", "path"),
         ("- kind: hap\n", "mapping"),
         ("kind: [hap\n", "YAML"),
@@ -198,13 +198,13 @@ def test_unknown_agent_names_the_known_ones():
 def test_policy_agents_dispatch_to_the_policy_hook(env, tmp_path, monkeypatch):
     calls = []
     fake = types.ModuleType("hap_gym.agents.policy")
-    fake.make_policy_agent = lambda path, e, seeds=None, name=None: (
-        calls.append((path, e, seeds, name)) or "agent"
+    fake.make_policy_agent = lambda path, e, seed_paths=None, name=None: (
+        calls.append((path, e, seed_paths, name)) or "agent"
     )
     monkeypatch.setitem(sys.modules, "hap_gym.agents.policy", fake)
     assert make("policy:runs/bc", env) == "agent"
     f = tmp_path / "learned.yaml"
-    f.write_text("kind: policy\npath: assets/policies/bc-ur5\nseeds: straight\n")
+    f.write_text("kind: policy\npath: assets/policies/bc-ur5\nseed_paths: straight\n")
     assert make(str(f), env) == "agent"
     shipped = str(data_root() / "assets/policies/bc-ur5")
     assert calls == [("runs/bc", env, None, "policy:runs/bc"), (shipped, env, "straight", str(f))]
@@ -265,7 +265,7 @@ def test_a_hap_agent_file_without_seeds_seeds_with_the_roadmap(tmp_path):
     path = tmp_path / "my-hap.yaml"
     path.write_text("kind: hap\n")
     cfg = load_agent_config(str(path))
-    assert cfg.seeds == "roadmap" and cfg.online == HAPOnlineSpec()
+    assert cfg.seed_paths == "roadmap" and cfg.online == HAPOnlineSpec()
     env = BookshelfEnv("bookshelf-ur5", num_tasks=4, motion="fast")
     try:
         obs, info = env.reset(seed=3)

@@ -42,11 +42,12 @@ def test_shipped_settings_files_are_what_the_manifests_commands_resolve_to(polic
         if phase in hyper:
             assert hyper[phase] == from_file.model_dump(mode="json")[phase]
     assert hyper["hidden"] == from_file.hidden and hyper.get("envs", 2) == from_file.envs
-    assert (man["algo"], man["policy"], man["tasks"], man["seeds"], man["subspace_feature"]) == (
+    seed_paths = man.get("seed_paths", man.get("seeds"))  # the shipped manifests: "seeds"
+    assert (man["algo"], man["policy"], man["tasks"], seed_paths, man["subspace_feature"]) == (
         from_file.algo,
         from_file.policy,
         from_file.tasks,
-        from_file.seeds,
+        from_file.seed_paths,
         from_file.subspace,
     )
 
@@ -107,7 +108,7 @@ def test_a_bad_flag_is_named_as_the_flag(tmp_path, capsys):
 def test_the_settings_file_round_trips(tmp_path):
     """file -> model -> its dump -> the same model (what a manifest records reloads)."""
     f = tmp_path / "a.yaml"
-    f.write_text("algo: dagger\ndagger:\n  iterations: 2\nsubspace: true\nseeds: hybrid\n")
+    f.write_text("algo: dagger\ndagger:\n  iterations: 2\nsubspace: true\nseed_paths: hybrid\n")
     c = load_train_config(f, {"env": ENV})
     g = tmp_path / "b.yaml"
     g.write_text(yaml.safe_dump(c.model_dump(mode="json")))

@@ -93,7 +93,7 @@ def test_policy_agent_from_a_directory_acts_and_seeds_along_the_roadmap(env, dat
         obs, _, term, trunc, _ = env.step(a)
         done = term or trunc
     straight = make_agent(f"policy:{tmp_path / 'pol'}", env)
-    straight.seeds, straight.seeder = "straight", None
+    straight.seed_paths = "straight"
     obs, _ = env.reset(seed=VALIDATION_SEEDS[1])
     assert straight.act(obs, {})["seed_length"] == 0
     assert seeded >= 1  # a learned agent moving inside a subspace follows the roadmap

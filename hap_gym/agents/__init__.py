@@ -35,14 +35,14 @@ def make_from_config(cfg: AgentConfig, env, name: str | None = None) -> Agent:
     """The agent of a validated agent file for `env`."""
     name = name or cfg.kind
     if isinstance(cfg, PolicyAgentConfig):
-        return _make_policy(str(resolve_data_path(cfg.path)), env, cfg.seeds, name)
+        return _make_policy(str(resolve_data_path(cfg.path)), env, cfg.seed_paths, name)
     if isinstance(cfg, PLANNER_CONFIGS):
         decomposition = getattr(env.unwrapped, "decomposition", None)
         return SequencerAgent(env, make_sequencer(cfg, decomposition, name=name), name)
     raise AgentConfigError(f"{cfg.source}: kind {cfg.kind!r} has no agent")
 
 
-def _make_policy(path: str, env, seeds: str | None = None, name: str | None = None) -> Agent:
+def _make_policy(path: str, env, seed_paths: str | None = None, name: str | None = None) -> Agent:
     try:  # learned policies need torch: imported only when one is asked for
         from hap_gym.agents.policy import make_policy_agent
     except ModuleNotFoundError as e:
@@ -51,7 +51,7 @@ def _make_policy(path: str, env, seeds: str | None = None, name: str | None = No
         raise AgentConfigError(
             f"policy agent {path!r}: this hap-gym has no learned-policy support"
         ) from None
-    return make_policy_agent(path, env, seeds=seeds, name=name)
+    return make_policy_agent(path, env, seed_paths=seed_paths, name=name)
 
 
 __all__ = [

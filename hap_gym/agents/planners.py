@@ -53,7 +53,7 @@ def make_sequencer(agent: str | AgentConfig, decomposition=None, name: str | Non
     if isinstance(cfg, HAPAgentConfig):
         if decomposition is None:
             raise ValueError(f"agent {name!r} needs the env's HAP decomposition")
-        return HAPSequencer(decomposition, cfg.online, cfg.seeds == "roadmap", name=name)
+        return HAPSequencer(decomposition, cfg.online, cfg.seed_paths == "roadmap", name=name)
     if isinstance(cfg, RoboTSPAgentConfig):
         return RoboTSPSequencer()
     if isinstance(cfg, ClusterRTSPAgentConfig):

@@ -3,9 +3,9 @@
 
 The agent acts from `obs` alone (plus the env's public `decomposition` for roadmap seeds and the
 optional subspace feature): the network's greedy masked choice, a (task, candidate) slot or home.
-Its motion seed follows the HAP roadmap (`seeds: roadmap`, the default; through home between
-subspaces), or does so except within one subspace (`seeds: hybrid`), or is a straight line
-(`seeds: straight`): `hap_gym.hap.subspaces.Subspaces.seed_path`, under the policy's online
+Its motion seed follows the HAP roadmap (`seed_paths: roadmap`, the default; through home between
+subspaces), or does so except within one subspace (`seed_paths: hybrid`), or is a straight line
+(`seed_paths: straight`): `hap_gym.hap.subspaces.Subspaces.seed_path`, under the policy's online
 settings (its manifest's: the match threshold its features were trained with). It is an
 `agents.base.Agent` without subspaces of its own: a policy has no plan that assigns tasks to
 subspaces (its optional subspace feature labels candidates, which is not HAP's match), so
@@ -32,16 +32,16 @@ class PolicyAgent:
 
     subspaces_used = 0
 
-    def __init__(self, policy: LoadedPolicy, env, name: str, seeds: str = "roadmap") -> None:
-        if seeds not in SEED_KINDS:
-            raise ValueError(f"{name}: seeds must be one of {SEED_KINDS}, got {seeds!r}")
+    def __init__(self, policy: LoadedPolicy, env, name: str, seed_paths: str = "roadmap") -> None:
+        if seed_paths not in SEED_KINDS:
+            raise ValueError(f"{name}: seed_paths must be one of {SEED_KINDS}, got {seed_paths!r}")
         u = env.unwrapped
-        self.policy, self.name, self.seeds = policy, name, seeds
+        self.policy, self.name, self.seed_paths = policy, name, seed_paths
         self.T, self.C = int(u.max_tasks), int(u.max_candidates)
         self.W, self.dof = int(u.max_seed_waypoints), int(u.dof)
         self.q_home = np.asarray(u.q_home, dtype=float).copy()
         self.subspaces = policy.subspaces
-        self.within_subspace = seeds == "roadmap"
+        self.within_subspace = seed_paths == "roadmap"
         self.sequencing_time_s = 0.0
         self._n_tasks = 0
 
@@ -73,7 +73,7 @@ class PolicyAgent:
             task, cand = divmod(i, C)
             goal = np.asarray(obs["candidates"], dtype=float).reshape(T, C, -1)[task, cand]
         path = None
-        if self.seeds != "straight":
+        if self.seed_paths != "straight":
             path = self.subspaces.seed_path(q, at_home, goal, task == T, self.within_subspace)
         return {
             "task": int(task),
@@ -93,14 +93,16 @@ def resolve_policy_path(path: str | Path) -> Path:
 
 
 def make_policy_agent(
-    path: str | Path, env, seeds: str | None = None, name: str | None = None
+    path: str | Path, env, seed_paths: str | None = None, name: str | None = None
 ) -> PolicyAgent:
     """The agent of a policy directory (refused with a clear error if built for another env).
-    `seeds` defaults to the manifest's setting (roadmap if none)."""
+    `seed_paths` defaults to the manifest's setting (roadmap if none; manifests written before
+    the setting was renamed call it `seeds`)."""
     import torch
 
     torch.set_num_threads(1)  # a small net: one thread is fastest, above all on a shared CPU
     p = resolve_policy_path(path)
     policy = LoadedPolicy.from_dir(p, env)
-    seeds = seeds or policy.manifest.get("seeds", "roadmap")
-    return PolicyAgent(policy, env, name or f"policy:{path}", seeds=seeds)
+    man = policy.manifest
+    seed_paths = seed_paths or man.get("seed_paths", man.get("seeds", "roadmap"))
+    return PolicyAgent(policy, env, name or f"policy:{path}", seed_paths=seed_paths)

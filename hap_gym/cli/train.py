@@ -36,7 +36,7 @@ FLAG_FIELDS: dict[str, tuple[str, ...]] = {
     "dagger_decay": ("dagger", "decay"),
     "eval_episodes": ("eval_episodes",),
     "checkpoint_every": ("checkpoint_every",),
-    "seeds": ("seeds",),
+    "seed_paths": ("seed_paths",),
 }
 
 
@@ -114,8 +114,10 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--out", type=Path, required=True, help="the policy directory to write")
 
-    def opt(flag: str, path: tuple[str, ...], help: str, **kw: Any) -> None:
-        p.add_argument(flag, default=None, help=f"{help} (default {_default(*path)})", **kw)
+    def opt(flag: str, path: tuple[str, ...], help: str, *aliases: str, **kw: Any) -> None:
+        p.add_argument(
+            flag, *aliases, default=None, help=f"{help} (default {_default(*path)})", **kw
+        )
 
     opt("--algo", ("algo",), "algorithm", choices=list(ALGOS))
     opt("--policy", ("policy",), "policy network", choices=["pointer", "mlp"])
@@ -156,9 +158,10 @@ def add_parser(sub: Any) -> None:
         type=int,
     )
     opt(
+        "--seed-paths",
+        ("seed_paths",),
+        "the policy's motion seeds when it acts as an agent (--seeds: its name before)",
         "--seeds",
-        ("seeds",),
-        "the policy's motion seeds when it acts as an agent",
         choices=list(get_args(PolicySeeds)),
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -52,7 +52,7 @@ class HAPAgentConfig(_Agent):
     """HAP: the env's decomposition (offline stage) and the online matching + TSPs."""
 
     kind: Literal["hap"]
-    seeds: Seeds = Field(
+    seed_paths: Seeds = Field(
         "roadmap", description="roadmap paths (HAP) or straight lines (HAP-no-prior) as seeds"
     )
     online: HAPOnlineSpec = HAPOnlineSpec()
@@ -62,14 +62,14 @@ class RoboTSPAgentConfig(_Agent):
     """RoboTSP (Suarez-Ruiz et al., ICRA 2018)."""
 
     kind: Literal["robotsp"]
-    seeds: Literal["straight"] = "straight"
+    seed_paths: Literal["straight"] = "straight"
 
 
 class ClusterRTSPAgentConfig(_Agent):
     """Cluster-RTSP (Wong et al., TMech 2020)."""
 
     kind: Literal["cluster-rtsp"]
-    seeds: Literal["straight"] = "straight"
+    seed_paths: Literal["straight"] = "straight"
     kmax_cluster: int | None = Field(None, gt=0, description="None: the number of tasks")
     seed: int = 0
 
@@ -78,14 +78,14 @@ class GreedyAgentConfig(_Agent):
     """Nearest (C-space L2) closest candidate next."""
 
     kind: Literal["greedy"]
-    seeds: Literal["straight"] = "straight"
+    seed_paths: Literal["straight"] = "straight"
 
 
 class RandomAgentConfig(_Agent):
     """Uniformly random order and candidates: the floor of a comparison."""
 
     kind: Literal["random"]
-    seeds: Literal["straight"] = "straight"
+    seed_paths: Literal["straight"] = "straight"
     seed: int = 0
 
 
@@ -95,7 +95,7 @@ class PolicyAgentConfig(_Agent):
 
     kind: Literal["policy"]
     path: str = Field(min_length=1)
-    seeds: PolicySeeds | None = Field(
+    seed_paths: PolicySeeds | None = Field(
         None, description="motion seeds: roadmap, hybrid or straight (default: the manifest's)"
     )
 

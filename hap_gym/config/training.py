@@ -95,7 +95,9 @@ class TrainConfig(_Strict):
     hidden: int = Field(32, ge=1, description="pointer width")
     eval_episodes: int = Field(4, ge=1, description="validation episodes per curve point")
     checkpoint_every: int = Field(0, ge=0, description="PPO env steps / BC epochs; 0 = auto")
-    seeds: PolicySeeds = Field("roadmap", description="the policy's motion seeds as an agent")
+    seed_paths: PolicySeeds = Field(
+        "roadmap", description="the policy's motion seeds as an agent (roadmap, hybrid, straight)"
+    )
     bc: BCSpec = BCSpec()
     dagger: DaggerSpec = DaggerSpec()
     ppo: PPOSpec = PPOSpec()

@@ -125,7 +125,7 @@ class Trainer:
 
         man = {"policy": kind}
         policy = LoadedPolicy(module, man, self.env, "training")
-        agent = PolicyAgent(policy, self.env, "learner", seeds="straight")
+        agent = PolicyAgent(policy, self.env, "learner", seed_paths="straight")
         seeds = VALIDATION_SEEDS[: self.config.eval_episodes]
         s = summarize([run_episode(self.env, agent, sd) for sd in seeds])
         module.train(False)
@@ -170,7 +170,7 @@ class Trainer:
             "hyperparameters": hyper,
             "training": progress,
             "tasks": self.config.tasks,
-            "seeds": self.config.seeds,
+            "seed_paths": self.config.seed_paths,
             "subspace_feature": bool(self.config.subspace),
             "online": self.online.model_dump(),
             "command": self.command,
