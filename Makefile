@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet 'torch==$(TORCH)'
-	$(BIN)/python -m pip install --quiet -e '.[dev,rl,ray]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,rl,ray,minari]'
 	rm -f $(VENV)/.stamp-*
 	touch $(STAMP)
 

@@ -32,6 +32,7 @@ FLAG_FIELDS: dict[str, tuple[str, ...]] = {
     "subspace": ("subspace",),
     "hidden": ("hidden",),
     "epochs": ("bc", "epochs"),
+    "dataset": ("dataset",),
     "dagger_iters": ("dagger", "iterations"),
     "dagger_decay": ("dagger", "decay"),
     "eval_episodes": ("eval_episodes",),
@@ -120,6 +121,7 @@ def add_parser(sub: Any) -> None:
         )
 
     opt("--algo", ("algo",), "algorithm", choices=list(ALGOS))
+    opt("--dataset", ("dataset",), "bc: learn from minari:ID instead of collecting a dataset")
     opt("--policy", ("policy",), "policy network", choices=["pointer", "mlp"])
     opt("--timesteps", ("timesteps",), "env steps (see the docs)", type=int)
     opt("--bc-timesteps", ("bc_timesteps",), "bc+ppo: BC dataset steps", type=int)

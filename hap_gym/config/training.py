@@ -98,6 +98,11 @@ class TrainConfig(_Strict):
     seed_paths: PolicySeeds = Field(
         "roadmap", description="the policy's motion seeds as an agent (roadmap, hybrid, straight)"
     )
+    dataset: str | None = Field(
+        None,
+        description="bc: learn from this dataset (minari:ID, a Minari dataset of the expert's "
+        "episodes) instead of collecting one",
+    )
     bc: BCSpec = BCSpec()
     dagger: DaggerSpec = DaggerSpec()
     ppo: PPOSpec = PPOSpec()
@@ -109,6 +114,11 @@ class TrainConfig(_Strict):
             raise ValueError("policy mlp is the flat PPO baseline: use it with algo ppo")
         if self.policy == "mlp" and self.subspace:
             raise ValueError("subspace is a pointer-policy feature (policy pointer)")
+        if self.dataset is not None:
+            if self.algo != "bc":
+                raise ValueError("dataset: only bc learns from a given dataset")
+            if not self.dataset.startswith("minari:"):
+                raise ValueError(f"dataset: give minari:ID, got {self.dataset!r}")
         return self
 
     def resolved(self) -> TrainConfig:

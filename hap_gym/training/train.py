@@ -259,7 +259,12 @@ class Trainer:
 
         a = self.config
         path = self.out / "dataset.npz"
-        if path.is_file():
+        if a.dataset is not None:
+            from hap_gym.training.minari_io import PREFIX, load_minari
+
+            data = load_minari(a.dataset[len(PREFIX) :], self.env, self.online)
+            self.log(f"dataset {a.dataset}: {len(data)} rows from {data.meta['episodes']} episodes")
+        elif path.is_file():
             data = Dataset.load_npz(path)
             self.log(f"dataset {path}: {len(data)} rows (reused)")
         else:
