@@ -47,9 +47,16 @@ def run(args: argparse.Namespace) -> int:
         from hap_gym.training.bench import bench_policies, bench_train
 
         if args.what == "policies":
-            result = bench_policies(
-                env, args.agent_list, args.episodes, args.tasks, args.seed, args.motion
-            )
+            agents = list(args.agent_list)
+            if args.markdown:  # the normalised score needs its references on the same seeds
+                agents += [a for a in ("random", "hap") if a not in agents]
+            result = bench_policies(env, agents, args.episodes, args.tasks, args.seed, args.motion)
+            if args.markdown:
+                from hap_gym.training.bench import policies_markdown
+
+                print(policies_markdown(result))
+                if not args.json:
+                    return 0
         else:
             result = bench_train(
                 env,
@@ -137,6 +144,12 @@ def add_parser(sub: Any) -> None:
     pol.add_argument("--episodes", type=count, default=50, help="episodes per agent")
     tasks_arg(pol)
     pol.add_argument("--motion", default="fast", choices=["full", "fast"], help="pipeline")
+    pol.add_argument(
+        "--markdown",
+        action="store_true",
+        help="print the leaderboard table (adds random and hap, the normalised score's "
+        "references 0 and 100, if missing)",
+    )
     fid.add_argument(
         "--agents",
         default="hap,hap-noprior,robotsp,cluster-rtsp,greedy,bc-ur5,ppo-ur5,random",

@@ -6,6 +6,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import numpy as np
+
 from hap_gym.runner import run_episode, summarize
 from hap_gym.training.common import TEST_SEED_BASE, learner_env
 
@@ -14,11 +16,15 @@ POLICY_FIELDS = (
     "success_rate",
     "exec_time_per_task_s",
     "max_jerk_mean",
+    "max_jerk_median",
+    "max_jerk_p95",
     "decision_time_ms",
     "std_return",
     "truncated_episodes",
     "failed_segments",
 )
+#: the normalised score's references (D4RL's convention): 0 = random, 100 = the expert (HAP)
+SCORE_REFERENCES = ("random", "hap")
 
 
 def bench_policies(
@@ -33,7 +39,9 @@ def bench_policies(
     """Every agent on the same episodes (seeds seed .. seed + episodes - 1); per agent the mean
     return, success rate, execution time per task, max jerk and median decision time (the
     agent's own inference or planning per step: a planner plans at reset, so its first step
-    carries the plan)."""
+    carries the plan). With `random` and `hap` among the agents, each agent's normalised score
+    (D4RL's: 100 × (R − R_random) / (R_HAP − R_random), per episode against the two mean returns
+    on the same seeds) and its standard error; every mean return with its standard error."""
     import sys
 
     from hap_gym.agents import make as make_agent
@@ -54,8 +62,16 @@ def bench_policies(
                     print(f"  {name}: episode {e + 1}/{episodes}", file=sys.stderr, flush=True)
             s = summarize(eps)
             out[name] = {k: s[k] for k in POLICY_FIELDS}
+            out[name]["stderr_return"] = s["std_return"] / np.sqrt(len(eps))
+            out[name]["returns"] = [r.episode_return for r in eps]
     finally:
         env.close()
+    if all(a in out for a in SCORE_REFERENCES):
+        lo, hi = (out[a]["mean_return"] for a in SCORE_REFERENCES)
+        for m in out.values():
+            score = 100.0 * (np.asarray(m["returns"]) - lo) / (hi - lo)
+            m["normalised_score"] = float(score.mean())
+            m["stderr_normalised_score"] = float(score.std() / np.sqrt(len(score)))
     return {
         "env": env_name,
         "episodes": episodes,
@@ -152,3 +168,32 @@ def _env_only_steps_per_s(vec, steps: int, seed: int) -> float:
         vec.step(np.array(acts))
         n += vec.num_envs
     return n / (time.perf_counter() - t0)
+
+
+def policies_markdown(result: dict[str, Any]) -> str:
+    """`bench_policies`' result as the leaderboard's Markdown table of one env."""
+    head = (
+        f"**{result['env']}**, {result['tasks']} tasks, {result['motion']} mode, "
+        f"{result['episodes']} episodes on seeds {result['seed']}.."
+        f"{result['seed'] + result['episodes'] - 1}\n\n"
+        "| agent | return (± s.e.) | success | exec time / task | max jerk, paper's measure "
+        "(mean / median / p95) | normalised score (± s.e.) |\n"
+        "| --- | --- | --- | --- | --- | --- |\n"
+    )
+    rows = []
+    for name, m in result["agents"].items():
+        jerk = "/".join(
+            "–" if m[k] is None else f"{m[k]:,.0f}"
+            for k in ("max_jerk_mean", "max_jerk_median", "max_jerk_p95")
+        )
+        score = (
+            f"{m['normalised_score']:.1f} ± {m['stderr_normalised_score']:.1f}"
+            if "normalised_score" in m
+            else "–"
+        )
+        rows.append(
+            f"| {name} | {m['mean_return']:.2f} ± {m['stderr_return']:.2f} | "
+            f"{100 * m['success_rate']:.1f} % | {m['exec_time_per_task_s']:.3f} s | {jerk} | "
+            f"{score} |"
+        )
+    return head + "\n".join(rows) + "\n"
