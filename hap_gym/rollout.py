@@ -3,7 +3,6 @@ file (episodes by `runner.run_episode`, summarised by `runner.summarize`)."""
 
 from __future__ import annotations
 
-import sys
 import uuid
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -13,7 +12,7 @@ import gymnasium as gym
 import rerun as rr
 
 from hap_gym.agents import make as make_agent
-from hap_gym.runner import EpisodeRecord, run_episode
+from hap_gym.runner import EpisodeRecord, run_episode, run_episodes
 from hap_gym.viz.blueprint import SUMMARY_ENTITY, comparison_blueprint, summary_markdown
 from hap_gym.viz.style import AGENT_COLORS
 from hap_gym.viz.trace import TraceWrapper, entity_name
@@ -40,12 +39,9 @@ def rollout(
     if own:
         env = hap_gym.make_env(env_name, num_tasks=tasks, motion=motion)
     agent = make_agent(agent_name, env)
-    out = []
     try:
-        for e in range(episodes):
-            if progress:
-                print(f"  {agent_name}: episode {e + 1}/{episodes}", file=sys.stderr, flush=True)
-            out.append(run_episode(env, agent, seed + e))
+        seeds = range(seed, seed + episodes)
+        out = run_episodes(env, agent, seeds, agent_name if progress else None)
     finally:
         if own:
             env.close()

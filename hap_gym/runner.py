@@ -148,6 +148,21 @@ def run_episode(
     )
 
 
+def run_episodes(
+    env: gym.Env, agent: Agent, seeds: Sequence[int], label: str | None = None
+) -> list[EpisodeRecord]:
+    """`run_episode` on each seed in turn with one agent (its state carries over, as an agent's
+    would); `label`: a progress line per episode on stderr."""
+    import sys
+
+    out = []
+    for i, seed in enumerate(seeds):
+        out.append(run_episode(env, agent, int(seed)))
+        if label is not None:
+            print(f"  {label}: episode {i + 1}/{len(seeds)}", file=sys.stderr, flush=True)
+    return out
+
+
 def _finite(values: list[float]) -> list[float]:
     return [v for v in values if math.isfinite(v)]
 

@@ -12,7 +12,6 @@ agrees. The episodes run through `runner.run_episode`, whose step times are the 
 
 from __future__ import annotations
 
-import sys
 from typing import Any
 
 MODES = ("fast", "full")
@@ -72,7 +71,7 @@ def bench_fidelity(
     import hap_gym
     from hap_gym.agents import make as make_agent
     from hap_gym.motion.pipeline import warm_up
-    from hap_gym.runner import run_episode
+    from hap_gym.runner import run_episodes
 
     if not agents:
         raise ValueError("--agents: give at least one agent")
@@ -82,13 +81,9 @@ def bench_fidelity(
         env = hap_gym.make_env(env_name, num_tasks=tasks, motion=mode)
         try:
             for name in agents:
-                agent = make_agent(name, env)
-                eps = []
-                for e in range(episodes):
-                    eps.append(run_episode(env, agent, seed + e))
-                    if progress:
-                        print(f"  {mode} {name}: episode {e + 1}/{episodes}", file=sys.stderr)
-                runs[name][mode] = eps
+                label = f"{mode} {name}" if progress else None
+                seeds = range(seed, seed + episodes)
+                runs[name][mode] = run_episodes(env, make_agent(name, env), seeds, label)
         finally:
             env.close()
     out: dict[str, Any] = {}

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from hap_gym.runner import run_episode, summarize
+from hap_gym.runner import run_episodes, summarize
 from hap_gym.training.common import TEST_SEED_BASE, learner_env
 
 POLICY_FIELDS = (
@@ -42,7 +42,6 @@ def bench_policies(
     carries the plan). With `random` and `hap` among the agents, each agent's normalised score
     (D4RL's: 100 × (R − R_random) / (R_HAP − R_random), per episode against the two mean returns
     on the same seeds) and its standard error; every mean return with its standard error."""
-    import sys
 
     from hap_gym.agents import make as make_agent
 
@@ -54,12 +53,8 @@ def bench_policies(
     out: dict[str, Any] = {}
     try:
         for name in agents:
-            agent = make_agent(name, env)
-            eps = []
-            for e in range(episodes):
-                eps.append(run_episode(env, agent, seed + e))
-                if progress:
-                    print(f"  {name}: episode {e + 1}/{episodes}", file=sys.stderr, flush=True)
+            seeds = range(seed, seed + episodes)
+            eps = run_episodes(env, make_agent(name, env), seeds, name if progress else None)
             s = summarize(eps)
             out[name] = {k: s[k] for k in POLICY_FIELDS}
             out[name]["stderr_return"] = s["std_return"] / np.sqrt(len(eps))

@@ -122,6 +122,39 @@ def target_set(obs: dict[str, np.ndarray], index: int, T: int, C: int) -> np.nda
     return out
 
 
+class Rows:
+    """A dataset being built row by row: each step's observation with its subspace feature
+    (`features`), the flat index of the action taken (the expert's label) and its target set,
+    the reward, the episode index."""
+
+    def __init__(self, T: int, C: int) -> None:
+        self.T, self.C = T, C
+        self.obs: dict[str, list] = {k: [] for k in OBS_DTYPES}
+        self.expert: list[int] = []
+        self.target: list[np.ndarray] = []
+        self.reward: list[float] = []
+        self.episode: list[int] = []
+
+    def add(self, obs: dict[str, Any], features: dict[str, Any], index: int, episode: int) -> None:
+        """One step's row (its reward comes with `reward`, once the step is taken)."""
+        full = {**obs, **features}
+        for k in OBS_DTYPES:
+            self.obs[k].append(np.asarray(full[k]).astype(OBS_DTYPES[k]))
+        self.expert.append(int(index))
+        self.target.append(target_set(obs, int(index), self.T, self.C))
+        self.episode.append(int(episode))
+
+    def dataset(self, meta: dict[str, Any]) -> Dataset:
+        return Dataset(
+            {k: np.stack(v) for k, v in self.obs.items()},
+            np.asarray(self.expert, dtype=np.int64),
+            np.stack(self.target),
+            np.asarray(self.reward, dtype=np.float64),
+            np.asarray(self.episode, dtype=np.int64),
+            meta,
+        )
+
+
 def collect(
     env,
     expert,
@@ -141,8 +174,7 @@ def collect(
     T, C = u.max_tasks, u.max_candidates
     subspaces = Subspaces.of(u.decomposition, online)
     rng = rng or np.random.default_rng(0)
-    rows: dict[str, list] = {k: [] for k in OBS_DTYPES}
-    expert_idx, targets, rewards, episode = [], [], [], []
+    rows = Rows(T, C)
     ep_returns = []
     n_ep = 0
     for e, seed in enumerate(seeds):
@@ -150,35 +182,24 @@ def collect(
         expert.reset(obs, info)
         done, total = False, 0.0
         while not done:
-            full = {**obs, **subspace_obs(subspaces, obs)}
+            features = subspace_obs(subspaces, obs)
             a = expert.expert_action(obs, info)
-            i = action_index(a, T, C)
-            for k in OBS_DTYPES:
-                rows[k].append(np.asarray(full[k]).astype(OBS_DTYPES[k]))
-            expert_idx.append(i)
-            targets.append(target_set(obs, i, T, C))
-            episode.append(e)
+            rows.add(obs, features, action_index(a, T, C), e)
             if learner is not None and rng.random() >= beta:
-                j = int(learner(full))
-                act = _flat_action(j, T, C, u)
+                act = _flat_action(int(learner({**obs, **features})), T, C, u)
             else:
                 act = a
             obs, r, term, trunc, info = env.step(act)
-            rewards.append(float(r))
+            rows.reward.append(float(r))
             total += float(r)
             done = term or trunc
             if progress is not None:
                 progress(1)
         ep_returns.append(total)
         n_ep += 1
-        if max_steps is not None and len(expert_idx) >= max_steps:
+        if max_steps is not None and len(rows.expert) >= max_steps:
             break
-    return Dataset(
-        {k: np.stack(v) for k, v in rows.items()},
-        np.asarray(expert_idx, dtype=np.int64),
-        np.stack(targets),
-        np.asarray(rewards, dtype=np.float64),
-        np.asarray(episode, dtype=np.int64),
+    return rows.dataset(
         {
             "env": u.env_spec.name,
             "max_tasks": T,

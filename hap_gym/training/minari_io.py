@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from hap_gym.config.agents import HAPOnlineSpec
-from hap_gym.training.dataset import OBS_DTYPES, Dataset, action_index, target_set
+from hap_gym.training.dataset import Dataset, Rows, action_index
 
 #: `hap_gym/<env>/<name>-v<version>`, Minari's (namespace/)(env_name/)dataset_name(-v[version])
 ID_FORM = re.compile(r"^hap_gym/[A-Za-z0-9_.-]+/[A-Za-z0-9_.]+(-[A-Za-z0-9_.]+)*-v\d+$")
@@ -178,8 +178,7 @@ def load_minari(name: str, env, online: HAPOnlineSpec) -> Dataset:
     u = env.unwrapped
     T, C = int(u.max_tasks), int(u.max_candidates)
     subspaces = Subspaces.of(u.decomposition, online)
-    rows: dict[str, list] = {k: [] for k in OBS_DTYPES}
-    expert, targets, rewards, episode = [], [], [], []
+    rows = Rows(T, C)
     for e, ep in enumerate(ds.iterate_episodes()):
         obs, act = ep.observations, ep.actions
         if np.shape(obs["candidates"])[1:3] != (T, C):
@@ -190,14 +189,9 @@ def load_minari(name: str, env, online: HAPOnlineSpec) -> Dataset:
             )
         for i in range(len(ep.rewards)):
             row = {k: np.asarray(v[i]) for k, v in obs.items()}
-            full = {**row, **subspace_obs(subspaces, row)}
             idx = action_index({"task": act["task"][i], "candidate": act["candidate"][i]}, T, C)
-            for k in OBS_DTYPES:
-                rows[k].append(np.asarray(full[k]).astype(OBS_DTYPES[k]))
-            expert.append(idx)
-            targets.append(target_set(row, idx, T, C))
-            rewards.append(float(ep.rewards[i]))
-            episode.append(e)
+            rows.add(row, subspace_obs(subspaces, row), idx, e)
+            rows.reward.append(float(ep.rewards[i]))
     meta = {
         "env": u.env_spec.name,
         "max_tasks": T,
@@ -207,11 +201,4 @@ def load_minari(name: str, env, online: HAPOnlineSpec) -> Dataset:
         "ref_min_score": ds.storage.metadata.get("ref_min_score"),
         "ref_max_score": ds.storage.metadata.get("ref_max_score"),
     }
-    return Dataset(
-        {k: np.stack(v) for k, v in rows.items()},
-        np.asarray(expert, dtype=np.int64),
-        np.stack(targets),
-        np.asarray(rewards, dtype=np.float64),
-        np.asarray(episode, dtype=np.int64),
-        meta,
-    )
+    return rows.dataset(meta)
