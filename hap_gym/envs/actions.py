@@ -6,6 +6,19 @@ An action is `Dict(task, candidate, seed, seed_length)`: `task = max_tasks` mean
 for the motion pipeline (0: a straight line). The masks forbid exactly the invalid choices: done,
 failed or padding tasks, unreachable tasks, and candidates at another base pose than the current
 one away from home (the mobile base moves only at home). Home is always valid.
+
+Two kinds of wrong action: a *malformed* one (not a dict, missing or unknown keys, a field that
+is not an integer scalar, a seed of the wrong shape or with non-finite waypoints, a seed length
+without a seed) is a plain `ValueError` whatever the env's policy; an *invalid choice* (a `task`,
+`candidate` or `seed_length` that is out of its range or that the masks forbid) is an
+`InvalidChoice`, which the env's `invalid_action` policy handles (`bookshelf.BookshelfEnv`).
+
+Vector envs: a Gymnasium vector env's parent batches the action space (`batch_space`) and splits
+the batched action into per-env actions (`iterate`) without seeing the workers' masks. Both are
+Gymnasium's `singledispatch` extension points, registered here for this module's spaces: the
+batched space is a `BatchedActions` (`BatchedIndices` for `DiscreteActions`), and `iterate`
+hands each sub-env a `VectorAction` (a dict; `VectorIndex`, an int), so the env knows an action
+came from a vector env's batch, whatever the vector env and however it was made.
 """
 
 from __future__ import annotations
@@ -15,10 +28,16 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector.utils import batch_space, iterate
 
 from hap_gym.sequencing.problem import PENDING
 
 STATUS_NAMES = ("padding", "pending", "done", "failed")
+
+
+class InvalidChoice(ValueError):
+    """A well-formed action whose `task`, `candidate` or `seed_length` is out of range or masked:
+    what the env's `invalid_action` policy handles (a malformed action is a plain ValueError)."""
 
 
 class MaskedDict(spaces.Dict):
@@ -49,17 +68,66 @@ class MaskedDict(spaces.Dict):
         if masks is None:
             return super().sample()
         rng = self.np_random
-        task = int(rng.choice(np.flatnonzero(masks["task"])))
-        n_tasks = self["task"].n - 1
-        C = self["candidate"].n
-        cand_mask = masks["candidate"][task] if task < n_tasks else np.ones(C, dtype=bool)
+        task, candidate = valid_choice(masks, rng)
         W = self["seed_length"].n - 1
         return {
             "task": task,
-            "candidate": int(rng.choice(np.flatnonzero(cand_mask))),
+            "candidate": candidate,
             "seed": self["seed"].sample(),
             "seed_length": int(rng.integers(0, W + 1)),
         }
+
+
+def valid_choice(masks: dict[str, np.ndarray], rng: np.random.Generator) -> tuple[int, int]:
+    """A `(task, candidate)` drawn uniformly among the valid tasks (home included), then among
+    the task's valid candidates (any slot for home, which ignores it)."""
+    task = int(rng.choice(np.flatnonzero(masks["task"])))
+    cand = masks["candidate"]
+    row = cand[task] if task < len(cand) else np.ones(cand.shape[1], dtype=bool)
+    return task, int(rng.choice(np.flatnonzero(row)))
+
+
+class VectorAction(dict):
+    """One sub-env's action, split from a Gymnasium vector env's batched action (what `iterate`
+    of a `BatchedActions` yields): the env takes it like any dict, and knows from its type that
+    it was chosen where the env's masks were not known (the `"auto"` policy reads that)."""
+
+
+class VectorIndex(int):
+    """One sub-env's flat action split from a Gymnasium vector env's batch of `DiscreteActions`
+    envs (`iterate` of a `BatchedIndices`); `DiscreteActions` passes the mark on."""
+
+
+class BatchedActions(spaces.Dict):
+    """A Gymnasium vector env's batched `MaskedDict`: Gymnasium's batched Dict (its `sample()`
+    draws uniformly, as the parent does not see the workers' masks), whose `iterate` marks each
+    sub-env's action as a `VectorAction`. `sample(mask=envs.call("action_masks"))` (one mask
+    dict per sub-env) draws a valid action for every sub-env instead."""
+
+    def sample(self, mask: Any = None, probability: Any = None) -> dict[str, Any]:
+        if probability is not None or mask is None or isinstance(mask, dict):
+            return super().sample(mask=mask, probability=probability)
+        rng = self.np_random
+        W = int(self["seed_length"].nvec[0]) - 1
+        choices = [valid_choice(m, rng) for m in mask]
+        return {
+            "task": np.array([t for t, _ in choices], dtype=self["task"].dtype),
+            "candidate": np.array([c for _, c in choices], dtype=self["candidate"].dtype),
+            "seed": self["seed"].sample(),
+            "seed_length": rng.integers(0, W + 1, len(choices)).astype(self["seed_length"].dtype),
+        }
+
+
+@batch_space.register(MaskedDict)
+def _batch_masked_dict(space: MaskedDict, n: int = 1) -> BatchedActions:
+    plain = batch_space.dispatch(spaces.Dict)(space, n)
+    return BatchedActions(plain.spaces, seed=plain.np_random)
+
+
+@iterate.register(BatchedActions)
+def _iterate_batched_actions(space: BatchedActions, items: Any):
+    for item in iterate.dispatch(spaces.Dict)(space, items):
+        yield VectorAction(item)
 
 
 def action_space(
@@ -117,8 +185,10 @@ def parse_action(
     q_home: np.ndarray,
     max_seed_waypoints: int,
 ) -> Move:
-    """Validate an action against the masks; a `ValueError` names the field and what is wrong
-    (nothing changes in the env then)."""
+    """Validate an action against the masks (nothing changes in the env when it raises). Its
+    form first: a malformed action is a `ValueError` naming the field and what is wrong. Then
+    its choices: an out-of-range or masked `task`, `seed_length` or `candidate` (home ignores
+    the candidate) is an `InvalidChoice`, a `ValueError` that names the field too."""
     T, C, dof = slots.shape
     keys = ("task", "candidate", "seed", "seed_length")
     if not isinstance(action, dict):
@@ -128,14 +198,9 @@ def parse_action(
     if missing or extra:
         raise ValueError(f"action: missing keys {sorted(missing)}, unknown keys {sorted(extra)}")
     task = as_int(action["task"], "action['task']")
-    if not 0 <= task <= T:
-        raise ValueError(f"action['task'] = {task} out of range 0..{T}")
-    if not masks["task"][task]:
-        raise ValueError(f"action['task'] = {task} is masked: task is {STATUS_NAMES[status[task]]}")
     L = as_int(action.get("seed_length", 0), "action['seed_length']")
+    c = as_int(action.get("candidate", 0), "action['candidate']")
     W = int(max_seed_waypoints)
-    if not 0 <= L <= W:
-        raise ValueError(f"action['seed_length'] = {L} out of range 0..{W}")
     seed = None
     if L > 0:
         if "seed" not in action:
@@ -146,13 +211,21 @@ def parse_action(
         if not np.isfinite(S[:L]).all():
             raise ValueError("action['seed'] has non-finite waypoints")
         seed = S[:L]
+    # the form is right: what is left is the choice
+    if not 0 <= task <= T:
+        raise InvalidChoice(f"action['task'] = {task} out of range 0..{T}")
+    if not masks["task"][task]:
+        raise InvalidChoice(
+            f"action['task'] = {task} is masked: task is {STATUS_NAMES[status[task]]}"
+        )
+    if not 0 <= L <= W:
+        raise InvalidChoice(f"action['seed_length'] = {L} out of range 0..{W}")
     if task == T:
         return Move(-1, np.asarray(q_home, dtype=float).copy(), int(base), seed)
-    c = as_int(action.get("candidate", 0), "action['candidate']")
     if not 0 <= c < C:
-        raise ValueError(f"action['candidate'] = {c} out of range 0..{C - 1}")
+        raise InvalidChoice(f"action['candidate'] = {c} out of range 0..{C - 1}")
     if not masks["candidate"][task, c]:
-        raise ValueError(
+        raise InvalidChoice(
             f"action['candidate'] = {c} of task {task} is masked: its base pose "
             f"{int(slot_base[task, c])} differs from the current one ({base}) and the "
             "robot is not at home"
@@ -205,6 +278,23 @@ class MaskedDiscrete(spaces.Discrete):
             if m is not None:
                 mask = np.concatenate([m["candidate"].reshape(-1), [True]]).astype(np.int8)
         return super().sample(mask=mask, probability=probability)
+
+
+class BatchedIndices(spaces.MultiDiscrete):
+    """A Gymnasium vector env's batched `MaskedDiscrete` (`DiscreteActions`): Gymnasium's
+    MultiDiscrete, whose `iterate` marks each sub-env's index as a `VectorIndex`."""
+
+
+@batch_space.register(MaskedDiscrete)
+def _batch_masked_discrete(space: MaskedDiscrete, n: int = 1) -> BatchedIndices:
+    plain = batch_space.dispatch(spaces.Discrete)(space, n)
+    return BatchedIndices(plain.nvec, dtype=plain.dtype, seed=plain.np_random, start=plain.start)
+
+
+@iterate.register(BatchedIndices)
+def _iterate_batched_indices(space: BatchedIndices, items: Any):
+    for item in iterate.dispatch(spaces.MultiDiscrete)(space, items):
+        yield VectorIndex(item)
 
 
 def flat_space(sp: spaces.Space) -> spaces.Space:

@@ -16,6 +16,32 @@ Spaces (all fixed-shape, padded to `max_tasks` tasks and `max_candidates` candid
   quaternion xyzw, task_status (0 padding, 1 pending, 2 done, 3 failed), pending, candidates
   (max_tasks, max_candidates, dof), candidate_mask, candidate_base, candidate_count).
 
+Invalid actions (`invalid_action`, a constructor argument, also a `gym.make` / `gym.make_vec`
+keyword): a malformed action (`envs.actions`: wrong keys, shapes or types) is a `ValueError` in
+every mode. A well-formed one whose `task`, `candidate` or `seed_length` is out of range or
+masked (`envs.actions.InvalidChoice`) is handled by the policy:
+
+- "raise": a `ValueError` naming the field; nothing changes.
+- "penalise": nothing changes (the same observation), the reward is `-failure_penalty`,
+  `info["invalid_action"]` holds the error's text and no `segment` is reported (no move was
+  planned); the step counts towards truncation, so any loop ends.
+- "resample": the action is replaced by a valid one drawn with the env's own generator (task
+  uniform among the valid ones, home included, then a valid candidate; a straight line, no seed)
+  and the step happens; `info["invalid_action"]` holds the error's text and
+  `info["resampled_action"]` the `{task, candidate}` taken.
+- "auto" (the default): "raise" for an action given to the env, "penalise" for one that comes
+  from a Gymnasium vector env's batch (`gym.make_vec(..., vectorization_mode="sync" | "async")`
+  or any `SyncVectorEnv` / `AsyncVectorEnv`). Gymnasium makes each sub-env with `gym.make(id,
+  **kwargs)`, the same call as a single env, and a spec's `vector_entry_point` is used only
+  when no mode is given, so neither the kwargs nor the entry point can tell; but the parent
+  splits every batched action with `gymnasium.vector.utils.iterate` on its batched action
+  space, and `envs.actions` registers both for this env's space, so each sub-env receives a
+  `VectorAction` (a dict). The parent's batched space cannot know the workers' masks, so its
+  `sample()` draws masked choices; "penalise" keeps every transition the consequence of the
+  action chosen (what a learner needs; Gymnasium's Taxi treats illegal actions the same way)
+  and never kills the run. SB3's vector envs pass plain actions: "raise" (MaskablePPO takes
+  only valid ones, so an error there is a bug).
+
 A candidate at another base than the current one can be chosen only at home: the mobile base
 moves only there. Masks (`action_masks()`, also `obs["candidate_mask"]`) forbid exactly the
 invalid choices; the action space (which holds no env reference, so it pickles) gets a copy of
@@ -45,7 +71,14 @@ import numpy as np
 from gymnasium import spaces
 
 from hap_gym.config.spec import EnvSpec, load_env_spec
-from hap_gym.envs.actions import action_masks, action_space, parse_action
+from hap_gym.envs.actions import (
+    InvalidChoice,
+    VectorAction,
+    action_masks,
+    action_space,
+    parse_action,
+    valid_choice,
+)
 from hap_gym.envs.episode import Episode, TaskSampler
 from hap_gym.envs.view import SceneView
 from hap_gym.hap.decomposition import Decomposition
@@ -55,14 +88,17 @@ from hap_gym.motion.rrt import warm_up as rrt_warm_up
 from hap_gym.scene.world import World
 from hap_gym.sequencing.problem import DONE, FAILED, PENDING, Problem
 
+#: the `invalid_action` policies (see the module docstring)
+INVALID_ACTION_POLICIES = ("auto", "raise", "penalise", "resample")
+
 #: what an agent, a wrapper or a viewer may read of the env (`tests/test_layout.py` holds viz to
 #: it); everything else is the env's own
 PUBLIC_API = (
     "action_space", "observation_space", "render_mode", "metadata", "spec", "np_random",
     "env_spec", "motion_mode", "max_tasks", "max_candidates", "max_seed_waypoints", "dof",
     "n_bases", "q_home", "num_tasks", "n_tasks", "at_home", "decomposition", "planner", "view",
-    "failure_penalty", "action_masks", "problem", "episode_metrics", "last_trajectory", "reset",
-    "step", "render", "close", "unwrapped",
+    "failure_penalty", "invalid_action", "max_steps", "action_masks", "problem",
+    "episode_metrics", "last_trajectory", "reset", "step", "render", "close", "unwrapped",
 )  # fmt: skip
 
 
@@ -83,7 +119,15 @@ class BookshelfEnv(gym.Env):
         failure_penalty: float = 5.0,
         decomposition: Decomposition | None = None,
         objects: bool = True,
+        invalid_action: str = "auto",
     ) -> None:
+        if invalid_action not in INVALID_ACTION_POLICIES:
+            raise ValueError(
+                f"invalid_action must be one of {', '.join(map(repr, INVALID_ACTION_POLICIES))}"
+                f", got {invalid_action!r}"
+            )
+        #: how a masked or out-of-range choice is handled (`INVALID_ACTION_POLICIES`)
+        self.invalid_action = invalid_action
         self.env_spec = env if isinstance(env, EnvSpec) else load_env_spec(env)
         spec = self.env_spec
         bound, src = spec.tasks.max_tasks, spec.source or spec.name  # the spec caps the count
@@ -214,9 +258,9 @@ class BookshelfEnv(gym.Env):
             raise RuntimeError("call reset() before step() or action_masks()")
         return self.ep
 
-    def step(self, action: dict[str, Any]):
+    def _parse(self, action: Any):
         ep = self._require_episode()
-        move = parse_action(
+        return parse_action(
             action,
             self.action_masks(),
             ep.status,
@@ -226,6 +270,29 @@ class BookshelfEnv(gym.Env):
             self.q_home,
             self.max_seed_waypoints,
         )  # fmt: skip  (raises before anything changes)
+
+    def _policy_for(self, action: Any) -> str:
+        """The policy that handles `action` if its choice is invalid: the env's `invalid_action`,
+        with "auto" resolved ("penalise" for a vector env's `VectorAction`, else "raise")."""
+        if self.invalid_action != "auto":
+            return self.invalid_action
+        return "penalise" if isinstance(action, VectorAction) else "raise"
+
+    def step(self, action: dict[str, Any]):
+        ep = self._require_episode()
+        extra: dict[str, Any] = {}
+        try:
+            move = self._parse(action)
+        except InvalidChoice as e:
+            policy = self._policy_for(action)
+            if policy == "raise":
+                raise
+            if policy == "penalise":
+                return self._penalised(str(e))
+            task, cand = valid_choice(self.action_masks(), self.np_random)
+            move = self._parse({"task": task, "candidate": cand, "seed_length": 0})
+            taken = {"task": task, "candidate": cand}
+            extra = {"invalid_action": str(e), "resampled_action": taken}
         task, goal, base, seed = move.task, move.goal, move.base, move.seed
         if base != ep.base:
             self._world.set_base(base)  # only reachable at home (masked otherwise)
@@ -256,13 +323,36 @@ class BookshelfEnv(gym.Env):
         seg.update(vars(res.measures))
         ep.segments.append(seg)
         terminated = not ep.pending and self.at_home
-        truncated = not terminated and ep.steps >= 3 * self.max_tasks + 5
+        truncated = not terminated and ep.steps >= self.max_steps
         self._last_trajectory = {"times": res.times, "Q": res.Q, "seed_path": seed_path}
         info = self._info()
         info["segment"] = seg
+        info.update(extra)
         if terminated or truncated:
             info["metrics"] = self.episode_metrics()
         return self._obs(), reward, terminated, truncated, info
+
+    def _penalised(self, why: str):
+        """The "penalise" step: nothing moves, `-failure_penalty`, the step is counted."""
+        ep = self._require_episode()
+        ep.steps += 1
+        terminated = not ep.pending and self.at_home
+        truncated = not terminated and ep.steps >= self.max_steps
+        self._last_trajectory = {
+            "times": np.zeros(0),
+            "Q": np.zeros((0, self.dof)),
+            "seed_path": None,
+        }
+        info = self._info()
+        info["invalid_action"] = why
+        if terminated or truncated:
+            info["metrics"] = self.episode_metrics()
+        return self._obs(), -self.failure_penalty, terminated, truncated, info
+
+    @property
+    def max_steps(self) -> int:
+        """Steps after which an episode is truncated (3 per task slot + 5)."""
+        return 3 * self.max_tasks + 5
 
     def episode_metrics(self) -> dict[str, Any]:
         """The paper's metrics over the episode so far."""

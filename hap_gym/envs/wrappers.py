@@ -5,6 +5,9 @@
 and exposes `action_masks()` as a flat boolean vector, as sb3-contrib's MaskablePPO (and its
 `get_action_masks(vec_env)`) expects. Its observation is the env's Dict with every array flattened
 to 1-D, for SB3's MultiInputPolicy. Its spaces pickle, so it runs in subprocess vector envs.
+An index out of range is an error of the wrapper; a masked one goes to the env, whose
+`invalid_action` policy handles it (an index from a Gymnasium vector env's batch reaches it
+marked as such, so the env's "auto" default applies as for Dict actions).
 
 What every agent shares about the env's actions (seed waypoints, the learner's flat masks, flat
 spaces) is the action codec, `hap_gym.envs.actions`.
@@ -18,7 +21,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from hap_gym.envs.actions import MaskedDict, MaskedDiscrete, flat_space
+from hap_gym.envs.actions import (
+    MaskedDict,
+    MaskedDiscrete,
+    VectorAction,
+    VectorIndex,
+    flat_space,
+)
 
 
 class DiscreteActions(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -67,5 +76,8 @@ class DiscreteActions(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self._obs(obs), info
 
     def step(self, action):
-        obs, reward, term, trunc, info = self.env.step(self.to_dict_action(action))
+        act = self.to_dict_action(action)
+        if isinstance(action, VectorIndex):  # from a Gymnasium vector env's batch: say so
+            act = VectorAction(act)
+        obs, reward, term, trunc, info = self.env.step(act)
         return self._obs(obs), reward, term, trunc, info
