@@ -55,17 +55,40 @@ def env(request):
 # --- agents from observations ---------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", PLANNERS)
-def test_agents_need_only_obs_info_and_the_public_view(env, name):
-    agent = make(name, PublicView(env))
-    assert isinstance(agent, SequencerAgent)
-    obs, info = env.reset(seed=4)
+def _episode(env, agent, seed: int) -> tuple[list[tuple[int, int]], dict]:
+    """One episode of `agent` from `reset(seed)`: its (task, candidate) choices and metrics."""
+    obs, info = env.reset(seed=seed)
     agent.reset(obs, info)
+    choices = []
     for _ in range(30):
-        obs, _, term, trunc, info = env.step(agent.act(obs, info))
+        action = agent.act(obs, info)
+        choices.append((int(action["task"]), int(action.get("candidate", 0))))
+        obs, _, term, trunc, info = env.step(action)
         if term or trunc:
             break
-    assert term and info["metrics"]["tasks_done"] + info["metrics"]["tasks_failed"] == 3
+    assert term
+    return choices, info["metrics"]
+
+
+#: tasks done (of 3) at seed 4 in fast mode, measured on 2026-12-21 (issue 21) on this code and
+#: on the lead's motion changes of that day, the same on both and on both envs: every planner 3,
+#: random 1. A floor (an agent that does better passes).
+TASKS_DONE_AT_SEED_4 = {"random": 1}
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+def test_agents_need_only_obs_info_and_the_public_view(env, name):
+    """Through the public view an agent makes the same choices as with the whole env (an
+    independent run of the same episode), and does at least the pinned number of tasks."""
+    agent = make(name, PublicView(env))
+    assert isinstance(agent, SequencerAgent)
+    choices, m = _episode(env, agent, 4)
+    assert m["tasks_done"] + m["tasks_failed"] == 3
+    full_choices, full_m = _episode(env, make(name, env), 4)
+    assert choices == full_choices
+    keys = ("tasks_done", "tasks_failed", "segments", "failed_segments", "exec_time_s", "max_jerk")
+    assert {k: m[k] for k in keys} == {k: full_m[k] for k in keys}
+    assert m["tasks_done"] >= TASKS_DONE_AT_SEED_4.get(name, 3), "below the pinned figure"
 
 
 @pytest.mark.parametrize("name", PLANNERS)

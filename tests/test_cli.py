@@ -63,14 +63,56 @@ def test_decompose_json_fields(tmp_path, capsys, monkeypatch):
     np.load(out, allow_pickle=False)
 
 
+def _sequence_trials(tasks: list[int], seed: int = 0) -> dict[str, dict[int, dict]]:
+    """An independent run of `bench sequence`'s trials (one per task count): the same seeded
+    task sets, each method's plan of them, its tour cost, unreachable tasks and subspaces."""
+    from hap_gym.agents.planners import make_sequencer
+    from hap_gym.envs.bookshelf import BookshelfEnv
+    from hap_gym.hap.offline import run_decomposition
+    from hap_gym.scene.taskspace import sample_objects, sample_tasks
+
+    spec = load_env_spec("bookshelf-ur5")
+    dec, _ = run_decomposition(spec)
+    methods = ("hap", "robotsp", "cluster-rtsp", "greedy")
+    seqs = {m: make_sequencer(m, dec) for m in methods}
+    out: dict[str, dict[int, dict]] = {m: {} for m in methods}
+    with BookshelfEnv(spec, num_tasks=max(tasks), decomposition=dec) as env:
+        for M in tasks:
+            rng = np.random.default_rng([seed, M, 0])
+            objects = sample_objects(spec, rng)
+            poses = sample_tasks(spec, M, rng)
+            _, info = env.reset(options={"poses": poses, "objects": objects, "num_tasks": M})
+            problem, _ = env.problem()
+            for m, seq in seqs.items():
+                plan = seq.plan(problem)
+                out[m][M] = {
+                    "tour_cost_median": plan.tour_cost(env.q_home),
+                    "unreachable_tasks": len(info["unreachable_tasks"]) + len(plan.unreachable),
+                    "subspaces_used_mean": float(plan.subspaces_used),
+                }
+    return out
+
+
 def test_bench_sequence_json(capsys):
+    """Each method's figures per task count are those of an independent run of the same seeded
+    trials (one each: the median is the trial's value); over both counts, their median."""
     d = _json(
         capsys, ["bench", "sequence", "bookshelf-ur5", "--tasks", "4,6", "--trials", "1", "--json"]
     )
     assert set(d["methods"]) == {"hap", "robotsp", "cluster-rtsp", "greedy"}
-    for m in d["methods"].values():
+    expected = _sequence_trials([4, 6])
+    for name, m in d["methods"].items():
         assert {"sequencing_time_median_s", "tour_cost_median", "unreachable_tasks"} <= set(m)
         assert set(m["by_tasks"]) == {"4", "6"}
+        for M in (4, 6):
+            mine = {k: m["by_tasks"][str(M)][k] for k in expected[name][M]}
+            assert mine == pytest.approx(expected[name][M], rel=1e-12), (name, M)
+            assert m["by_tasks"][str(M)]["trials"] == 1
+        costs = [expected[name][M]["tour_cost_median"] for M in (4, 6)]
+        assert m["tour_cost_median"] == pytest.approx(float(np.median(costs)), rel=1e-12)
+        assert m["unreachable_tasks"] == sum(expected[name][M]["unreachable_tasks"] for M in (4, 6))
+        assert m["sequencing_time_median_s"] > 0
+    assert d["methods"]["hap"]["subspaces_used_mean"] >= 1  # HAP plans through its subspaces
     assert 0 < d["machine_reference_s"] < 60
 
 
@@ -95,8 +137,15 @@ def test_bench_motion_json_plans_only_goals_reachable_from_home(capsys):
     assert d["goals_tested_for_reachability"] >= d["segments"] + 1
     assert d["goals_replaced_by_another_candidate"] <= d["goals_unreachable_from_home"]
     assert d["all_trajectories_validated"] is True
-    for k in ("success_rate", "optimizer_success_rate", "planning_time_median_s"):
-        assert 0 <= d[k] <= (1 if k.endswith("rate") else 60)
+    failed = sum(d["failure_reasons"].values())
+    assert d["success_rate"] == (d["segments"] - failed) / d["segments"]
+    # measured at seed 0 (2026-12-21, on this code and on the lead's optimiser settings of that
+    # day: the same on both): four goals tested, all reachable, every move planned by the
+    # optimiser without the fallback
+    assert (d["goals_tested_for_reachability"], d["goals_unreachable_from_home"]) == (4, 0)
+    assert d["success_rate"] == d["optimizer_success_rate"] == 1.0 and d["fallback_rate"] == 0.0
+    assert d["failure_reasons"] == {} and d["roadmap_seeded_segments"] == 0
+    assert 0 < d["planning_time_median_s"] <= 60
 
 
 def test_bench_motion_goals_any_tests_nothing(capsys):
@@ -136,7 +185,8 @@ def test_compare_json_and_trace(tmp_path, capsys):
             "--json",
         ],
     )
-    assert {d["env"], d["episodes"], d["tasks"], d["seed"]} == {"bookshelf-ur5", 1, 2, 3}
+    assert (d["env"], d["episodes"], d["tasks"], d["seed"]) == ("bookshelf-ur5", 1, 2, 3)
+    rows = _rrd_rows_per_entity(rrd)
     for name in ("hap", "greedy"):
         m = d["agents"][name]
         for key in (
@@ -149,7 +199,59 @@ def test_compare_json_and_trace(tmp_path, capsys):
             "subspaces_used",
         ):
             assert key in m
-    assert rrd.stat().st_size > 0
+        direct = _direct_episode(name, seed=3, tasks=2)
+        for key, value in direct.items():
+            assert m[key] == pytest.approx(value, rel=1e-9, nan_ok=True), (name, key)
+        assert m["motion_planning_time_s"] > 0 and m["sequencing_time_s"] >= 0
+        # the trace holds this episode: one reward row per step, a start and an end event
+        assert rows[f"/{name}/metrics/reward"] == direct["segments"]
+        assert rows[f"/{name}/events"] == direct["segments"] + 2
+
+
+def _direct_episode(agent: str, seed: int, tasks: int) -> dict:
+    """One episode of `agent` run directly on the env (an independent run of what `compare`
+    summarises): its success rate, segment counts, return, execution time per task and max jerk
+    figures, and the agent's subspaces."""
+    import gymnasium as gym
+
+    import hap_gym  # noqa: F401  (registers the envs)
+    from hap_gym.agents import make as make_agent
+
+    env = gym.make("hap_gym/Bookshelf-UR5-v0", num_tasks=tasks, motion="fast")
+    try:
+        obs, info = env.reset(seed=seed)
+        a = make_agent(agent, env)
+        a.reset(obs, info)
+        total, done = 0.0, False
+        while not done:
+            obs, r, term, trunc, info = env.step(a.act(obs, info))
+            total, done = total + r, term or trunc
+        m = info["metrics"]
+        jerk = np.array(m["max_jerk"], dtype=float)
+        jerk = jerk[np.isfinite(jerk)]
+        return {
+            "success_rate": m["tasks_done"] / tasks,
+            "segments": m["segments"],
+            "failed_segments": m["failed_segments"],
+            "fallback_segments": m["fallback_segments"],
+            "mean_return": total,
+            "exec_time_per_task_s": m["exec_time_per_task_s"],
+            "max_jerk_mean": float(jerk.mean()) if len(jerk) else float("nan"),
+            "subspaces_used": float(a.subspaces_used),
+        }
+    finally:
+        env.close()
+
+
+def _rrd_rows_per_entity(path: Path) -> dict[str, int]:
+    """Rows logged on the `step` timeline per entity of a `.rrd`."""
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, int] = {}
+    for ch in RrdReader(path).store().stream():
+        if "step" in ch.timeline_names:
+            rows[ch.entity_path] = rows.get(ch.entity_path, 0) + ch.to_record_batch().num_rows
+    return rows
 
 
 def test_bad_arguments_exit_2(capsys):
@@ -172,7 +274,9 @@ def test_rollout_takes_an_env_file_by_path(tmp_path, capsys):
     argv = ["rollout", str(path), "--agent", "greedy", "--episodes", "1", "--tasks", "2"]
     assert main([*argv, "--motion", "fast", "--seed", "1", "--rrd", str(rrd)]) == 0
     out = capsys.readouterr().out
-    assert rrd.stat().st_size > 0  # its folder was created
+    # its folder was created, and it holds the episode the same env gives by its name
+    steps = _direct_episode("greedy", seed=1, tasks=2)["segments"]
+    assert _rrd_rows_per_entity(rrd)["/greedy/events"] == steps + 2
     cmd = shlex.split(out.rsplit("open it with: ", 1)[1].rstrip(")\n "))
     assert Path(cmd[0]).is_file() and cmd[-1] == str(rrd)
 

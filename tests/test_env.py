@@ -10,7 +10,7 @@ from gymnasium.utils.env_checker import check_env
 
 import hap_gym  # noqa: F401  (registers the envs)
 from hap_gym.agents import make as make_agent
-from hap_gym.envs.bookshelf import DONE, PENDING
+from hap_gym.envs.bookshelf import DONE, FAILED, PENDING
 from hap_gym.envs.wrappers import DiscreteActions
 
 ENV_IDS = [
@@ -36,23 +36,53 @@ def test_registered_from_specs():
         assert gid in gym.registry
 
 
+#: tasks done (of 3) at seed 11 in fast mode, measured on 2026-12-21 (issue 21) on this code and
+#: on the lead's motion changes of that day: the planners did exactly these on both; random did
+#: 1-3, so its figure is the lower one. A floor: an agent or a pipeline that fails more tasks
+#: fails the test, one that does better passes.
+TASKS_DONE_AT_SEED_11 = {
+    "hap_gym/Bookshelf-UR5-v0": {
+        "hap": 3, "hap-noprior": 3, "robotsp": 3, "cluster-rtsp": 2, "greedy": 3, "random": 1,
+    },
+    "hap_gym/Bookshelf-Sawyer-v0": {
+        "hap": 3, "hap-noprior": 3, "robotsp": 3, "cluster-rtsp": 3, "greedy": 3, "random": 2,
+    },
+    "hap_gym/Bookshelf-UR5Mobile-v0": {
+        "hap": 2, "hap-noprior": 2, "robotsp": 2, "cluster-rtsp": 2, "greedy": 2, "random": 1,
+    },
+}  # fmt: skip
+
+
 @pytest.mark.parametrize(
     "agent", ["hap", "hap-noprior", "robotsp", "cluster-rtsp", "greedy", "random"]
 )
 def test_every_agent_finishes_an_episode(env, agent):
+    """Each step's chosen task leaves pending (done iff its move succeeded) and its reward is
+    the move's; the episode's metrics count exactly those steps, and the agent does at least
+    the pinned number of tasks."""
+    u = env.unwrapped
     obs, info = env.reset(seed=11)
     a = make_agent(agent, env)
     a.reset(obs, info)
+    done = failed = 0
     for _ in range(50):
-        obs, r, term, trunc, info = env.step(a.act(obs, info))
-        assert r <= 0.0
+        action = a.act(obs, info)
+        before = obs["task_status"].copy()
+        obs, r, term, trunc, info = env.step(action)
+        seg, t = info["segment"], int(action["task"])
+        assert r == (-seg["exec_time_s"] if seg["success"] else -u.failure_penalty)
+        if t < u.max_tasks:
+            assert before[t] == PENDING and seg["task"] == t
+            assert obs["task_status"][t] == (DONE if seg["success"] else FAILED)
+            done, failed = done + seg["success"], failed + (not seg["success"])
         if term or trunc:
             break
     assert term, "the episode ends at home with no task pending"
     m = info["metrics"]
-    assert m["tasks"] == 3 and m["tasks_done"] + m["tasks_failed"] == 3
-    assert 0.0 <= m["planning_success_rate"] <= 1.0
-    assert env.unwrapped.at_home
+    assert m["tasks"] == 3 and (m["tasks_done"], m["tasks_failed"]) == (done, failed)
+    assert done + failed == 3 and m["planning_success_rate"] == done / 3
+    assert done >= TASKS_DONE_AT_SEED_11[env.spec.id][agent], (done, "below the pinned figure")
+    assert u.at_home
 
 
 def test_masks_forbid_exactly_the_invalid_choices(env):
@@ -177,16 +207,33 @@ def test_human_viewer_argument_is_checked():
 
 
 def test_discrete_wrapper_masks_and_steps(env):
+    """The flat index picks (task, candidate) = divmod(index, C); that task leaves pending (done
+    iff its move succeeded), the observation is the env's own flattened, and the masks are the
+    env's candidate masks then home."""
     w = DiscreteActions(env)
+    u = env.unwrapped
     obs, _ = w.reset(seed=4)
     assert obs in w.observation_space
     mask = w.action_masks()
     assert mask.shape == (w.action_space.n,) and mask[-1]
+    m = u.action_masks()
+    np.testing.assert_array_equal(mask[:-1], m["candidate"].reshape(-1))
     a = int(np.flatnonzero(mask)[0])
-    obs, r, *_ = w.step(a)
+    task, cand = divmod(a, u.max_candidates)
+    assert obs["pending"][task] == 1 and w.to_dict_action(a)["candidate"] == cand
+    obs, r, _, _, info = w.step(a)
     assert obs in w.observation_space
-    with pytest.raises(ValueError):
+    seg = info["segment"]
+    assert seg["task"] == task and obs["pending"][task] == 0
+    assert obs["task_status"][task] == (DONE if seg["success"] else FAILED)
+    assert r == (-seg["exec_time_s"] if seg["success"] else -u.failure_penalty)
+    for k, v in u._obs().items():
+        np.testing.assert_array_equal(obs[k], v.reshape(-1), err_msg=k)
+    before = {k: v.copy() for k, v in obs.items()}
+    with pytest.raises(ValueError, match="out of range"):
         w.step(w.action_space.n + 3)
+    for k, v in u._obs().items():
+        np.testing.assert_array_equal(before[k], v.reshape(-1), err_msg=k)
 
 
 def test_sb3_check_env_on_wrapper(env):

@@ -74,11 +74,19 @@ def test_thin_board_is_not_tunnelled_and_is_repaired(mode: str) -> None:
 
 
 def test_optimiser_never_reports_a_tunnelling_success() -> None:
+    """The board is thinner than the waypoint spacing. Without the dense check the optimiser
+    reports success on a path through it (every waypoint free, the 5x finer check not); with
+    `validation_resolution` it sees the crossing and fails as "tunnelling" on that same kind of
+    path. The outcomes were measured (2026-12-21, on this code and on the lead's optimiser
+    settings of that day): the optimiser draws nothing at random, so they are fixed."""
     model = wall_world()
-    r = optimize(model, A, B, settings=TrajOptSpec(validation_resolution=0.02))
-    assert not r.success or model.are_valid(densify(r.waypoints, FINE)).all()
     r = optimize(model, A, B, settings=TrajOptSpec(validation_resolution=None))
-    assert r.waypoints.shape == (20, 2)  # without the dense check it may tunnel: that is the point
+    assert r.waypoints.shape == (20, 2)
+    assert r.success and model.are_valid(r.waypoints).all()
+    assert not model.are_valid(densify(r.waypoints, FINE)).all(), "the scenario tunnels"
+    r = optimize(model, A, B, settings=TrajOptSpec(validation_resolution=0.02))
+    assert not r.success and r.status == "tunnelling"
+    assert not model.are_valid(densify(r.waypoints, FINE)).all()  # it refused a crossing path
 
 
 @pytest.mark.parametrize("which", ["goal", "start"])

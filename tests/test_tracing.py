@@ -197,6 +197,17 @@ def test_rings_show_the_acting_agents_subspaces(trace, rows):
     assert any(k >= 0 for ep in results["hap"] for k in ep["task_subspaces"])
 
 
+def test_recorded_subspaces_are_haps_own_match(trace, env):
+    """The subspaces a comparison records for HAP are what a fresh HAP agent reports for the
+    same episode (an independent run: same seed and task count), task by task."""
+    _, results = trace
+    for e, ep in enumerate(results["hap"]):
+        obs, info = env.reset(seed=SEED + e, options={"num_tasks": TASKS})
+        agent = make_agent("hap", env)
+        agent.reset(obs, info)
+        assert ep["task_subspaces"] == agent.task_subspaces().tolist()
+
+
 def test_episodes_are_separate(trace, rows):
     """Each episode has its own timeline starting at 0, and on the all-episode timelines each
     of the previous episode's segment entities is cleared at the next reset."""
@@ -349,25 +360,77 @@ def test_episodes_start_together(env, tmp_path):
         assert resets[1][1] == pytest.approx(t0, abs=1e-6)
 
 
+class _Tap(gym.Wrapper):
+    """Records the actions it is given and what the env returns (under the wrapper tested)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.actions: list = []
+        self.returned: list = []
+
+    def reset(self, **kwargs):
+        out = self.env.reset(**kwargs)
+        self.returned.append(out)
+        return out
+
+    def step(self, action):
+        self.actions.append(action)
+        out = self.env.step(action)
+        self.returned.append(out)
+        return out
+
+
+#: info fields that read the wall clock (they differ between two runs of one episode)
+WALL_CLOCK = {"planning_time_s", "optimizer_time_s", "fallback_time_s", "ik_time_s"}
+
+
+def _without_wall_clock(info: dict) -> dict:
+    out = {k: v for k, v in info.items() if k not in WALL_CLOCK | {"motion_planning_time_s"}}
+    for k in ("segment", "metrics"):
+        if k in out:
+            out[k] = _without_wall_clock(out[k])
+    return out
+
+
 def test_wrapper_is_transparent(env, tmp_path):
+    """The trace wrapper hands the env the agent's actions and the agent the env's returns,
+    value for value (a tap under the wrapper records both), and changes nothing in the episode:
+    run again without the wrapper, the same seed gives the same observations, rewards and infos
+    (wall-clock fields aside)."""
     rec = rr.RecordingStream(application_id="hap-gym-test", recording_id="transparent")
     rec.save(tmp_path / "one.rrd")
-    w = TraceWrapper(env, rec, root="solo", samples_per_segment=5)
-    obs, info = w.reset(seed=3)
-    assert set(obs) == set(env.observation_space.spaces)
+    tap = _Tap(env)
+    w = TraceWrapper(tap, rec, root="solo", samples_per_segment=5)
+    traced, actions = [w.reset(seed=3)], []
     agent = make_agent("greedy", w)
-    agent.reset(obs, info)
-    obs, reward, term, trunc, info = w.step(agent.act(obs, info))
-    assert "segment" in info
-    assert w.steps_logged == 1 and w.step_index == 1
+    agent.reset(*traced[0])
+    n_q = []
+    while True:
+        obs, info = traced[-1][0], traced[-1][-1]
+        actions.append(agent.act(obs, info))
+        traced.append(w.step(actions[-1]))
+        traj = env.unwrapped.last_trajectory
+        n_q.append(len(traj["Q"]) if traced[-1][-1]["segment"]["success"] else 0)
+        if traced[-1][2] or traced[-1][3]:
+            break
+    assert w.steps_logged == w.step_index == len(actions) >= 2
+    np.testing.assert_equal(tap.actions, actions)
+    np.testing.assert_equal(traced, tap.returned)  # obs arrays, rewards, flags, infos: all of it
     rec.flush()
     rec.disconnect()
+    # the same episode directly on the env
+    direct = [env.reset(seed=3)]
+    for a in actions:
+        direct.append(env.step(a))
+    assert len(direct) == len(traced)
+    for mine, theirs in zip(traced, direct, strict=True):
+        np.testing.assert_equal(mine[:-1], theirs[:-1])
+        np.testing.assert_equal(_without_wall_clock(mine[-1]), _without_wall_clock(theirs[-1]))
     rows = _rows(tmp_path / "one.rrd")
     steps = [t["step"] for static, t, _ in rows["/solo/robot/tool0"] if not static]
     # subsampled to samples_per_segment; a failed segment has no motion to log
-    traj = env.unwrapped.last_trajectory
-    n_q = len(traj["Q"]) if info["segment"]["success"] else 0
-    assert steps.count(1) == min(5, n_q)
+    for i, n in enumerate(n_q, start=1):
+        assert steps.count(i) == min(5, n), i
 
 
 def test_summary_markdown_and_labels():
