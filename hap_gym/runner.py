@@ -67,6 +67,7 @@ class EpisodeRecord:
     task_subspaces: np.ndarray
     reset_time_s: float
     step_times_s: list[float]
+    invalid_actions: int = 0  # steps the env penalised as invalid (`invalid_action`): no segment
 
     def row(self) -> dict[str, Any]:
         """The record as one flat row: the metrics' fields, then the record's (`return` for
@@ -109,7 +110,7 @@ def run_episode(
     if isinstance(env, AgentObserver):
         env.on_agent_reset(agent)
     subspace = np.asarray(agent.task_subspaces(), dtype=np.int64)
-    total, decisions, step_times, segments = 0.0, [], [], []
+    total, decisions, step_times, segments, invalid = 0.0, [], [], [], 0
     terminated = truncated = False
     while not (terminated or truncated):
         t0 = time.perf_counter()
@@ -120,9 +121,12 @@ def run_episode(
         obs, reward, terminated, truncated, info = env.step(action)
         step_times.append(time.perf_counter() - t0)
         total += float(reward)
-        seg = dict(info["segment"])
-        seg["subspace"] = int(subspace[seg["task"]]) if seg["task"] >= 0 else -1
-        segments.append(seg)
+        if "segment" in info:
+            seg = dict(info["segment"])
+            seg["subspace"] = int(subspace[seg["task"]]) if seg["task"] >= 0 else -1
+            segments.append(seg)
+        else:  # an invalid action the env penalised (`invalid_action`): no move was planned
+            invalid += 1
         if on_step is not None:
             on_step(obs, reward, terminated, truncated, info)
     return EpisodeRecord(
@@ -145,6 +149,7 @@ def run_episode(
         task_subspaces=subspace,
         reset_time_s=reset_time,
         step_times_s=step_times,
+        invalid_actions=invalid,
     )
 
 

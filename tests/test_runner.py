@@ -167,3 +167,32 @@ def test_summarize_takes_records_and_their_rows_alike(env):
     done = sum(r.metrics["tasks_done"] for r in recs)
     assert s["success_rate"] == done / (2 * TASKS)
     assert s["mean_return"] == np.mean([r.episode_return for r in recs])
+
+
+def test_a_penalised_invalid_action_is_counted_not_a_crash():
+    """With `invalid_action="penalise"` a masked action makes no segment: the runner counts it
+    and goes on (the step counts towards the episode's return and truncation)."""
+    import numpy as np
+
+    env = hap_gym.make_env("bookshelf-ur5", num_tasks=2, motion="fast", invalid_action="penalise")
+
+    class Stubborn:
+        name, sequencing_time_s, subspaces_used = "stubborn", 0.0, 0
+
+        def reset(self, obs, info):
+            self.n = 0
+
+        def task_subspaces(self):
+            return np.full(2, -1)
+
+        def act(self, obs, info):
+            self.n += 1
+            task = 0 if self.n > 1 else 2  # home from home first, then task 0 again and again
+            return {"task": task, "candidate": 0, "seed_length": 0}
+
+    try:
+        rec = run_episode(env, Stubborn(), 3)
+    finally:
+        env.close()
+    assert rec.truncated and rec.invalid_actions == rec.steps - len(rec.segments) > 0
+    assert rec.episode_return <= -env.unwrapped.failure_penalty * rec.invalid_actions

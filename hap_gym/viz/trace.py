@@ -310,6 +310,15 @@ class EpisodeLogger:
         info: dict[str, Any],
     ) -> None:
         rec = self.rec
+        if "segment" not in info:  # an invalid action the env penalised: nothing moved
+            self.step_index += 1
+            self.steps_logged += 1
+            self._episode_return += reward
+            self._at(self.episode_time)
+            why = info.get("invalid_action")
+            text = f"{self.root}: step {self.step_index}: invalid action ({why})"
+            rec.log(self._path("events"), rr.TextLog(text, level="WARN"))
+            return
         seg = info["segment"]
         traj = self._last_trajectory(info)
         self.step_index += 1
