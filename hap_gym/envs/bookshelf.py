@@ -84,7 +84,6 @@ from hap_gym.envs.view import SceneView
 from hap_gym.hap.decomposition import Decomposition
 from hap_gym.hap.offline import run_decomposition
 from hap_gym.motion.pipeline import SegmentPlanner, SegmentResult
-from hap_gym.motion.rrt import warm_up as rrt_warm_up
 from hap_gym.scene.world import World
 from hap_gym.sequencing.problem import DONE, FAILED, PENDING, Problem
 
@@ -149,8 +148,7 @@ class BookshelfEnv(gym.Env):
         robot = self._world.robot
         self.planner = SegmentPlanner(self._world, spec.motion, motion)  # checks `motion`
         self.motion_mode = motion
-        if motion == "fast":
-            rrt_warm_up(self._world.fast_checker)
+        self.planner.warm_up()
         self.dof = robot.dof
         self.n_bases = len(spec.base.poses)
         self.max_candidates = int(max_candidates or spec.tasks.max_candidates)

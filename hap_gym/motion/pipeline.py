@@ -25,6 +25,7 @@ from hap_gym.motion.model import (
     planning_model,
 )
 from hap_gym.motion.rrt import plan_rrt_connect, repair, shortcut
+from hap_gym.motion.rrt import warm_up as rrt_warm_up
 from hap_gym.motion.timing import max_jerk, retime_simple
 from hap_gym.motion.topp import retime_topp
 from hap_gym.motion.trajopt import TrajOptResult, densify, optimize, path_length, resample_path
@@ -483,8 +484,9 @@ class SegmentPlanner:
     checks) and BIT* work on the model's `fast_checker` if it has one (the world's compiled
     geometry); the trajectory returned is validated densely with `model.are_valid`. Then TOPP-RA;
     if its spline leaves the validated corridor, the simple retimer on the validated polyline.
-    fast (`_plan_fast`): the seed if it is valid, else a compiled RRT-Connect (or a short BIT* on
-    models that are not compiled), retimed with the simple retimer.
+    fast (`_plan_fast`): the straight line, the shortcut seed, its repair, then a compiled
+    RRT-Connect (or a short BIT* on models that are not compiled); bent paths are timed by TOPP-RA
+    as the optimiser would have left them (`_retime_fast`).
     An invalid start or goal fails at once."""
 
     def __init__(
@@ -501,6 +503,18 @@ class SegmentPlanner:
         self.spec = spec if spec is not None else MotionSpec()
         self.mode = mode
         self.limits = resolve_limits(model, self.spec, vmax, amax)
+
+    def warm_up(self) -> None:
+        """Load (or compile) the compiled kernels a segment uses (TOPP-RA, the paper's measure,
+        and on compiled models the checker, RRT-Connect, repair and shortcuts) now, so that no
+        segment's planning time is charged for it."""
+        vlim, alim = self.limits.vmax, self.limits.amax
+        path = np.linspace(np.zeros(len(vlim)), np.full(len(vlim), 0.1), 3)
+        retime_topp(path, vlim, alim, self.spec.sample_rate, self.spec.toppra_gridpoints)
+        paper_measure(path, vlim, 4)
+        kernel = compiled(planning_model(self.model))
+        if kernel is not None:
+            rrt_warm_up(kernel)
 
     def plan(
         self,

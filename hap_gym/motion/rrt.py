@@ -330,4 +330,5 @@ def warm_up(model: CompiledModel) -> None:
     _rrt_connect(q, q, model.lower, model.upper, G, 0.02, 0.5, 1, 8, rng)
     _shortcut(np.vstack([q, q, q]), G, 0.02)
     _partial_shortcuts(np.vstack([q, q + 0.01, q]), G, 0.02, rng, 1)
+    repair(model, np.vstack([q, q + 0.01]), 0.02, rng, 1)
     model.path_free(np.vstack([q, q]), 0.02)
