@@ -101,12 +101,15 @@ def _rrt_connect(q_start, q_goal, lo, hi, G, resolution, step, max_samples, max_
             ia = n[a]
             n[a] += 1
             b = 1 - a
+            # the connect: each node it adds is the other tree's nearest to qn from then on
+            # (one step closer than the last nearest), so only the first needs a search
+            jb = _nearest(T[b], n[b], qn)
             while n[b] + 1 < max_nodes:
-                jb = _nearest(T[b], n[b], qn)
                 reached = _steer(T[b, jb], qn, step, qc)
                 if not edge_free(T[b, jb], qc, G, resolution, W):
                     break
                 T[b, n[b]], P[b, n[b]] = qc, jb
+                jb = n[b]
                 n[b] += 1
                 if reached:
                     pa = _branch(T[a], P[a], ia)
