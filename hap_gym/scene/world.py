@@ -35,6 +35,13 @@ from hap_gym.scene.reach import valid_ik
 #: of the decomposition cache key
 COLLISION_MODEL_VERSION = 3
 
+#: unknown objects added since the PyBullet scene was built before `set_objects` rebuilds it:
+#: PyBullet frees a removed body but never its collision and visual shapes (`removeCollisionShape`
+#: refuses a shape any body ever used, visual shapes have no remove call), about 5 KB per object,
+#: and `resetSimulation` is the one call that frees them. A rebuild takes 12-15 ms (mostly the
+#: URDF load); 64 objects are about 18 resets of 2-5 objects: under 1 ms per reset, 0.3 MB held
+OBJECT_SHAPE_BUDGET = 64
+
 
 class World:
     """A PyBullet DIRECT world for one robot in one bookshelf scene (a `CollisionModel` for the
@@ -55,32 +62,21 @@ class World:
         self.dof = self.robot.dof
         self.lower, self.upper = self.robot.lower, self.robot.upper
         self._client: PhysicsClient | None = PhysicsClient()
-        c = self._client
-        # contacts are only wanted when penetrating: a small breaking threshold keeps the
-        # broadphase's AABBs tight and the manifolds few
-        c.setPhysicsEngineParameter(contactBreakingThreshold=0.001)
-        self.arm = RobotBody(c, self.robot)
-        self.body = self.arm.body
         boxes = scene_boxes(spec.shelf, with_shelf)
-        self.shelf_body = add_boxes(c, boxes)
-        self.static_bodies: list[int] = [self.shelf_body]
-        self._pedestal: int | None = None
-        if has_pedestal(spec.base):
-            self._pedestal = add_pedestal(c, spec.base.pedestal_radius, spec.base.pedestal_height)
-            self.static_bodies.append(self._pedestal)
+        self._boxes = boxes
+        self._build_static_bodies()
         self.objects: list[UnknownObject] = []
         self.object_bodies: list[int] = []
+        self._objects_since_build = 0  # object bodies (and their shapes) since the last build
+        self.rebuilds = 0  # times `set_objects` rebuilt the PyBullet scene to free shapes
         self._scene_version = 0  # bumped when objects change (body ids may be reused)
         self._aabb_key: tuple[int, int] | None = None
         self._aabb_cache: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros((0, 3)))
-        for b in self.static_bodies:  # the base link never moves relative to the scene
-            c.setCollisionFilterPair(self.body, b, -1, -1, 0)
         self._place_base(spec.base.home_index)
         self.self_collision = self_collision.self_collision_pairs(
             self.arm, self.robot.urdf, self.lower, self.upper
         )
-        for a, b in self.self_collision.disabled:
-            c.setCollisionFilterPair(self.body, self.body, a, b, 0)
+        self._filter_self_pairs()
         self._bullet_distances = BulletDistances(self.robot, self.arm, self.self_collision.checked)
         names = self.arm.link_names
         self.geometry = GeometryModel(
@@ -127,6 +123,50 @@ class World:
             pass
 
     # --- scene ----------------------------------------------------------------------------------
+    def _build_static_bodies(self) -> None:
+        """The robot, the shelf and the pedestal in the (empty) PyBullet world, with the base
+        link's collisions against the static bodies filtered out."""
+        c = self.client
+        # contacts are only wanted when penetrating: a small breaking threshold keeps the
+        # broadphase's AABBs tight and the manifolds few
+        c.setPhysicsEngineParameter(contactBreakingThreshold=0.001)
+        self.arm = RobotBody(c, self.robot)
+        self.body = self.arm.body
+        self.shelf_body = add_boxes(c, self._boxes)
+        self.static_bodies: list[int] = [self.shelf_body]
+        self._pedestal: int | None = None
+        base = self.spec.base
+        if has_pedestal(base):
+            self._pedestal = add_pedestal(c, base.pedestal_radius, base.pedestal_height)
+            self.static_bodies.append(self._pedestal)
+        for b in self.static_bodies:  # the base link never moves relative to the scene
+            c.setCollisionFilterPair(self.body, b, -1, -1, 0)
+
+    def _filter_self_pairs(self) -> None:
+        """Switch off PyBullet's contacts between the link pairs the analysis disabled."""
+        for a, b in self.self_collision.disabled:
+            self.client.setCollisionFilterPair(self.body, self.body, a, b, 0)
+
+    def _rebuild_bullet(self) -> None:
+        """Empty the PyBullet world (`resetSimulation`, the one call that frees the shapes of
+        removed bodies) and build the static scene again: the same bodies with the same ids,
+        filters, base pose and joint state. The unknown objects are the caller's to add."""
+        c = self.client
+        joints = self.arm.joint_indices
+        q = [s[0] for s in c.getJointStates(self.body, joints)]
+        ids = (self.body, *self.static_bodies)
+        c.resetSimulation()
+        self._build_static_bodies()
+        if (self.body, *self.static_bodies) != ids:
+            raise RuntimeError(f"PyBullet gave the rebuilt scene other body ids than {ids}")
+        self._place_base(self.base_index)
+        self._filter_self_pairs()
+        self._bullet_distances = BulletDistances(self.robot, self.arm, self.self_collision.checked)
+        self.arm.set_q(np.asarray(q))
+        self.object_bodies = []
+        self._objects_since_build = 0
+        self.rebuilds += 1
+
     def set_base(self, index: int) -> None:
         """Move the arm (and its pedestal) to base pose `index` of the spec."""
         self._place_base(index)
@@ -181,11 +221,17 @@ class World:
         self.geometry.set_objects(prims)
 
     def set_objects(self, objects: list[UnknownObject]) -> None:
-        """Replace the unknown objects on the shelf."""
+        """Replace the unknown objects on the shelf. PyBullet keeps the collision and visual
+        shapes of a removed body until `resetSimulation` (about 5 KB per object), so once
+        `OBJECT_SHAPE_BUDGET` objects have been added since the scene was built, the scene is
+        rebuilt first: memory stays bounded over any number of resets."""
         c = self.client
+        if self._objects_since_build + len(objects) > OBJECT_SHAPE_BUDGET:
+            self._rebuild_bullet()
         for b in self.object_bodies:
             c.removeBody(b)
         self.object_bodies = [add_object(c, o) for o in objects]
+        self._objects_since_build += len(objects)
         self.objects = list(objects)
         self._scene_version += 1
         self._sync_objects()
