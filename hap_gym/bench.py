@@ -356,3 +356,128 @@ def bench_step(
                 segment_success_full=ok / len(steps),
             )
     return out
+
+
+def _rss_mb() -> float:
+    """This process's resident set size in MB (Linux: /proc/self/statm; no dependency)."""
+    import os
+
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def theil_sen_slope(x: np.ndarray, y: np.ndarray, max_points: int = 400) -> float:
+    """The median of the slopes between all pairs of points (Theil-Sen): a linear trend that
+    one allocation burst (a step in y) or a few outliers do not move, unlike least squares.
+    Long series are thinned to `max_points` evenly spaced points first (pairs grow as n²)."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if len(x) < 2:
+        return 0.0
+    if len(x) > max_points:
+        keep = np.unique(np.linspace(0, len(x) - 1, max_points).round().astype(int))
+        x, y = x[keep], y[keep]
+    i, j = np.triu_indices(len(x), k=1)
+    dx = x[j] - x[i]
+    ok = dx != 0
+    return float(np.median((y[j] - y[i])[ok] / dx[ok]))
+
+
+def bench_soak(env: str, episodes: int = 1000, tasks: int = 10, seed: int = 0) -> dict:
+    """Random valid actions (`env.action_space.sample()`, which draws from the masks the env
+    sets after every step) in fast mode for `episodes` episodes of `tasks` tasks: what grows
+    and what breaks over a long run.
+
+    Resident memory is sampled after every episode. `rss_growth_kb_per_episode` is the
+    least-squares slope of the samples after a warm-up (the first tenth of the episodes, at
+    least 5, where allocator pools and caches fill): fitted to every sample, a one-time burst
+    of B KB moves it by at most 1.5 B / n (not by B, as an end-minus-start difference would),
+    and a periodic pattern (the world rebuilds its PyBullet scene every few dozen resets to
+    free shapes) averages out. `rss_growth_kb_per_episode_theil_sen`, the median of pairwise
+    slopes, ignores a burst altogether but reads part of a sawtooth's rise in short runs.
+    An exception in an episode counts in `crashes` (the first one's text is kept) and the run
+    goes on with the next episode. An episode must end with no pending task:
+    `episodes_with_pending` counts those that did not, `episodes_truncated` those the env
+    truncated, `tasks_lost` the tasks that ended neither done, failed nor pending."""
+    import gc
+
+    import hap_gym
+    from hap_gym.motion.pipeline import warm_up
+    from hap_gym.sequencing.problem import DONE, FAILED, PENDING
+
+    _at_least("episodes", episodes)
+    _at_least("tasks", tasks)
+    _at_least("seed", seed, 0)
+    warm_up()
+    e = hap_gym.make_env(env, num_tasks=tasks, motion="fast")
+    world = e.unwrapped.world
+    e.action_space.seed(seed)
+    warmup = min(episodes - 1, max(5, episodes // 10))
+    rss: list[float] = []
+    crashes, first_error = 0, None
+    steps = truncated = with_pending = pending_total = lost = done_total = failed_total = 0
+    bodies_start = None
+    objects_start = None
+    t0 = time.perf_counter()
+    for ep in range(episodes):
+        try:
+            _, info = e.reset(seed=seed + ep)
+            if bodies_start is None:
+                bodies_start = world.client.getNumBodies()
+            over = False
+            while not over:
+                _, _, term, trunc, info = e.step(e.action_space.sample())
+                steps += 1
+                over = term or trunc
+            status = np.asarray(info["task_status"])
+            pending = int((status == PENDING).sum())
+            n_done, n_failed = int((status == DONE).sum()), int((status == FAILED).sum())
+            truncated += bool(trunc)
+            with_pending += pending > 0
+            pending_total += pending
+            lost += tasks - pending - n_done - n_failed
+            done_total += n_done
+            failed_total += n_failed
+        except Exception as exc:  # a soak counts crashes and goes on
+            crashes += 1
+            if first_error is None:
+                first_error = f"episode {ep}: {type(exc).__name__}: {exc}"
+        rss.append(_rss_mb())
+        if ep == warmup:
+            objects_start = len(gc.get_objects())
+    elapsed = time.perf_counter() - t0
+    bodies_end = world.client.getNumBodies()
+    objects_end = len(gc.get_objects())
+    e.close()
+    x = np.arange(warmup, episodes)
+    y = np.asarray(rss[warmup:]) * 1024.0  # KB
+    lsq = float(np.polyfit(x, y, 1)[0]) if len(x) >= 2 else 0.0
+    return {
+        "env": env,
+        "episodes": episodes,
+        "tasks": tasks,
+        "seed": seed,
+        "motion": "fast",
+        "warmup_episodes": warmup,
+        "rss_start_mb": rss[0],
+        "rss_after_warmup_mb": rss[warmup],
+        "rss_end_mb": rss[-1],
+        "rss_max_mb": max(rss),
+        "rss_growth_kb_per_episode": lsq,
+        "rss_growth_kb_per_episode_theil_sen": theil_sen_slope(x, y),
+        "bodies_start": bodies_start,
+        "bodies_end": bodies_end,
+        "python_objects_after_warmup": objects_start,
+        "python_objects_end": objects_end,
+        "crashes": crashes,
+        "first_error": first_error,
+        "steps": steps,
+        "episodes_per_s": episodes / elapsed,
+        "steps_per_s": steps / elapsed,
+        "episodes_truncated": truncated,
+        "episodes_with_pending": with_pending,
+        "pending_tasks_at_end": pending_total,
+        "tasks_lost": lost,
+        "tasks_done": done_total,
+        "tasks_failed": failed_total,
+    }
