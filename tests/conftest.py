@@ -1,11 +1,31 @@
-"""Shared fixtures: one world per env per test session (worlds are cheap, IK warm-up is not)."""
+"""Shared fixtures: one world per env per test session (worlds are cheap, IK warm-up is not), and
+the graphics probe of the tests that render in the Rerun viewer."""
 
 from __future__ import annotations
+
+import functools
+import glob
+import os
+import queue
+import subprocess
+import threading
+import time
 
 import pytest
 
 from hap_gym.config.spec import load_env_spec
 from hap_gym.scene.world import World
+from hap_gym.viz.screenshot import missing_requirements, rerun_executable
+
+#: what the screenshot tests need on Debian (Mesa's software Vulkan and the X server for
+#: `rerun --screenshot-to`); named in every skip so that a skip says how to run them
+GRAPHICS_INSTALL = "apt-get install xvfb mesa-vulkan-drivers"
+#: where the Vulkan loader looks for drivers (ICD manifests), besides $VK_ICD_FILENAMES
+VULKAN_ICD_DIRS = ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d")
+#: how long the probe's headless viewer may take to report its adapter (about 0.5 s idle)
+PROBE_TIMEOUT_S = 60.0
+#: the line the terminal summary starts with (`.ci/run` greps it)
+SUMMARY_PREFIX = "hap-gym screenshot tests:"
 
 
 @pytest.fixture(scope="session")
@@ -20,3 +40,113 @@ def sawyer_world():
     w = World(load_env_spec("bookshelf-sawyer"))
     yield w
     w.close()
+
+
+# --- graphics -----------------------------------------------------------------------------------
+def _vulkan_drivers() -> list[str]:
+    """The Vulkan driver manifests the loader would find (any vendor: a GPU's or Mesa's)."""
+    named = os.environ.get("VK_DRIVER_FILES") or os.environ.get("VK_ICD_FILENAMES")
+    if named:
+        return [f for f in named.split(os.pathsep) if os.path.isfile(f)]
+    return [f for d in VULKAN_ICD_DIRS for f in sorted(glob.glob(os.path.join(d, "*.json")))]
+
+
+@functools.cache
+def viewer_graphics_problem() -> str | None:
+    """Why the Rerun viewer cannot render here, or None if it can. Probed once per process:
+    without a Vulkan driver manifest there is nothing to try (no cost); with one, the headless
+    viewer is started and its log read until it names its graphics adapter (about 0.5 s) or
+    panics ("No graphics adapter was found ..."), then stopped."""
+    exe = rerun_executable()
+    if exe is None:
+        return "no rerun viewer next to this Python or on PATH (pip install rerun-sdk)"
+    if not _vulkan_drivers():
+        return f"no Vulkan driver (no ICD manifest in {', '.join(VULKAN_ICD_DIRS)})"
+    cmd = [str(exe), "--headless", "--renderer", "vulkan", "--port", "0", "--hide-welcome-screen"]
+    env = {**os.environ, "RERUN_APP_ONLY": "true", "RUST_BACKTRACE": "0"}
+    proc = subprocess.Popen(
+        cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        text=True, errors="replace", env=env,
+    )  # fmt: skip
+    lines: queue.Queue[str | None] = queue.Queue()
+
+    def read() -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.put(line)
+        lines.put(None)  # the viewer closed its log: it exited
+
+    threading.Thread(target=read, daemon=True).start()
+    deadline = time.monotonic() + PROBE_TIMEOUT_S
+    seen: list[str] = []
+    try:
+        while True:
+            try:
+                line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                return f"the headless viewer named no graphics adapter in {PROBE_TIMEOUT_S:.0f} s"
+            if line is None:
+                panic = [s for s in seen if "panicked" in s or "adapter" in s]
+                why = (panic or seen or ["no output"])[-1].strip()
+                return f"the headless viewer exits at start: {why[:200]}"
+            seen.append(line)
+            if "wgpu adapter backend" in line or "Headless viewer running" in line:
+                return None
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+
+
+@pytest.fixture(scope="session")
+def viewer_graphics() -> None:
+    """Skip unless the Rerun viewer finds a graphics adapter (`viewer_graphics_problem`)."""
+    problem = viewer_graphics_problem()
+    if problem is not None:
+        pytest.skip(f"needs a Vulkan graphics adapter: {problem} (Debian: {GRAPHICS_INSTALL})")
+
+
+@pytest.fixture(scope="session")
+def xvfb_graphics(viewer_graphics) -> None:
+    """`viewer_graphics`, and what `screenshot` checks before it starts (`xvfb-run` for the
+    viewer's window, Mesa's lavapipe driver)."""
+    missing = missing_requirements()
+    if missing:
+        pytest.skip(f"needs {', '.join(missing)} (Debian: {GRAPHICS_INSTALL})")
+
+
+_GRAPHICS_TESTS = pytest.StashKey[list[str]]()
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    config.stash[_GRAPHICS_TESTS] = [
+        it.nodeid for it in items if "viewer_graphics" in getattr(it, "fixturenames", ())
+    ]
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config) -> None:  # noqa: ANN001
+    """One line saying whether the screenshot tests ran, so that a green run shows a skip."""
+    names = config.stash.get(_GRAPHICS_TESTS, [])
+    if not names:
+        return
+    outcome: dict[str, str] = {}
+    reasons: list[str] = []
+    for kind in ("passed", "failed", "skipped", "error"):
+        for rep in terminalreporter.stats.get(kind, []):
+            if getattr(rep, "nodeid", None) in names:
+                if outcome.get(rep.nodeid) not in ("failed", "error"):
+                    outcome[rep.nodeid] = kind
+                if kind == "skipped" and isinstance(rep.longrepr, tuple):
+                    reasons.append(str(rep.longrepr[2]).removeprefix("Skipped: "))
+    skipped = [n for n in names if outcome.get(n) == "skipped"]
+    ran = [n for n in names if outcome.get(n) in ("passed", "failed", "error")]
+    counts = ", ".join(f"{k} {sum(v == k for v in outcome.values())}" for k in ("passed", "failed"))
+    if ran:
+        terminalreporter.write_line(
+            f"{SUMMARY_PREFIX} ran {len(ran)} of {len(names)} ({counts}): " + ", ".join(ran)
+        )
+    if skipped:
+        why = "; ".join(dict.fromkeys(reasons)) or "no reason given"
+        terminalreporter.write_line(
+            f"{SUMMARY_PREFIX} skipped {len(skipped)} of {len(names)}: {why}"
+        )

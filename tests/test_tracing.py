@@ -24,12 +24,7 @@ from hap_gym.viz.robot import (
     shape_archetypes,
     tool_link,
 )
-from hap_gym.viz.screenshot import (
-    missing_requirements,
-    rerun_executable,
-    screenshot,
-    screenshot_at,
-)
+from hap_gym.viz.screenshot import screenshot, screenshot_at
 from hap_gym.viz.segments import densify, failure_cause, step_event
 from hap_gym.viz.style import CURRENT, STATUS_CLASSES, TOOL_COLOR, subspace_labels
 from hap_gym.viz.trace import FAILURE_HOLD_S, STEP_METRICS, TraceWrapper, episode_timeline
@@ -428,10 +423,9 @@ def test_unknown_shape_kind_is_an_error():
         shape_archetypes([Shape("capsule", (0.05, 0.2), np.eye(4))])
 
 
-def test_screenshot_at_a_time(trace, tmp_path):
-    """The headless viewer, driven through rerun.Viewer, renders the trace at a chosen time."""
-    if rerun_executable() is None:
-        pytest.skip("screenshot needs rerun-sdk (the rerun viewer)")
+def test_screenshot_at_a_time(viewer_graphics, trace, tmp_path):
+    """The headless viewer, driven through rerun.Viewer, renders the trace at a chosen time
+    (skips, naming the Debian packages, where the viewer finds no graphics adapter)."""
     from PIL import Image
 
     out = screenshot_at(trace[0], tmp_path / "at.png", seconds=1.0, size="960x540")
@@ -440,12 +434,9 @@ def test_screenshot_at_a_time(trace, tmp_path):
     assert img.std() > 10
 
 
-def test_screenshot(trace, tmp_path):
-    """The viewer renders the trace headless to a PNG with content (skips, naming the missing
-    package, where Xvfb, Mesa's Vulkan driver or the viewer are absent)."""
-    missing = missing_requirements()
-    if missing:
-        pytest.skip(f"screenshot needs {', '.join(missing)}")
+def test_screenshot(xvfb_graphics, trace, tmp_path):
+    """The viewer renders the trace under Xvfb to a PNG with content (skips, naming the Debian
+    packages, where Xvfb or a graphics adapter are absent)."""
     from PIL import Image
 
     out = screenshot(trace[0], tmp_path / "shot.png", size="960x540")
