@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from hap_gym.experiments import sweep as sweep_mod
+from hap_gym.experiments.executors import RAY_START
 from hap_gym.experiments.store import consolidate, load_rows
 from hap_gym.experiments.sweep import parse_list, run_benchmark
 from hap_gym.experiments.trial import TrialKey, TrialRunner, deterministic_view, trial_seed
@@ -204,6 +205,38 @@ class _LoopbackCluster:
                 os.killpg(p.pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
+
+
+def test_ray_without_a_cluster_is_one_line_naming_what_to_start(tmp_path, monkeypatch, capsys):
+    """`--ray auto` with no cluster on this machine (Ray's own lookup finds none: no running
+    GCS, no address file) and `--ray HOST:PORT` where nothing listens end in one hap-gym line
+    that says what to start, before the sweep's folder is written (HOST:PORT) and without
+    Ray's traceback; no cluster is started."""
+    pytest.importorskip("ray")
+    from ray._private import services
+
+    from hap_gym.cli import main
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setattr(services, "_find_address_from_flag", lambda flag: set())
+    monkeypatch.setattr(services, "find_bootstrap_address", lambda temp_dir: None)
+    services.find_gcs_addresses.cache_clear()
+    args = ["benchmark", ENV, "--agents", "greedy", "--tasks", "2", "--trials", "1"]
+    args += ["--motion", "fast", "--no-report"]
+    assert main([*args, "--out", str(tmp_path / "auto"), "--ray", "auto"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("hap-gym benchmark: error: --ray auto: no running Ray cluster")
+    assert "ray start --head" in err[-1] and "ray get-auth-token --generate" in err[-1]
+    assert not any("Traceback" in line or "ConnectionError" in line for line in err)
+    port = _free_port()  # bound and released: nothing listens there
+    out = tmp_path / "address"
+    assert main([*args, "--out", str(out), "--ray", f"{LOOPBACK}:{port}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"hap-gym benchmark: error: --ray {LOOPBACK}:{port}: no Ray cluster answers there "
+        f"(Connection refused); {RAY_START}, e.g. `ray start --head --port={port}`"
+    ]
+    assert not out.exists()
 
 
 def test_ray_two_node_loopback_cluster_matches_local(inline_sweep, tmp_path, monkeypatch):

@@ -124,6 +124,59 @@ class LocalExecutor:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
+class RayClusterError(ValueError):
+    """`--ray` names no cluster this machine can join (the CLI prints it as one line)."""
+
+
+#: how a cluster for `--ray` is started (the README's "Results" has the whole recipe)
+RAY_START = (
+    "start one with `ray get-auth-token --generate` (once: Ray's auth token in "
+    "~/.ray/auth_token) and `ray start --head` (the project's .venv/bin/ray)"
+)
+
+
+def _host_port(address: str) -> tuple[str, int] | None:
+    """(host, port) of `[ray://]HOST:PORT`, or None for any other form."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not (sep and host and port.isdigit()):
+        return None
+    return host.strip("[]"), int(port)
+
+
+def check_ray_address(address: str, timeout_s: float = 3.0) -> None:
+    """Fail at once, naming what to start, where `ray.init` would not: for HOST:PORT, that
+    something listens there (ray.init retries an unanswered address for minutes); "auto" is
+    left to Ray, which finds local clusters or fails at once."""
+    import socket
+
+    if address == "auto":
+        return
+    hp = _host_port(address)
+    if hp is None:
+        raise RayClusterError(f"--ray must be auto or HOST:PORT (a Ray head node), got {address!r}")
+    try:
+        socket.create_connection(hp, timeout=timeout_s).close()
+    except OSError as e:
+        raise RayClusterError(
+            f"--ray {address}: no Ray cluster answers there ({e.strerror or e}); {RAY_START}, "
+            f"e.g. `ray start --head --port={hp[1]}`"
+        ) from None
+
+
+def _ray_connect_hint(address: str, e: ConnectionError) -> str:
+    """One line for a failed `ray.init`: what is missing and what to start or copy."""
+    first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+    if "token" in first.lower():
+        return (
+            f"--ray {address}: the cluster needs Ray's auth token and this machine has none that "
+            "matches: copy the head node's `ray get-auth-token` output to ~/.ray/auth_token "
+            "(or point RAY_AUTH_TOKEN_PATH at a file holding it)"
+        )
+    if address == "auto":
+        return f"--ray auto: no running Ray cluster found on this machine; {RAY_START}"
+    return f"--ray {address}: could not join the Ray cluster: {first}"
+
+
 class RayExecutor:
     """Trials as calls on Ray actors (one `TrialRunner` each) on the cluster at `address`."""
 
@@ -142,12 +195,16 @@ class RayExecutor:
             env_vars["HAP_GYM_CACHE"] = os.environ["HAP_GYM_CACHE"]
         self._owns_ray = not ray.is_initialized()
         if self._owns_ray:
-            ray.init(
-                address=address,
-                runtime_env={"env_vars": env_vars},
-                log_to_driver=False,
-                logging_level="WARNING",
-            )
+            check_ray_address(address)
+            try:
+                ray.init(
+                    address=address,
+                    runtime_env={"env_vars": env_vars},
+                    log_to_driver=False,
+                    logging_level="WARNING",
+                )
+            except ConnectionError as e:  # Ray's AuthenticationError is one too
+                raise RayClusterError(_ray_connect_hint(address, e)) from None
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.workers = int(workers or max(1, cpus))
         actor_cls = ray.remote(num_cpus=1)(_RayTrialActor)

@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from hap_gym.experiments.executors import make_executor
+from hap_gym.experiments.executors import check_ray_address, make_executor
 from hap_gym.experiments.store import consolidate, write_atomic
 from hap_gym.experiments.trial import SweepConfig, TrialKey
 
@@ -106,6 +106,8 @@ def run_benchmark(
         "env": spec.name, "agents": list(agents), "tasks": [int(n) for n in tasks],
         "trials": int(trials), "seed": int(seed), "motion": motion,
     }  # fmt: skip
+    if ray:
+        check_ray_address(ray)  # a HOST:PORT nothing answers at fails before DIR is written
     out.mkdir(parents=True, exist_ok=True)
     (out / "rows").mkdir(exist_ok=True)
     state = _check_settings(out, settings)
