@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -367,6 +370,38 @@ def _rss_mb() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
+class _MallInfo2(ctypes.Structure):
+    _fields_ = [
+        (name, ctypes.c_size_t)
+        for name in (
+            "arena", "ordblks", "smblks", "hblks", "hblkhd",
+            "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost",
+        )
+    ]  # fmt: skip
+
+
+@functools.cache
+def _mallinfo2() -> Callable[[], _MallInfo2] | None:
+    """glibc's `mallinfo2` (2.33+), or None where the C library has none."""
+    try:
+        fn = ctypes.CDLL(None).mallinfo2
+    except (OSError, AttributeError, TypeError):  # no such symbol; no dlopen(NULL) (Windows)
+        return None
+    fn.restype = _MallInfo2
+    return fn
+
+
+def _heap_in_use_mb() -> float | None:
+    """MB the C allocator has handed out and not got back (all arenas, mmapped chunks too):
+    unlike RSS, blind to memory freed earlier in the process and reused, so a native leak
+    shows even after other work freed more than it leaks. None without glibc."""
+    fn = _mallinfo2()
+    if fn is None:
+        return None
+    m = fn()
+    return (m.uordblks + m.hblkhd) / 2**20
+
+
 def theil_sen_slope(x: np.ndarray, y: np.ndarray, max_points: int = 400) -> float:
     """The median of the slopes between all pairs of points (Theil-Sen): a linear trend that
     one allocation burst (a step in y) or a few outliers do not move, unlike least squares.
@@ -395,10 +430,16 @@ def bench_soak(env: str, episodes: int = 1000, tasks: int = 10, seed: int = 0) -
     and a periodic pattern (the world rebuilds its PyBullet scene every few dozen resets to
     free shapes) averages out. `rss_growth_kb_per_episode_theil_sen`, the median of pairwise
     slopes, ignores a burst altogether but reads part of a sawtooth's rise in short runs.
+    `heap_growth_kb_per_episode` is the same fit to the C heap in use (glibc's `mallinfo2`;
+    None elsewhere), which memory freed earlier in the process cannot hide, as it hides an RSS
+    rise (a run after another in one process reads flat RSS until it passes the first's peak).
     An exception in an episode counts in `crashes` (the first one's text is kept) and the run
-    goes on with the next episode. An episode must end with no pending task:
-    `episodes_with_pending` counts those that did not, `episodes_truncated` those the env
-    truncated, `tasks_lost` the tasks that ended neither done, failed nor pending."""
+    goes on with the next episode. A terminated episode must end with no pending task
+    (`episodes_terminated_with_pending` counts those that did not: an env fault); a truncated
+    one may (`episodes_truncated`, `episodes_truncated_with_pending`: random actions can go
+    home from home until the step limit, 3 x max_tasks + 5). `pending_tasks_at_end` sums the
+    pending tasks at the episodes' ends, `tasks_lost` the tasks that ended neither done,
+    failed nor pending."""
     import gc
 
     import hap_gym
@@ -414,9 +455,12 @@ def bench_soak(env: str, episodes: int = 1000, tasks: int = 10, seed: int = 0) -
     e.action_space.seed(seed)
     warmup = min(episodes - 1, max(5, episodes // 10))
     rss: list[float] = []
+    heap: list[float | None] = []
     crashes, first_error = 0, None
-    steps = truncated = with_pending = pending_total = lost = done_total = failed_total = 0
+    steps = truncated = trunc_pending = term_pending = pending_total = 0
+    lost = done_total = failed_total = 0
     bodies_start = None
+    bodies_max = 0
     objects_start = None
     t0 = time.perf_counter()
     for ep in range(episodes):
@@ -433,7 +477,8 @@ def bench_soak(env: str, episodes: int = 1000, tasks: int = 10, seed: int = 0) -
             pending = int((status == PENDING).sum())
             n_done, n_failed = int((status == DONE).sum()), int((status == FAILED).sum())
             truncated += bool(trunc)
-            with_pending += pending > 0
+            trunc_pending += bool(trunc) and pending > 0
+            term_pending += bool(term) and pending > 0
             pending_total += pending
             lost += tasks - pending - n_done - n_failed
             done_total += n_done
@@ -443,6 +488,8 @@ def bench_soak(env: str, episodes: int = 1000, tasks: int = 10, seed: int = 0) -
             if first_error is None:
                 first_error = f"episode {ep}: {type(exc).__name__}: {exc}"
         rss.append(_rss_mb())
+        heap.append(_heap_in_use_mb())
+        bodies_max = max(bodies_max, world.client.getNumBodies())
         if ep == warmup:
             objects_start = len(gc.get_objects())
     elapsed = time.perf_counter() - t0
@@ -452,6 +499,10 @@ def bench_soak(env: str, episodes: int = 1000, tasks: int = 10, seed: int = 0) -
     x = np.arange(warmup, episodes)
     y = np.asarray(rss[warmup:]) * 1024.0  # KB
     lsq = float(np.polyfit(x, y, 1)[0]) if len(x) >= 2 else 0.0
+    heap_growth = None
+    if heap[0] is not None:
+        h = np.asarray(heap[warmup:], dtype=float) * 1024.0
+        heap_growth = float(np.polyfit(x, h, 1)[0]) if len(x) >= 2 else 0.0
     return {
         "env": env,
         "episodes": episodes,
@@ -465,8 +516,12 @@ def bench_soak(env: str, episodes: int = 1000, tasks: int = 10, seed: int = 0) -
         "rss_max_mb": max(rss),
         "rss_growth_kb_per_episode": lsq,
         "rss_growth_kb_per_episode_theil_sen": theil_sen_slope(x, y),
+        "heap_start_mb": heap[0],
+        "heap_end_mb": heap[-1],
+        "heap_growth_kb_per_episode": heap_growth,
         "bodies_start": bodies_start,
         "bodies_end": bodies_end,
+        "bodies_max": bodies_max,
         "python_objects_after_warmup": objects_start,
         "python_objects_end": objects_end,
         "crashes": crashes,
@@ -475,7 +530,8 @@ def bench_soak(env: str, episodes: int = 1000, tasks: int = 10, seed: int = 0) -
         "episodes_per_s": episodes / elapsed,
         "steps_per_s": steps / elapsed,
         "episodes_truncated": truncated,
-        "episodes_with_pending": with_pending,
+        "episodes_truncated_with_pending": trunc_pending,
+        "episodes_terminated_with_pending": term_pending,
         "pending_tasks_at_end": pending_total,
         "tasks_lost": lost,
         "tasks_done": done_total,
