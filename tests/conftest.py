@@ -7,6 +7,7 @@ import functools
 import glob
 import os
 import queue
+import shutil
 import subprocess
 import threading
 import time
@@ -109,8 +110,10 @@ def viewer_graphics() -> None:
 @pytest.fixture(scope="session")
 def xvfb_graphics(viewer_graphics) -> None:
     """`viewer_graphics`, and what `screenshot` checks before it starts (`xvfb-run` for the
-    viewer's window, Mesa's lavapipe driver)."""
+    viewer's window, Mesa's lavapipe driver), and the `xauth` that xvfb-run calls."""
     missing = missing_requirements()
+    if shutil.which("xauth") is None:  # xvfb-run's, a recommendation of Debian's xvfb
+        missing.append("xauth")
     if missing:
         pytest.skip(f"needs {', '.join(missing)} (Debian: {GRAPHICS_INSTALL})")
 
