@@ -8,6 +8,7 @@ import glob
 import os
 import queue
 import shutil
+import signal
 import subprocess
 import threading
 import time
@@ -65,9 +66,11 @@ def viewer_graphics_problem() -> str | None:
         return f"no Vulkan driver (no ICD manifest in {', '.join(VULKAN_ICD_DIRS)})"
     cmd = [str(exe), "--headless", "--renderer", "vulkan", "--port", "0", "--hide-welcome-screen"]
     env = {**os.environ, "RERUN_APP_ONLY": "true", "RUST_BACKTRACE": "0"}
+    # its own process group: the venv's `rerun` is a Python wrapper that starts the viewer
+    # binary as a child, which killing the wrapper alone would leave running
     proc = subprocess.Popen(
         cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-        text=True, errors="replace", env=env,
+        text=True, errors="replace", env=env, start_new_session=True,
     )  # fmt: skip
     lines: queue.Queue[str | None] = queue.Queue()
 
@@ -94,8 +97,10 @@ def viewer_graphics_problem() -> str | None:
             if "wgpu adapter backend" in line or "Headless viewer running" in line:
                 return None
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the wrapper and the viewer
+        except ProcessLookupError:
+            pass
         proc.wait()
 
 
