@@ -57,7 +57,7 @@ def _vulkan_drivers() -> list[str]:
 def viewer_graphics_problem() -> str | None:
     """Why the Rerun viewer cannot render here, or None if it can. Probed once per process:
     without a Vulkan driver manifest there is nothing to try (no cost); with one, the headless
-    viewer is started and its log read until it names its graphics adapter (about 0.5 s) or
+    viewer is started and its log read until it names its graphics adapter (0.1-0.5 s) or
     panics ("No graphics adapter was found ..."), then stopped."""
     exe = rerun_executable()
     if exe is None:
@@ -148,7 +148,9 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config)
                     reasons.append(str(rep.longrepr[2]).removeprefix("Skipped: "))
     skipped = [n for n in names if outcome.get(n) == "skipped"]
     ran = [n for n in names if outcome.get(n) in ("passed", "failed", "error")]
-    counts = ", ".join(f"{k} {sum(v == k for v in outcome.values())}" for k in ("passed", "failed"))
+    counts = ", ".join(
+        f"{k} {sum(v == k for v in outcome.values())}" for k in ("passed", "failed", "error")
+    )
     if ran:
         terminalreporter.write_line(
             f"{SUMMARY_PREFIX} ran {len(ran)} of {len(names)} ({counts}): " + ", ".join(ran)
