@@ -318,3 +318,15 @@ def test_tasks_default_to_the_envs_default_tasks(tmp_path, capsys):
     argv = ["rollout", str(path), "--agent", "greedy", "--episodes", "1", "--motion", "fast"]
     d = _json(capsys, [*argv, "--json"])
     assert d["tasks"] == 2 and d["agents"]["greedy"]["episodes"] == 1
+
+
+def test_bench_soak_cli_accounts_for_every_task(capsys):
+    """`bench soak`: every task of every episode ends done or failed (random actions on a short
+    run), no crash, and the bodies the world holds come back to its scene's."""
+    from hap_gym.cli import main
+
+    assert main(["bench", "soak", "bookshelf-ur5", "--episodes", "6", "--tasks", "2", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["crashes"] == 0 and r["tasks_lost"] == 0 and r["pending_tasks_at_end"] == 0
+    assert r["tasks_done"] + r["tasks_failed"] == 6 * 2
+    assert r["steps"] >= 6 and r["bodies_end"] <= r["bodies_max"]

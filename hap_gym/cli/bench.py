@@ -1,5 +1,5 @@
-"""`hap-gym bench BENCHMARK ENV`: kinematics, motion, sequence, step, policies, train and
-fidelity."""
+"""`hap-gym bench BENCHMARK ENV`: kinematics, motion, sequence, step, policies, train,
+fidelity and soak."""
 
 from __future__ import annotations
 
@@ -39,6 +39,8 @@ def run(args: argparse.Namespace) -> int:
         result = bench.bench_step(
             env, episodes=args.episodes, tasks=args.tasks, seed=args.seed, agent_name=args.agent
         )
+    elif args.what == "soak":
+        result = bench.bench_soak(env, episodes=args.episodes, tasks=args.tasks, seed=args.seed)
     elif args.what == "fidelity":
         from hap_gym.experiments.fidelity import bench_fidelity
 
@@ -80,6 +82,8 @@ def check(args: argparse.Namespace) -> None:
     if args.what == "sequence":
         for n in args.tasks:
             task_count(args.spec, n)
+    elif args.what == "soak":
+        args.tasks = task_count(args.spec, args.tasks)
     elif args.what == "step":
         args.tasks = task_count(args.spec, args.tasks)
         resolve_agents(args.agent, "--agent")
@@ -112,7 +116,10 @@ def add_parser(sub: Any) -> None:
     fid = which.add_parser(
         "fidelity", epilog=known(), help="agents in both motion modes: does fast rank as full?"
     )
-    for p in (kin, mot, seq, stp, pol, trn, fid):
+    soak = which.add_parser(
+        "soak", epilog=known(), help="random valid actions over many episodes: memory, crashes"
+    )
+    for p in (kin, mot, seq, stp, pol, trn, fid, soak):
         env_arg(p)
         p.add_argument("--json", action="store_true", help="print the result as JSON")
         p.add_argument("--seed", type=seed, default=0, help="seed of every random draw")
@@ -157,6 +164,8 @@ def add_parser(sub: Any) -> None:
     )
     fid.add_argument("--episodes", type=count, default=20, help="episodes per agent and mode")
     tasks_arg(fid)
+    soak.add_argument("--episodes", type=count, default=1000, help="episodes to run")
+    tasks_arg(soak)
     trn.add_argument("--policy", default="pointer", choices=["pointer", "mlp"], help="policy")
     trn.add_argument("--envs", type=count, default=2, help="subprocess envs")
     trn.add_argument("--timesteps", type=count, default=8192, help="PPO env steps")
