@@ -325,7 +325,9 @@ def test_bench_soak_cli_accounts_for_every_task(capsys):
     run), no crash, and the bodies the world holds come back to its scene's."""
     from hap_gym.cli import main
 
-    assert main(["bench", "soak", "bookshelf-ur5", "--episodes", "6", "--tasks", "2", "--json"]) == 0
+    assert (
+        main(["bench", "soak", "bookshelf-ur5", "--episodes", "6", "--tasks", "2", "--json"]) == 0
+    )
     r = json.loads(capsys.readouterr().out)
     assert r["crashes"] == 0 and r["tasks_lost"] == 0 and r["pending_tasks_at_end"] == 0
     assert r["tasks_done"] + r["tasks_failed"] == 6 * 2
