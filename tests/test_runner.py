@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import hap_gym
-from hap_gym.agents import Agent, Expert, make
+from hap_gym.agents import Agent, AgentWrapper, Expert, make
 from hap_gym.runner import RESET_FIELDS, AgentObserver, EpisodeRecord, run_episode, summarize
 
 TASKS = 3
@@ -25,29 +25,16 @@ def env():
     e.close()
 
 
-class SlowReset:
+class SlowReset(AgentWrapper):
     """An agent that spends `delay` seconds in its reset (a stand-in for a long plan)."""
 
     def __init__(self, agent: Agent, delay: float) -> None:
-        self.agent, self.delay, self.name = agent, delay, "slow"
-
-    @property
-    def sequencing_time_s(self) -> float:
-        return self.agent.sequencing_time_s
-
-    @property
-    def subspaces_used(self) -> int:
-        return self.agent.subspaces_used
-
-    def task_subspaces(self) -> np.ndarray:
-        return self.agent.task_subspaces()
+        super().__init__(agent)
+        self.delay, self.name = delay, "slow"
 
     def reset(self, obs, info) -> None:
         time.sleep(self.delay)
         self.agent.reset(obs, info)
-
-    def act(self, obs, info):
-        return self.agent.act(obs, info)
 
 
 class Observer(gym.Wrapper):

@@ -7,7 +7,7 @@ agent is an `Agent` (`agents.base`); the planners are also `Expert`s."""
 
 from __future__ import annotations
 
-from hap_gym.agents.base import Agent, Expert
+from hap_gym.agents.base import Agent, AgentWrapper, Expert
 from hap_gym.agents.planners import PLANNER_CONFIGS, SequencerAgent, make_sequencer
 from hap_gym.config.agents import (
     AgentConfig,
@@ -57,6 +57,7 @@ def _make_policy(path: str, env, seed_paths: str | None = None, name: str | None
 __all__ = [
     "Agent",
     "AgentConfigError",
+    "AgentWrapper",
     "Expert",
     "SequencerAgent",
     "available_agents",

@@ -47,6 +47,33 @@ class Expert(Agent, Protocol):
     def expert_action(self, obs: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]: ...
 
 
+class AgentWrapper:
+    """An agent around another one (as Gymnasium's `Wrapper` is an env around an env): it reports
+    the inner agent's times and subspaces and passes `reset` and `act` through; a subclass
+    overrides what it changes (recording the actions, delaying the reset, ...)."""
+
+    def __init__(self, agent: Agent) -> None:
+        self.agent = agent
+        self.name = agent.name
+
+    @property
+    def sequencing_time_s(self) -> float:
+        return self.agent.sequencing_time_s
+
+    @property
+    def subspaces_used(self) -> int:
+        return self.agent.subspaces_used
+
+    def task_subspaces(self) -> np.ndarray:
+        return self.agent.task_subspaces()
+
+    def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> None:
+        self.agent.reset(obs, info)
+
+    def act(self, obs: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]:
+        return self.agent.act(obs, info)
+
+
 def episode_task_count(task_status: np.ndarray) -> int:
     """The episode's task count from an observation's `task_status` (its padding slots follow
     the episode's tasks)."""

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from hap_gym.agents.base import AgentWrapper
 from hap_gym.config.agents import HAPOnlineSpec
 from hap_gym.training.dataset import Dataset, Rows, action_index
 
@@ -46,25 +47,13 @@ def check_dataset_id(name: str) -> str:
     return name
 
 
-class _Recorder:
+class _Recorder(AgentWrapper):
     """Passes an agent's actions through and keeps them (the runner sees observations only)."""
 
     def __init__(self, agent) -> None:
-        self.agent = agent
-        self.name = agent.name
+        super().__init__(agent)
         self.actions: list[dict[str, Any]] = []
         self.first_obs: dict[str, Any] | None = None
-
-    @property
-    def sequencing_time_s(self) -> float:
-        return self.agent.sequencing_time_s
-
-    @property
-    def subspaces_used(self) -> int:
-        return self.agent.subspaces_used
-
-    def task_subspaces(self) -> np.ndarray:
-        return self.agent.task_subspaces()
 
     def reset(self, obs, info) -> None:
         self.actions, self.first_obs = [], obs
