@@ -1,4 +1,4 @@
-# PPO from scratch on bookshelf-ur5: the pointer policy after 100,000 fast-mode steps, trained by
+# PPO from scratch on bookshelf-ur5: the pointer policy after 60,000 fast-mode steps, trained by
 # the command in assets/policies/ppo-ur5/manifest.json (README: "Learned policies").
 kind: policy
 path: assets/policies/ppo-ur5

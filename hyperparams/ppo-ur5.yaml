@@ -1,13 +1,10 @@
-# Training settings of the shipped policy assets/policies/ppo-ur5 (code git:9543103):
-# every setting its manifest's command resolves to, and its manifest's hyperparameters.
+# Training settings of the shipped policy assets/policies/ppo-ur5: PPO from scratch (pointer
+# network, 2 envs, 60k env steps of 10-task episodes in fast mode). It trains with exactly these settings:
 #   hap-gym train bookshelf-ur5 --config hyperparams/ppo-ur5.yaml --out runs/ppo-ur5
-# trains with exactly these settings. The command it was trained with:
-#   hap-gym train bookshelf-ur5 --algo ppo --policy pointer --timesteps 100000 --tasks 10 --envs 2
-#   --seed 0 --lr 1e-3 --eval-episodes 4 --seeds straight --no-progress --out runs/ppo-ur5
 env: bookshelf-ur5
 algo: ppo
 policy: pointer
-timesteps: 100000
+timesteps: 60000
 bc_timesteps: 2000
 tasks: 10
 envs: 2

@@ -1,0 +1,5 @@
+# PPO from scratch on bookshelf-ur5-mobile: the pointer policy after 60,000 fast-mode steps, trained by the
+# command in assets/policies/ppo-ur5-mobile/manifest.json (README: "Learned policies").
+kind: policy
+path: assets/policies/ppo-ur5-mobile
+seed_paths: straight           # the seeds PPO trained with (flat actions move in straight lines)
