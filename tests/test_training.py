@@ -171,7 +171,8 @@ def test_shipped_policy_is_an_agent_in_compare_and_traces(tmp_path, capsys):
         assert out["agents"][name]["episodes"] == 1
     assert rrd.stat().st_size > 0
     man = json.loads(open("assets/policies/bc-ur5/manifest.json").read())
-    assert man["command"].startswith("hap-gym train bookshelf-ur5 --algo bc")
+    assert man["command"].startswith("hap-gym train bookshelf-ur5 ")
+    assert man["algo"] == "bc" and man["settings"]["algo"] == "bc"
 
 
 def test_bench_policies_json_shape(capsys):
