@@ -20,10 +20,11 @@ $(STAMP): pyproject.toml Makefile
 demo: $(STAMP)
 	$(BIN)/hap-gym demo
 
-# the tests keep their decompositions in the checkout, apart from the user's cache
+# the tests keep their decompositions in the checkout, apart from the user's cache; two
+# pytest-xdist workers, one test file each at a time (a file's fixtures are built once)
 test: $(STAMP)
 	$(BIN)/ruff check hap_gym tests
-	HAP_GYM_CACHE=$(CURDIR)/.cache/test $(BIN)/python -m pytest -q
+	HAP_GYM_CACHE=$(CURDIR)/.cache/test $(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check hap_gym tests

@@ -123,29 +123,40 @@ def xvfb_graphics(viewer_graphics) -> None:
         pytest.skip(f"needs {', '.join(missing)} (Debian: {GRAPHICS_INSTALL})")
 
 
-_GRAPHICS_TESTS = pytest.StashKey[list[str]]()
+#: the marker every test that uses `viewer_graphics` gets at collection: the summary finds those
+#: tests from their reports' keywords, which pytest-xdist's workers send to the controller (the
+#: controller collects nothing itself)
+GRAPHICS_MARK = "viewer_graphics"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", f"{GRAPHICS_MARK}: needs the Rerun viewer's graphics")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    config.stash[_GRAPHICS_TESTS] = [
-        it.nodeid for it in items if "viewer_graphics" in getattr(it, "fixturenames", ())
-    ]
+    for it in items:
+        if "viewer_graphics" in getattr(it, "fixturenames", ()):
+            it.add_marker(GRAPHICS_MARK)
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config) -> None:  # noqa: ANN001
     """One line saying whether the screenshot tests ran, so that a green run shows a skip."""
-    names = config.stash.get(_GRAPHICS_TESTS, [])
+    reports = [
+        (kind, rep)
+        for kind in ("passed", "failed", "skipped", "error")
+        for rep in terminalreporter.stats.get(kind, [])
+        if GRAPHICS_MARK in getattr(rep, "keywords", {})
+    ]
+    names = list(dict.fromkeys(rep.nodeid for _, rep in reports))
     if not names:
         return
     outcome: dict[str, str] = {}
     reasons: list[str] = []
-    for kind in ("passed", "failed", "skipped", "error"):
-        for rep in terminalreporter.stats.get(kind, []):
-            if getattr(rep, "nodeid", None) in names:
-                if outcome.get(rep.nodeid) not in ("failed", "error"):
-                    outcome[rep.nodeid] = kind
-                if kind == "skipped" and isinstance(rep.longrepr, tuple):
-                    reasons.append(str(rep.longrepr[2]).removeprefix("Skipped: "))
+    for kind, rep in reports:
+        if outcome.get(rep.nodeid) not in ("failed", "error"):
+            outcome[rep.nodeid] = kind
+        if kind == "skipped" and isinstance(rep.longrepr, tuple):
+            reasons.append(str(rep.longrepr[2]).removeprefix("Skipped: "))
     skipped = [n for n in names if outcome.get(n) == "skipped"]
     ran = [n for n in names if outcome.get(n) in ("passed", "failed", "error")]
     counts = ", ".join(

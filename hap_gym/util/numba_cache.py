@@ -64,16 +64,20 @@ def configure() -> Path | None:
     folder is usable: numba then compiles without caching). A fresh directory (no compiled
     kernel in it yet) gets a status line at the first compile (see `announce_compiles`)."""
     global active, fresh
-    if os.environ.get("NUMBA_CACHE_DIR") and os.environ["NUMBA_CACHE_DIR"] != str(active):
-        active = None
-        return None
+    user_dir = os.environ.get("NUMBA_CACHE_DIR")
     try:
         root = cache_root() / "numba"
     except CacheRootError as e:
-        warnings.warn(f"{e}; numba kernels are compiled on every run", stacklevel=2)
+        if not user_dir:
+            warnings.warn(f"{e}; numba kernels are compiled on every run", stacklevel=2)
         active = None
         return None
     path = root / source_hash()
+    # the user's directory wins; the one a parent process running hap_gym exported (a
+    # subprocess env, a pytest-xdist worker) is this very path and is not the user's
+    if user_dir and user_dir != str(path):
+        active = None
+        return None
     os.environ["NUMBA_CACHE_DIR"] = str(path)
     active = path
     if "numba" in sys.modules:  # imported before hap_gym: numba read its config already
