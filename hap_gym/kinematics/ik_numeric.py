@@ -1,14 +1,16 @@
 """Compiled damped-least-squares IK for serial revolute chains (numba), used for the Sawyer.
 
-One problem is one (pose, seed) pair; problems are independent, so they run in parallel over the
-machine's cores. Each iterates FK + geometric Jacobian + a 6x6 damped solve, projects into the
-joint limits, and gives up early on restarts that are clearly not converging.
+One problem is one (pose, seed) pair; problems are independent, so they run in parallel over
+the machine's cores: `solve_dls_rows` releases the GIL, and the caller runs row ranges on
+threads, as the UR's analytic IK does (a `prange` kernel cost 24 s of the first compile). Each
+iterates FK + geometric Jacobian + a 6x6 damped solve, projects into the joint limits, and gives
+up early on restarts that are clearly not converging.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from hap_gym.kinematics.linalg import mm3, rodrigues
 
@@ -109,14 +111,16 @@ def _pose_err(R, p, Rg, pg, e):
     e[5] = w2 * f
 
 
-@njit(cache=True, parallel=True)
-def solve_dls(placements, axes, tool, seeds, targets, lower, upper, iterations, tol_pos, tol_rot):
-    """All (target, seed) problems: returns configurations (n*S, dof) and converged flags."""
-    n, S, dof = targets.shape[0], seeds.shape[0], seeds.shape[1]
-    Q = np.empty((n * S, dof))
-    ok = np.zeros(n * S, dtype=np.bool_)
+@njit(cache=True, nogil=True)
+def solve_dls_rows(
+    placements, axes, tool, seeds, targets, lower, upper, iterations, tol_pos, tol_rot,
+    lo, hi, Q, ok,
+):  # fmt: skip
+    """Problems lo..hi-1 of all (target, seed) pairs (problem idx: target idx // S, seed
+    idx % S): writes Q[idx] (dof,) and the converged flag ok[idx]."""
+    S, dof = seeds.shape[0], seeds.shape[1]
     lam2 = 1e-4
-    for idx in prange(n * S):
+    for idx in range(lo, hi):
         t = idx // S
         q = seeds[idx % S].copy()
         Rg = targets[t, :3, :3].copy()
@@ -148,4 +152,3 @@ def solve_dls(placements, axes, tool, seeds, targets, lower, upper, iterations, 
         ang = 2.0 * np.arcsin(min(chord, 1.0))
         Q[idx] = q
         ok[idx] = dp < tol_pos and ang < tol_rot
-    return Q, ok

@@ -363,8 +363,9 @@ class _NumericIK(_IKSolver):
     """Batched damped-least-squares IK from a fixed set of seeds, for redundant arms.
 
     Every pose starts from the same restarts (so neighbouring poses converge to neighbouring
-    solutions); the (pose, restart) problems run compiled and in parallel (`hap_gym.ik_numeric`);
-    converged results stay inside the limits, are verified, and deduplicated at `dedupe_tol`.
+    solutions); the (pose, restart) problems run compiled and on threads
+    (`hap_gym.kinematics.ik_numeric`); converged results stay inside the limits, are verified,
+    and deduplicated at `dedupe_tol`.
     """
 
     def __init__(self, robot: Robot, spec: IKSpec) -> None:
@@ -389,20 +390,21 @@ class _NumericIK(_IKSolver):
         return IKSolutions(Q, offsets, np.arange(len(Q), dtype=np.int64))
 
     def _solve_chunk(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        from hap_gym.kinematics.ik_numeric import solve_dls
+        from hap_gym.kinematics.ik_numeric import solve_dls_rows
+        from hap_gym.util.threads import in_threads
 
         c, sp = self.chain, self.spec
-        Q, ok = solve_dls(
-            c.placements,
-            c.axes,
-            c.tool,
-            self.starts,
-            np.ascontiguousarray(targets),
-            self.lower,
-            self.upper,
-            sp.iterations,
-            sp.tolerance_pos,
-            sp.tolerance_rot,
-        )
+        T = np.ascontiguousarray(targets)
+        n = len(T) * len(self.starts)
+        Q = np.empty((n, len(self.lower)))
+        ok = np.zeros(n, dtype=np.bool_)
+
+        def run(sl: slice) -> None:
+            solve_dls_rows(
+                c.placements, c.axes, c.tool, self.starts, T, self.lower, self.upper,
+                sp.iterations, sp.tolerance_pos, sp.tolerance_rot, sl.start, sl.stop, Q, ok,
+            )  # fmt: skip
+
+        in_threads(n, run, parallel=True, rows=512)
         owner = np.repeat(np.arange(len(targets)), len(self.starts))
         return _dedupe_tol(Q[ok], owner[ok], sp.dedupe_tol)

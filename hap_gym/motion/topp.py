@@ -331,11 +331,14 @@ def retime_topp(
     path = np.ascontiguousarray(dedupe_path(np.asarray(path, dtype=float)))
     if len(path) < 2:
         return np.zeros(1), np.atleast_2d(path).copy()
-    ok, times, Q = _retime(
-        path,
-        np.ascontiguousarray(vmax, dtype=float),
-        np.ascontiguousarray(amax, dtype=float),
-        float(rate),
-        int(gridpoints),
-    )
+    ok, times, Q = _retime(path, _limits(vmax), _limits(amax), float(rate), int(gridpoints))
     return (times, Q) if ok else None
+
+
+def _limits(x: np.ndarray) -> np.ndarray:
+    """A read-only contiguous copy: the kernel is compiled for one array type, the planner's
+    read-only limits (`resolve_limits`), whatever a caller passes (a writable array would
+    compile a second `_retime`, 10 s)."""
+    a = np.array(x, dtype=float, order="C")
+    a.setflags(write=False)
+    return a

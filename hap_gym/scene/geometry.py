@@ -130,25 +130,32 @@ def _axis_pair(ta, pa, Ra, ca, tb, pb, Rb, cb, u0, u1, u2, best, out):
 
 @njit(cache=True)
 def _penetration(ta, pa, Ra, ca, tb, pb, Rb, cb, out):
-    """Smallest support overlap over the candidate axes; writes witness points and normal."""
-    best = np.inf
+    """Smallest support overlap over the candidate axes; writes witness points and normal.
+    The axes are gathered first and tried in one loop: one inlined copy of the support
+    functions instead of one per axis (numba's IR inlining of eleven call sites took 30 s of
+    the first compile)."""
+    axes = np.empty((9, 3))
+    k = 0
     for i in range(3):
-        best = _axis_pair(ta, pa, Ra, ca, tb, pb, Rb, cb, Rb[0, i], Rb[1, i], Rb[2, i], best, out)
-        best = _axis_pair(ta, pa, Ra, ca, tb, pb, Rb, cb, Ra[0, i], Ra[1, i], Ra[2, i], best, out)
+        axes[k, 0], axes[k, 1], axes[k, 2] = Rb[0, i], Rb[1, i], Rb[2, i]
+        axes[k + 1, 0], axes[k + 1, 1], axes[k + 1, 2] = Ra[0, i], Ra[1, i], Ra[2, i]
+        k += 2
     d0, d1, d2 = ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2]
-    best = _axis_pair(ta, pa, Ra, ca, tb, pb, Rb, cb, d0, d1, d2, best, out)
+    axes[k, 0], axes[k, 1], axes[k, 2] = d0, d1, d2
+    k += 1
     if tb == CYLINDER:  # radial direction of B's axis towards A's centre
         a = d0 * Rb[0, 2] + d1 * Rb[1, 2] + d2 * Rb[2, 2]
-        best = _axis_pair(
-            ta, pa, Ra, ca, tb, pb, Rb, cb,
-            d0 - a * Rb[0, 2], d1 - a * Rb[1, 2], d2 - a * Rb[2, 2], best, out,
-        )  # fmt: skip
+        axes[k, 0], axes[k, 1], axes[k, 2] = d0 - a * Rb[0, 2], d1 - a * Rb[1, 2], d2 - a * Rb[2, 2]
+        k += 1
     if ta == CYLINDER:
         a = d0 * Ra[0, 2] + d1 * Ra[1, 2] + d2 * Ra[2, 2]
+        axes[k, 0], axes[k, 1], axes[k, 2] = d0 - a * Ra[0, 2], d1 - a * Ra[1, 2], d2 - a * Ra[2, 2]
+        k += 1
+    best = np.inf
+    for j in range(k):
         best = _axis_pair(
-            ta, pa, Ra, ca, tb, pb, Rb, cb,
-            d0 - a * Ra[0, 2], d1 - a * Ra[1, 2], d2 - a * Ra[2, 2], best, out,
-        )  # fmt: skip
+            ta, pa, Ra, ca, tb, pb, Rb, cb, axes[j, 0], axes[j, 1], axes[j, 2], best, out
+        )
     return -best
 
 
