@@ -133,6 +133,23 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", f"{GRAPHICS_MARK}: needs the Rerun viewer's graphics")
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """On a fresh kernel cache, compile every numba kernel first, one process per core
+    (`hap_gym.precompile`): otherwise each xdist worker and each CLI subprocess of a test
+    compiles the same kernels at once. Runs in the controller (or the one process), before the
+    workers start; a warm cache skips it."""
+    from hap_gym.util import numba_cache
+
+    if hasattr(session.config, "workerinput") or not numba_cache.fresh:
+        return
+    from hap_gym.precompile import precompile
+
+    s = precompile()
+    tr = session.config.pluginmanager.get_plugin("terminalreporter")
+    if tr is not None:
+        tr.write_line(f"hap-gym: compiled the numba kernels in {s:.0f} s (hap_gym.precompile)")
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for it in items:
         if "viewer_graphics" in getattr(it, "fixturenames", ()):

@@ -20,6 +20,7 @@ LAYERS = [
     "motion",
     "sequencing",
     "hap",
+    "precompile",  # compiles the kernels of the layers below, one process per core
     "envs",
     "viz",  # traces and the live viewer read the env through its public API (see below)
     "learning",  # policy networks, features, checkpoints (no expert, no training loop)

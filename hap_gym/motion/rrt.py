@@ -325,13 +325,21 @@ def plan_rrt_connect(
     return RRTResult(True, path, time.perf_counter() - t0, "solved", samples, nodes)
 
 
-def warm_up(model: CompiledModel) -> None:
-    """Load (or compile) the planner's kernels now rather than inside the first fallback."""
+def warm_up(model: CompiledModel, shortcuts: bool = True) -> None:
+    """Load (or compile) the planner's kernels now rather than inside the first fallback
+    (`shortcuts=False`: all but the shortcut kernels, which `warm_up_shortcuts` loads)."""
     q = np.ascontiguousarray(model.lower + model.upper, dtype=float) / 2
-    G = model.kernel_args()
     rng = np.random.default_rng(0)
-    _rrt_connect(q, q, model.lower, model.upper, G, 0.02, 0.5, 1, 8, rng)
-    _shortcut(np.vstack([q, q, q]), G, 0.02)
-    _partial_shortcuts(np.vstack([q, q + 0.01, q]), G, 0.02, rng, 1)
+    _rrt_connect(q, q, model.lower, model.upper, model.kernel_args(), 0.02, 0.5, 1, 8, rng)
+    if shortcuts:
+        warm_up_shortcuts(model)
     repair(model, np.vstack([q, q + 0.01]), 0.02, rng, 1)
     model.path_free(np.vstack([q, q]), 0.02)
+
+
+def warm_up_shortcuts(model: CompiledModel) -> None:
+    """Load (or compile) the shortcut kernels (`shortcut`, partial shortcuts)."""
+    q = np.ascontiguousarray(model.lower + model.upper, dtype=float) / 2
+    G = model.kernel_args()
+    _shortcut(np.vstack([q, q, q]), G, 0.02)
+    _partial_shortcuts(np.vstack([q, q + 0.01, q]), G, 0.02, np.random.default_rng(0), 1)
