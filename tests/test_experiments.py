@@ -227,10 +227,12 @@ class _LoopbackCluster:
         raise TimeoutError(f"ray cluster: node {nodes} not up in {timeout} s")
 
     def stop(self) -> None:
+        """The worker node first, then the head, each by a SIGTERM to its `ray start` alone: a
+        node drains through the head's GCS and waits 30 s for it if the GCS is gone (a
+        SIGTERM to the head's group stops its GCS first); the rest of a group is killed."""
         for p in reversed(self.procs):
             if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in reversed(self.procs):
+                p.send_signal(signal.SIGTERM)
             try:
                 p.wait(timeout=40)
             except subprocess.TimeoutExpired:

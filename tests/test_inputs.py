@@ -1,20 +1,26 @@
-"""Every bad input a user can give, as a table: through the CLI as a subprocess (exit status 2,
-one line on stderr naming the argument, no traceback) and through the API (the named exception).
+"""Every bad input a user can give, as a table: through the CLI (exit status 2, one line on
+stderr naming the argument, no traceback) and through the API (the named exception).
 
-The CLI rows fail before any env, kernel or decomposition work (they run concurrently, each in
-about a second); the few that need an env or a world are marked in their ids.
+The CLI rows fail before any env, kernel or decomposition work; the few that need an env or a
+world are marked in their ids. They run in this process (`hap_gym.cli.main` with stdout and
+stderr captured, a PyBullet connection counted as a world): 58 interpreters cost 25 s of a cold
+suite. `test_cli_rows_in_a_process_match_in_process` checks, for a few rows, that
+`python -m hap_gym` prints exactly what the in-process run captured and exits the same.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 import os
 import subprocess
 import sys
+import traceback
 import typing
 import warnings
-from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -175,12 +181,52 @@ def _lines(stderr: str) -> list[str]:
     return [ln for ln in stderr.splitlines() if ln.strip() and not ln.startswith(BANNERS)]
 
 
+@dataclass
+class CliRun:
+    """What `python -m hap_gym ARGV` would give, run in this process."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+    worlds: int  # PyBullet connections opened
+
+
+def _run_here(argv: list[str]) -> CliRun:
+    """`hap_gym.cli.main(argv)` as the interpreter would run it: its return value or SystemExit
+    is the exit status, an uncaught exception a traceback on stderr and status 1; warnings
+    and status lines go to the captured stderr as in a fresh process."""
+    from hap_gym.cli import main
+    from hap_gym.scene import client
+
+    out, err = io.StringIO(), io.StringIO()
+    opened = []
+    connect = client.PhysicsClient.__init__
+
+    def counting(self) -> None:
+        opened.append(1)
+        connect(self)
+
+    client.PhysicsClient.__init__ = counting
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            with warnings.catch_warnings():
+                warnings.simplefilter("default")
+                try:
+                    code = main(argv)
+                except SystemExit as e:
+                    code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+                except Exception:  # noqa: BLE001  (the interpreter would print it and exit 1)
+                    traceback.print_exc()
+                    code = 1
+    finally:
+        client.PhysicsClient.__init__ = connect
+    return CliRun(int(code), out.getvalue(), err.getvalue(), len(opened))
+
+
 @pytest.fixture(scope="module")
-def cli_results(files) -> dict[str, subprocess.CompletedProcess]:
-    """Every CLI row, run concurrently (each process is mostly interpreter start-up)."""
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        futures = {rid: pool.submit(_run, _argv(argv, files)) for rid, argv, _ in CLI_ROWS}
-        return {rid: f.result() for rid, f in futures.items()}
+def cli_results(files) -> dict[str, CliRun]:
+    """Every CLI row, in this process."""
+    return {rid: _run_here(_argv(argv, files)) for rid, argv, _ in CLI_ROWS}
 
 
 @pytest.mark.parametrize(("rid", "argv", "fragments"), CLI_ROWS, ids=[r[0] for r in CLI_ROWS])
@@ -199,15 +245,30 @@ def test_cli_bad_input_exits_2_with_one_line(cli_results, rid, argv, fragments):
 
 
 def test_cli_argument_errors_come_before_any_work(cli_results):
-    """No argument row printed a status line (a compile, a decomposition) or made a world
-    (PyBullet's banners), except the one that needs a world by its nature."""
+    """No argument row printed a status line (a compile, a decomposition) or opened a PyBullet
+    world, except the one that needs a world by its nature (unless its decomposition is
+    cached)."""
     for rid, r in cli_results.items():
         if "needs-world" in rid:
             continue
         status = [ln for ln in r.stderr.splitlines() if ln.startswith("hap-gym: ")]
         assert not [ln for ln in status if "error:" not in ln], (rid, r.stderr)
-        if "set-unknown-key" not in rid:  # reading the spec's hap: parameters imports PyBullet
-            assert not any(b in r.stderr for b in BANNERS), (rid, r.stderr)
+        assert r.worlds == 0, (rid, r.stderr)
+
+
+#: rows also run as `python -m hap_gym` (an env name, an argparse error, an input file, none)
+PROCESS_ROWS = ("env-unknown-name", "tasks-text", "decomp-poses-shape", "no-command")
+
+
+def test_cli_rows_in_a_process_match_in_process(cli_results, files):
+    """The interpreter's exit status and output are what the in-process run captured, and a
+    process that fails on an argument prints no PyBullet banner (it made no world)."""
+    rows = {rid: argv for rid, argv, _ in CLI_ROWS}
+    for rid in PROCESS_ROWS:
+        r, here = _run(_argv(rows[rid], files)), cli_results[rid]
+        assert (r.returncode, r.stdout) == (here.returncode, here.stdout), rid
+        assert _lines(r.stderr) == _lines(here.stderr), rid
+        assert not any(b in r.stderr for b in BANNERS), (rid, r.stderr)
 
 
 def test_broken_env_file_in_the_env_folder_does_not_stop_the_others(files, tmp_path):
