@@ -18,9 +18,10 @@ each of two processes, and a stage's groups share no callee that the stage befor
    shelf poses (the optimiser's rows); ``offline``: RRT-Connect's shortcuts, and decompositions
    of parts of the UR5's and the Sawyer's task spaces (the offline kernels).
 
-`python -m hap_gym.precompile [GROUP ...]` compiles the named groups in this process (what each
-worker of `precompile` runs). `tests/test_precompile.py` checks that envs built and stepped
-after the groups add no kernel signature.
+`python -m hap_gym.precompile` runs `precompile()`; `python -m hap_gym.precompile GROUP ...`
+compiles the named groups in this process (what each process of `precompile` runs).
+`tests/test_precompile.py` checks that envs built and stepped after the groups add no kernel
+signature.
 """
 
 from __future__ import annotations
@@ -151,4 +152,7 @@ def precompile(jobs: int | None = None) -> float:
 
 
 if __name__ == "__main__":
-    compile_groups(sys.argv[1:] or [g for stage in STAGES for g in stage])
+    if sys.argv[1:]:
+        compile_groups(sys.argv[1:])
+    else:
+        print(f"hap-gym: compiled the numba kernels in {precompile():.0f} s", file=sys.stderr)
