@@ -122,12 +122,12 @@ def compile_groups(names: list[str]) -> None:
         GROUPS[n]()
 
 
-def precompile(jobs: int | None = None) -> float:
+def precompile(jobs: int | None = None, stages: tuple[tuple[str, ...], ...] = STAGES) -> float:
     """Compile every group, stage by stage, with up to `jobs` processes at once (default: the
     CPUs); returns the wall time. Raises RuntimeError with a group's stderr if one fails."""
     jobs = max(1, jobs or os.cpu_count() or 1)
     t0 = time.perf_counter()
-    for stage in STAGES:
+    for stage in stages:
         batches = [list(stage[i::jobs]) for i in range(min(jobs, len(stage)))]
         procs = [
             (

@@ -144,10 +144,13 @@ def pytest_sessionstart(session: pytest.Session) -> None:
         return
     from hap_gym.precompile import precompile
 
-    s = precompile()
+    try:
+        line = f"hap-gym: compiled the numba kernels in {precompile():.0f} s (hap_gym.precompile)"
+    except RuntimeError as e:  # the tests then compile what they need, and fail where it breaks
+        line = f"hap-gym: hap_gym.precompile failed, the tests compile their kernels: {e}"
     tr = session.config.pluginmanager.get_plugin("terminalreporter")
     if tr is not None:
-        tr.write_line(f"hap-gym: compiled the numba kernels in {s:.0f} s (hap_gym.precompile)")
+        tr.write_line(line)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -13,7 +13,7 @@ import sys
 
 import pytest
 
-from hap_gym.precompile import compile_groups
+from hap_gym.precompile import compile_groups, precompile
 
 SCRIPT = r"""
 import json, sys
@@ -73,3 +73,8 @@ def test_a_job_after_the_groups_compiles_no_new_kernel_signature():
 def test_an_unknown_group_is_named():
     with pytest.raises(ValueError, match="unknown kernel group.*'plan'.*known"):
         compile_groups(["plan"])
+
+
+def test_a_failing_group_process_is_an_error_naming_it_with_its_stderr():
+    with pytest.raises(RuntimeError, match=r"(?s)group\(s\) \['nope'\] exited 1: .*unknown kernel"):
+        precompile(stages=(("nope",),))

@@ -134,8 +134,11 @@ def _precompile_if_fresh() -> None:
         return
     from hap_gym.precompile import precompile
 
-    status(f"compiling the numba kernels in {min(jobs, 2)} processes (once for this source)")
-    status(f"compiled in {precompile():.0f} s")
+    status("compiling the numba kernels, two processes at once (once for this source)")
+    try:
+        status(f"compiled in {precompile(jobs):.0f} s")
+    except RuntimeError as e:  # the demo compiles what it needs itself (one process)
+        status(f"the parallel compile failed ({e}); compiling as the demo goes")
 
 
 def check(args: argparse.Namespace) -> None:
