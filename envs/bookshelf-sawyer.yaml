@@ -65,3 +65,11 @@ motion:                           # hap_gym.motion.MotionSettings; the rest are 
   trust_region_initial: 0.3
   trust_shrink: 0.3               # a rejected step cuts the trust region to 30 % (TrajOpt: 10 %)
   trust_expand: 2.0               # an accepted one doubles it (TrajOpt: 1.5)
+  # fast mode, tuned on 443 segments of five agents in full mode (episode seeds 1000-1007, not
+  # the fidelity benchmark's 0-19): fast exec time +6.0 % -> +1.7 % against full mode's on the
+  # segments both modes solve, success agreement 95.9 % -> 98.9 % (13 -> 0 moves that only
+  # full mode solves). The Sawyer's 7 joints need more than the UR5's: one via point's two legs
+  # often cannot both clear a board where the optimiser pushes the middle of the line aside.
+  fast_repair_via_points: 2
+  fast_fallback_samples: 2000
+  fast_smoothing_passes: 4

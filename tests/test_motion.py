@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 from toy_collision import PointRobot, disc_world, wall_world
 
 from hap_gym.config.motion import MotionSpec, TrajOptSpec
@@ -20,6 +21,7 @@ from hap_gym.motion import (
     retime_toppra,
 )
 from hap_gym.motion.measure import paper_measure
+from hap_gym.motion.rrt import repair
 from hap_gym.motion.timing import finite_difference_limits
 from hap_gym.motion.topp import retime_topp
 
@@ -443,6 +445,30 @@ def test_fast_mode_falls_back_to_rrt_connect_on_the_world(ur5_world) -> None:
     res = plan_segment(world, q0, q1, mode="fast", rng_seed=1)
     assert res.success and res.source == "repair" and not res.fallback_used
     assert check_path(world, res.waypoints, 0.02)
+
+
+def test_two_via_points_repair_only_where_one_finds_no_detour(ur5_world) -> None:
+    """`repair(..., via_points=2)` draws exactly as one via point does until that fails, so where
+    one via point is found the path is the same; where none is, the edge's middle is moved aside
+    through two via points, and the repaired path is free."""
+    world = ur5_world
+    world.set_objects([])
+    geo = world.fast_checker
+    (a0, b0), (a1, b1) = _ur5_pairs(world, 12, 1)[:2]
+    one = [
+        repair(geo, np.array(p), 0.02, np.random.default_rng(5), 60) for p in ((a0, b0), (a1, b1))
+    ]
+    two = [
+        repair(geo, np.array(p), 0.02, np.random.default_rng(5), 60, via_points=2)
+        for p in ((a0, b0), (a1, b1))
+    ]
+    assert not check_path(geo, np.array([a0, b0]), 0.02)
+    assert one[0] is not None and len(one[0]) == 3 and np.array_equal(one[0], two[0])
+    assert one[1] is None and two[1] is not None and len(two[1]) == 4
+    np.testing.assert_array_equal(two[1][[0, -1]], [a1, b1])
+    assert check_path(geo, two[1], 0.02) and check_path(world, two[1], 0.02)
+    with pytest.raises(ValidationError, match="fast_repair_via_points"):
+        MotionSpec(fast_repair_via_points=3)
 
 
 #: outcomes of `plan_segment` on fixed inputs and seeds, recorded when fast mode became full

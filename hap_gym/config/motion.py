@@ -103,6 +103,9 @@ class MotionSpec(TrajOptSpec):
     fast_repair_tries: int = Field(
         60, ge=0, description="fast mode: via-point draws per blocked edge before RRT-Connect"
     )
+    fast_repair_via_points: int = Field(
+        1, ge=1, le=2, description="fast mode: via points per blocked edge (2: where 1 fails)"
+    )
     straight_shortcut: bool = Field(
         True, description="try the straight line first (free: it is the optimum; no optimiser)"
     )

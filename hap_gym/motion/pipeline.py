@@ -358,7 +358,7 @@ def _plan_fast(q: _Query, led: _Ledger) -> _Path | None:
     if kernel is not None and s.fast_repair_tries > 0:
         tc = time.perf_counter()
         rng = np.random.default_rng((q.rng_seed, 2))
-        fixed = repair(kernel, seed, res_m, rng, s.fast_repair_tries)
+        fixed = repair(kernel, seed, res_m, rng, s.fast_repair_tries, s.fast_repair_via_points)
         if fixed is not None:
             fixed = _shortened(q, fixed)
         led.validation_time_s += time.perf_counter() - tc

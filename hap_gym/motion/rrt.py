@@ -151,14 +151,18 @@ def repair(
     resolution: float,
     rng: np.random.Generator,
     tries: int,
+    via_points: int = 1,
 ) -> np.ndarray | None:
     """`path` with each edge that is not free replaced by a detour through one via point
-    (`_detour`), the fast mode's stand-in for the optimiser's local push out of collision; None
-    if an edge finds no detour within `tries` draws."""
+    (`_detour`), the fast mode's stand-in for the optimiser's local push out of collision, or
+    (`via_points` 2, only where one via point finds none) through two (`_offset_detour`: the
+    edge's middle moved aside); None if an edge finds no detour within `tries` draws each."""
     path = np.ascontiguousarray(path, dtype=float)
     lo = np.ascontiguousarray(model.lower, dtype=float)
     hi = np.ascontiguousarray(model.upper, dtype=float)
-    out, ok = _repair(path, model.kernel_args(), float(resolution), rng, int(tries), lo, hi)
+    out, ok = _repair(
+        path, model.kernel_args(), float(resolution), rng, int(tries), lo, hi, int(via_points)
+    )
     return out if ok else None
 
 
@@ -191,19 +195,71 @@ def _detour(a, b, G, resolution, rng, tries, lo, hi, W):
 
 
 @njit(cache=True)
-def _repair(path, G, resolution, rng, tries, lo, hi):
-    """`repair`'s kernel: (the path with a via point in every blocked edge, ok)."""
+def _offset_detour(a, b, G, resolution, rng, tries, lo, hi, W):
+    """Two via points v1, v2 with a→v1, v1→v2 and v2→b free: the part of the edge a→b between
+    two uniform positions along it, moved by one Gaussian displacement whose spread grows as in
+    `_detour` (the optimiser's push of the middle of a blocked edge out of collision, where one
+    via point's two legs cannot both clear it); the shortest of the first three found, or an
+    empty array. Returns a (2, dof) array."""
+    dof = len(a)
+    L = np.sqrt(np.sum((b - a) ** 2))
+    best = np.empty((0, dof))
+    best_len = np.inf
+    found = 0
+    v = np.empty((2, dof))
+    d = np.empty(dof)
+    for t in range(tries):
+        sigma = L * (0.05 + 0.55 * t / max(tries - 1, 1))
+        u1, u2 = rng.random(), rng.random()
+        if u1 > u2:
+            u1, u2 = u2, u1
+        for j in range(dof):
+            d[j] = rng.normal() * sigma
+        for j in range(dof):
+            v[0, j] = min(max(a[j] + u1 * (b[j] - a[j]) + d[j], lo[j]), hi[j])
+            v[1, j] = min(max(a[j] + u2 * (b[j] - a[j]) + d[j], lo[j]), hi[j])
+        if not (
+            edge_free(a, v[0], G, resolution, W)
+            and edge_free(v[1], b, G, resolution, W)
+            and edge_free(v[0], v[1], G, resolution, W)
+        ):
+            continue
+        length = (
+            np.sqrt(np.sum((v[0] - a) ** 2))
+            + np.sqrt(np.sum((v[1] - v[0]) ** 2))
+            + np.sqrt(np.sum((b - v[1]) ** 2))
+        )
+        if length < best_len:
+            best_len, best = length, v.copy()
+        found += 1
+        if found >= 3:
+            break
+    return best
+
+
+@njit(cache=True)
+def _repair(path, G, resolution, rng, tries, lo, hi, via_points):
+    """`repair`'s kernel: (the path with a detour in every blocked edge, ok). Each blocked edge
+    gets one via point (`_detour`); with `via_points` 2, an edge that finds none then tries
+    `_offset_detour` with the same number of draws (the budget grows only where needed)."""
     W = workspace(path.shape[1], len(G[3]))
-    out = np.empty((2 * len(path), path.shape[1]))
+    out = np.empty((3 * len(path), path.shape[1]))
     out[0] = path[0]
     m = 1
     for i in range(len(path) - 1):
         if not edge_free(path[i], path[i + 1], G, resolution, W):
             v = _detour(path[i], path[i + 1], G, resolution, rng, tries, lo, hi, W)
-            if len(v) == 0:
+            if len(v) > 0:
+                out[m] = v
+                m += 1
+            elif via_points >= 2:
+                V = _offset_detour(path[i], path[i + 1], G, resolution, rng, tries, lo, hi, W)
+                if len(V) == 0:
+                    return out[:m].copy(), False
+                out[m : m + 2] = V
+                m += 2
+            else:
                 return out[:m].copy(), False
-            out[m] = v
-            m += 1
         out[m] = path[i + 1]
         m += 1
     return out[:m].copy(), True
@@ -333,7 +389,7 @@ def warm_up(model: CompiledModel, shortcuts: bool = True) -> None:
     _rrt_connect(q, q, model.lower, model.upper, model.kernel_args(), 0.02, 0.5, 1, 8, rng)
     if shortcuts:
         warm_up_shortcuts(model)
-    repair(model, np.vstack([q, q + 0.01]), 0.02, rng, 1)
+    repair(model, np.vstack([q, q + 0.01]), 0.02, rng, 1, 2)
     model.path_free(np.vstack([q, q]), 0.02)
 
 
