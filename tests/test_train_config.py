@@ -42,6 +42,7 @@ def test_shipped_settings_files_are_what_the_manifests_commands_resolve_to(polic
         if phase in hyper:
             assert hyper[phase] == from_file.model_dump(mode="json")[phase]
     assert hyper["hidden"] == from_file.hidden and hyper.get("envs", 2) == from_file.envs
+    assert man["settings"].get("jerk_penalty", 0.0) == from_file.jerk_penalty
     seed_paths = man.get("seed_paths", man.get("seeds"))  # the shipped manifests: "seeds"
     assert (man["algo"], man["policy"], man["tasks"], seed_paths, man["subspace_feature"]) == (
         from_file.algo,
@@ -114,3 +115,39 @@ def test_the_settings_file_round_trips(tmp_path):
     g.write_text(yaml.safe_dump(c.model_dump(mode="json")))
     assert load_train_config(g) == c and c.dagger.iterations == 2 and c.subspace
     assert Path(g).read_text().count("\n") > 30  # every field written out
+
+
+def test_jerk_penalty_shapes_only_the_training_reward():
+    """`--jerk-penalty` sets the field; the factory's env subtracts weight x jerk / 1,000 from a
+    move's reward, leaves a failed move's (no jerk) alone, and forwards the learner's masks."""
+    import gymnasium as gym
+    import numpy as np
+
+    from hap_gym.training.common import JerkPenalty
+
+    c = _settings([ENV, "--out", "x", "--algo", "ppo", "--jerk-penalty", "0.05"])
+    assert c.jerk_penalty == 0.05 and _settings([ENV, "--out", "x"]).jerk_penalty == 0.0
+    with pytest.raises(ValueError, match="jerk_penalty"):
+        TrainConfig(env=ENV, jerk_penalty=-1.0)
+    with pytest.raises(ValueError, match="jerk_penalty shapes PPO"):
+        TrainConfig(env=ENV, algo="bc", jerk_penalty=0.05)
+
+    class Moves(gym.Env):
+        observation_space = gym.spaces.Discrete(1)
+        action_space = gym.spaces.Discrete(1)
+        jerks = [2000.0, float("nan"), 0.0]
+
+        def reset(self, seed=None, options=None):
+            return 0, {}
+
+        def step(self, action):
+            return 0, -1.0, False, False, {"segment": {"max_jerk": self.jerks.pop(0)}}
+
+        def action_masks(self):
+            return np.array([True])
+
+    env = JerkPenalty(Moves(), 0.05)
+    assert [env.step(0)[1] for _ in range(3)] == pytest.approx([-1.1, -1.0, -1.0])
+    assert env.action_masks().tolist() == [True]
+    with pytest.raises(ValueError, match="jerk penalty"):
+        JerkPenalty(Moves(), float("nan"))

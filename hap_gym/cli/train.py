@@ -38,6 +38,7 @@ FLAG_FIELDS: dict[str, tuple[str, ...]] = {
     "eval_episodes": ("eval_episodes",),
     "checkpoint_every": ("checkpoint_every",),
     "seed_paths": ("seed_paths",),
+    "jerk_penalty": ("jerk_penalty",),
 }
 
 
@@ -165,6 +166,12 @@ def add_parser(sub: Any) -> None:
         "the policy's motion seeds when it acts as an agent (--seeds: its name before)",
         "--seeds",
         choices=list(get_args(PolicySeeds)),
+    )
+    opt(
+        "--jerk-penalty",
+        ("jerk_penalty",),
+        "PPO: training reward minus this many s per 1,000 of a move's paper-measure jerk",
+        type=float,
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run, check=check)

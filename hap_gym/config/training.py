@@ -98,6 +98,12 @@ class TrainConfig(_Strict):
     seed_paths: PolicySeeds = Field(
         "roadmap", description="the policy's motion seeds as an agent (roadmap, hybrid, straight)"
     )
+    jerk_penalty: float = Field(
+        0.0,
+        ge=0,
+        description="PPO: the training reward is the env's minus this many seconds per 1,000 "
+        "of each move's paper-measure max jerk (0: the env's reward; validation always uses it)",
+    )
     dataset: str | None = Field(
         None,
         description="bc: learn from this dataset (minari:ID, a Minari dataset of the expert's "
@@ -112,6 +118,8 @@ class TrainConfig(_Strict):
     def _consistent(self) -> TrainConfig:
         if self.policy == "mlp" and self.algo != "ppo":
             raise ValueError("policy mlp is the flat PPO baseline: use it with algo ppo")
+        if self.jerk_penalty > 0 and self.algo not in ("ppo", "bc+ppo"):
+            raise ValueError("jerk_penalty shapes PPO's reward: use it with algo ppo or bc+ppo")
         if self.policy == "mlp" and self.subspace:
             raise ValueError("subspace is a pointer-policy feature (policy pointer)")
         if self.dataset is not None:

@@ -10,6 +10,7 @@ Seed splits (disjoint, so no reported figure is on a training or validation epis
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -65,18 +66,45 @@ class NoIdleHome(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return learner_masks(self.env.action_masks()[:-1], np.array(self.env.unwrapped.at_home))
 
 
+class JerkPenalty(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Training-only reward shaping: the env's reward minus `weight` seconds per 1,000 of the
+    move's paper-measure max jerk (`info["segment"]["max_jerk"]`; a failed move has none). The
+    env's return is execution time and failures only, so nothing else pays for smoothness; the
+    validation curve and every evaluation use the env's own reward."""
+
+    def __init__(self, env: gym.Env, weight: float) -> None:
+        if not (math.isfinite(weight) and weight >= 0):
+            raise ValueError(f"jerk penalty weight must be finite and >= 0, not {weight!r}")
+        gym.utils.RecordConstructorArgs.__init__(self, weight=weight)
+        gym.Wrapper.__init__(self, env)
+        self.weight = float(weight)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        jerk = float(info.get("segment", {}).get("max_jerk", math.nan))
+        if math.isfinite(jerk):
+            reward = float(reward) - self.weight * jerk / 1000.0
+        return obs, reward, terminated, truncated, info
+
+    def action_masks(self) -> np.ndarray:
+        return self.env.action_masks()
+
+
 @dataclass
 class EnvFactory:
-    """A picklable env constructor for SubprocVecEnv workers."""
+    """A picklable env constructor for SubprocVecEnv workers (`jerk_penalty` > 0: the
+    training reward is shaped by `JerkPenalty`)."""
 
     env_name: str
     tasks: int
     max_tasks: int | None
     motion: str
     subspace: HAPOnlineSpec | None  # the subspace feature's online settings (None: no feature)
+    jerk_penalty: float = 0.0
 
     def __call__(self) -> gym.Env:
         torch.set_num_threads(1)
-        return NoIdleHome(
+        env = NoIdleHome(
             learner_env(self.env_name, self.tasks, self.max_tasks, self.motion, self.subspace, True)
         )
+        return JerkPenalty(env, self.jerk_penalty) if self.jerk_penalty > 0 else env

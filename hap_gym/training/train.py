@@ -363,7 +363,9 @@ class Trainer:
 
         a = self.config
         st = a.ppo_settings(from_weights=init == "bc")
-        factory = EnvFactory(a.env, a.tasks, None, "fast", self.online if a.subspace else None)
+        factory = EnvFactory(
+            a.env, a.tasks, None, "fast", self.online if a.subspace else None, a.jerk_penalty
+        )
         vec = make_vec_env(factory, a.envs, seed=a.seed * 100_000 + 60_000 + 10_000)
         tb = self.out / "tb" if self.tb is not None else None
         net_cfg = self.net.config() if self.net is not None else None
