@@ -1,9 +1,7 @@
-# Training settings of the shipped policy assets/policies/bc-sawyer (code git:10a81b7):
-# every setting its manifest's command resolves to, and its manifest's hyperparameters.
+# Training settings of the shipped policy assets/policies/bc-sawyer (code git:40b8cf8, the
+# Sawyer's retuned fast mode): every setting its manifest's command resolves to, and its
+# manifest's hyperparameters. It was trained with exactly these settings by
 #   hap-gym train bookshelf-sawyer --config hyperparams/bc-sawyer.yaml --out runs/bc-sawyer
-# trains with exactly these settings. The command it was trained with:
-#   hap-gym train bookshelf-sawyer --algo bc --subspace --tasks 10 --timesteps 1000 --epochs 15
-#   --eval-episodes 4 --no-progress --out runs/bc-sawyer4
 env: bookshelf-sawyer
 algo: bc
 policy: pointer

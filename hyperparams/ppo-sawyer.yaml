@@ -1,5 +1,6 @@
 # Training settings of the shipped policy assets/policies/ppo-sawyer: PPO from scratch (pointer
-# network, 2 envs, 60k env steps of 10-task episodes in fast mode). It trains with exactly these settings:
+# network, 2 envs, 60k env steps of 10-task episodes in fast mode; code git:40b8cf8, the Sawyer's
+# retuned fast mode). It trains with exactly these settings:
 #   hap-gym train bookshelf-sawyer --config hyperparams/ppo-sawyer.yaml --out runs/ppo-sawyer
 env: bookshelf-sawyer
 algo: ppo
