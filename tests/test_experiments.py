@@ -137,6 +137,40 @@ def test_resume_skips_finished_rows_and_reruns_missing(inline_sweep, tmp_path):
         run_benchmark(ENV, AGENTS, TASKS, 1, 7, "full", out, log=_quiet)
 
 
+def test_a_killed_runs_record_is_on_disk_after_every_trial(inline_sweep, tmp_path):
+    """sweep.json holds the running run's record, refreshed after each trial: a run killed
+    between trials (no finally, no except) still counts its trials and wall time. Checked from
+    the log line that follows the first trial, before the run ends."""
+    out = tmp_path / "killed"
+    (out / "rows").mkdir(parents=True)
+    src = sorted((inline_sweep / "rows").glob("*.json"))
+    for p in src[:-2]:
+        (out / "rows" / p.name).write_text(p.read_text())
+    seen: list[dict] = []
+
+    def log(msg: str) -> None:
+        if msg.startswith("[1/2]"):
+            seen.append(json.loads((out / "sweep.json").read_text())["runs"][-1])
+
+    state = run_benchmark(ENV, AGENTS, TASKS, 1, 7, "fast", out, workers=0, log=log)
+    assert len(seen) == 1
+    assert seen[0]["trials_run"] == 1 and seen[0]["finished"] is False
+    assert seen[0]["wall_time_s"] > 0
+    final = state["runs"][-1]
+    assert final["trials_run"] == 2 and final["finished"] is True
+    assert final["wall_time_s"] >= seen[0]["wall_time_s"]
+    assert len(json.loads((out / "sweep.json").read_text())["runs"]) == 1
+    # The report counts a killed run's time and says that it stopped.
+    from hap_gym.experiments.report import write_report
+
+    doc = json.loads((out / "sweep.json").read_text())
+    doc["runs"].insert(0, {**seen[0], "wall_time_s": 600.0})
+    (out / "sweep.json").write_text(json.dumps(doc))
+    text = write_report(out).read_text()
+    wall = (600.0 + final["wall_time_s"]) / 60
+    assert f"Wall time of the runs: {wall:.1f} min over 2 run(s) (1 stopped before the end)" in text
+
+
 def test_failing_trial_recorded_and_sweep_goes_on(tmp_path, monkeypatch):
     real = TrialRunner._episode
 

@@ -323,6 +323,7 @@ def write_report(out: Path) -> Path:
     L.append(f"# {env}: the paper's experiment ({PAPER_FIGURE.get(env, '')})\n")
     runs = settings.get("runs", [])
     wall = sum(r.get("wall_time_s", 0.0) for r in runs)
+    stopped = sum(r.get("finished") is False for r in runs)  # older records have no "finished"
     refs = [
         r.get(k) for r in runs for k in ("machine_reference_s_start", "machine_reference_s_end")
     ]
@@ -331,7 +332,8 @@ def write_report(out: Path) -> Path:
         f"{len(rows)} rows: agents {', '.join(label(a, env) for a in tab)}; task counts "
         f"{', '.join(map(str, counts))}; {trials} trials per setting (the paper: 50); "
         f"motion `{rows[0]['motion']}`; sweep seed {rows[0]['sweep_seed']}. Wall time of the "
-        f"runs: {wall / 60:.1f} min"
+        f"runs: {wall / 60:.1f} min over {len(runs)} run(s)"
+        + (f" ({stopped} stopped before the end)" if stopped else "")
         + (f", workers {', '.join(str(r['workers']) for r in runs if r.get('workers'))}")
         + (f"; machine_reference_s {min(refs):.3f}-{max(refs):.3f}" if refs else "")
         + ".\n"

@@ -127,6 +127,16 @@ def run_benchmark(
     t0 = time.perf_counter()
     interrupted = False
     executor = None
+    # The run's record is in sweep.json from its start and refreshed after every trial, so a run
+    # that is killed (SIGKILL, a machine shut down) still counts in the report's wall time.
+    run["finished"] = False
+    state["runs"].append(run)
+
+    def save_state() -> None:
+        run["wall_time_s"] = time.perf_counter() - t0
+        write_atomic(out / "sweep.json", json.dumps(state, indent=2))
+
+    save_state()
     try:
         if todo:
             executor = make_executor(config, seed, workers, ray)
@@ -136,6 +146,7 @@ def run_benchmark(
                 write_atomic(out / "rows" / f"{key.row_id}.json", json.dumps(row))
                 run["trials_run"] = i
                 run["failed"] += row["status"] != "ok"
+                save_state()
                 el = time.perf_counter() - t0
                 eta = el / i * (len(todo) - i)
                 status = "ok" if row["status"] == "ok" else f"FAILED ({row['error'][:120]})"
@@ -150,11 +161,10 @@ def run_benchmark(
     finally:
         if executor is not None:
             executor.close()
-        run["wall_time_s"] = time.perf_counter() - t0
         run["interrupted"] = interrupted
+        run["finished"] = not interrupted
         run["machine_reference_s_end"] = machine_reference() if machine_reference and todo else None
-        state["runs"].append(run)
-        write_atomic(out / "sweep.json", json.dumps(state, indent=2))
+        save_state()
         n = consolidate(out)
         log(f"{n} rows -> {out / 'rows.parquet'} and rows.csv")
     if interrupted:
