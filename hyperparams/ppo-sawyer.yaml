@@ -1,6 +1,8 @@
 # Training settings of the shipped policy assets/policies/ppo-sawyer: PPO from scratch (pointer
-# network, 2 envs, 60k env steps of 10-task episodes in fast mode; code git:40b8cf8, the Sawyer's
-# retuned fast mode). It trains with exactly these settings:
+# network, 2 envs, 60k env steps of 10-task episodes in fast mode; the Sawyer's retuned fast mode of
+# code 40b8cf8, trained at git:da77465). Seed 2 of seeds 0, 1 and 2, chosen by 20 full-mode episodes
+# on seeds 6,000,000-6,000,019, which no training, validation or test run touches (README:
+# "Learned policies"). It trains with exactly these settings:
 #   hap-gym train bookshelf-sawyer --config hyperparams/ppo-sawyer.yaml --out runs/ppo-sawyer
 env: bookshelf-sawyer
 algo: ppo
@@ -9,7 +11,7 @@ timesteps: 60000
 bc_timesteps: 2000
 tasks: 10
 envs: 2
-seed: 0
+seed: 2
 subspace: false
 hidden: 32
 eval_episodes: 4
