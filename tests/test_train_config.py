@@ -43,6 +43,7 @@ def test_shipped_settings_files_are_what_the_manifests_commands_resolve_to(polic
             assert hyper[phase] == from_file.model_dump(mode="json")[phase]
     assert hyper["hidden"] == from_file.hidden and hyper.get("envs", 2) == from_file.envs
     assert man["settings"].get("jerk_penalty", 0.0) == from_file.jerk_penalty
+    assert man["settings"].get("expert", "hap") == from_file.expert
     seed_paths = man.get("seed_paths", man.get("seeds"))  # the shipped manifests: "seeds"
     assert (man["algo"], man["policy"], man["tasks"], seed_paths, man["subspace_feature"]) == (
         from_file.algo,
@@ -151,3 +152,18 @@ def test_jerk_penalty_shapes_only_the_training_reward():
     assert env.action_masks().tolist() == [True]
     with pytest.raises(ValueError, match="jerk penalty"):
         JerkPenalty(Moves(), float("nan"))
+
+
+def test_the_expert_is_a_planner_imitated_by_bc_dagger_or_bc_ppo():
+    """`--expert` names the planner agent that BC, DAgger and bc+ppo imitate (HAP by default);
+    a learned policy, an unknown name and PPO from scratch with an expert are refused, naming
+    the field."""
+    assert TrainConfig(env=ENV).expert == "hap"
+    c = _settings([ENV, "--out", "x", "--algo", "bc+ppo", "--expert", "robotsp"])
+    assert (c.algo, c.expert) == ("bc+ppo", "robotsp")
+    with pytest.raises(ValueError, match="expert: 'ppo-ur5' is a learned policy"):
+        TrainConfig(env=ENV, algo="bc", expert="ppo-ur5")
+    with pytest.raises(ValueError, match="expert: .*no-such-agent"):
+        TrainConfig(env=ENV, algo="bc", expert="no-such-agent")
+    with pytest.raises(ValueError, match="expert: 'robotsp' is imitated by bc, dagger or bc"):
+        TrainConfig(env=ENV, algo="ppo", expert="robotsp")

@@ -251,3 +251,28 @@ def test_every_shipped_policy_agent_loads_its_weights():
         net.load_state_dict(state, strict=True)
         assert man["command"].startswith(f"hap-gym train {man['env']} "), name
         assert agent_file(name).is_file()
+
+
+def test_bc_imitates_the_expert_its_settings_name(env, tmp_path, capsys):
+    """`train --algo bc --expert greedy` labels its dataset with greedy's actions (the same rows
+    as collecting greedy on the run's seeds, not HAP's) and records the expert; a rerun into the
+    same folder with another expert refuses the dataset instead of training on it."""
+    from hap_gym.cli import main
+
+    out = tmp_path / "bc-greedy"
+    common = ["train", ENV, "--algo", "bc", "--tasks", "3", "--timesteps", "12", "--epochs", "1"]
+    common += ["--eval-episodes", "1", "--no-progress", "--out", str(out)]
+    assert main([*common, "--expert", "greedy"]) == 0
+    data = Dataset.load_npz(out / "dataset.npz")
+    assert data.meta["expert"] == "greedy"
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["settings"]["expert"] == "greedy"
+    seeds = data.meta["seeds"]
+    greedy = collect(env, make_agent("greedy", env), seeds, HAP_ONLINE, max_steps=12)
+    hap = collect(env, make_agent("hap", env), seeds, HAP_ONLINE, max_steps=12)
+    np.testing.assert_array_equal(data.expert, greedy.expert)
+    assert len(hap.expert) != len(greedy.expert) or (hap.expert != greedy.expert).any()
+    capsys.readouterr()
+    assert main([*common, "--expert", "hap"]) != 0
+    err = capsys.readouterr().err
+    assert "a dataset of expert 'greedy'" in err and "this run's expert is 'hap'" in err

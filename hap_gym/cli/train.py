@@ -39,6 +39,7 @@ FLAG_FIELDS: dict[str, tuple[str, ...]] = {
     "checkpoint_every": ("checkpoint_every",),
     "seed_paths": ("seed_paths",),
     "jerk_penalty": ("jerk_penalty",),
+    "expert": ("expert",),
 }
 
 
@@ -123,6 +124,7 @@ def add_parser(sub: Any) -> None:
 
     opt("--algo", ("algo",), "algorithm", choices=list(ALGOS))
     opt("--dataset", ("dataset",), "bc: learn from minari:ID instead of collecting a dataset")
+    opt("--expert", ("expert",), "bc, dagger, bc+ppo: the planner agent imitated")
     opt("--policy", ("policy",), "policy network", choices=["pointer", "mlp"])
     opt("--timesteps", ("timesteps",), "env steps (see the docs)", type=int)
     opt("--bc-timesteps", ("bc_timesteps",), "bc+ppo: BC dataset steps", type=int)

@@ -104,6 +104,11 @@ class TrainConfig(_Strict):
         description="PPO: the training reward is the env's minus this many seconds per 1,000 "
         "of each move's paper-measure max jerk (0: the env's reward; validation always uses it)",
     )
+    expert: str = Field(
+        "hap",
+        description="bc, dagger, bc+ppo: the planner agent (agents/<name>.yaml or a YAML path) "
+        "whose actions are imitated",
+    )
     dataset: str | None = Field(
         None,
         description="bc: learn from this dataset (minari:ID, a Minari dataset of the expert's "
@@ -122,6 +127,8 @@ class TrainConfig(_Strict):
             raise ValueError("jerk_penalty shapes PPO's reward: use it with algo ppo or bc+ppo")
         if self.policy == "mlp" and self.subspace:
             raise ValueError("subspace is a pointer-policy feature (policy pointer)")
+        if self.expert != "hap":
+            _check_expert(self.expert, self.algo)
         if self.dataset is not None:
             if self.algo != "bc":
                 raise ValueError("dataset: only bc learns from a given dataset")
@@ -146,6 +153,24 @@ class TrainConfig(_Strict):
     def ppo_settings(self, from_weights: bool) -> PPOSpec:
         """PPO's settings: `fine_tune` when starting from given (cloned) weights, else `ppo`."""
         return self.fine_tune if from_weights else self.ppo
+
+
+def _check_expert(name: str, algo: str) -> None:
+    """An expert other than HAP must be a planner agent file, and only the imitation phases
+    (bc, dagger, bc+ppo) use one."""
+    from hap_gym.config.agents import PolicyAgentConfig, load_agent_config
+
+    if algo == "ppo":
+        raise ValueError(f"expert: {name!r} is imitated by bc, dagger or bc+ppo, not by ppo")
+    try:
+        cfg = load_agent_config(name)
+    except ValueError as e:
+        raise ValueError(f"expert: {e}") from None
+    if isinstance(cfg, PolicyAgentConfig):
+        raise ValueError(
+            f"expert: {name!r} is a learned policy; the expert must be a planner (hap, robotsp, "
+            "cluster-rtsp, greedy, ...)"
+        )
 
 
 def config_file(name: str | Path) -> Path:

@@ -207,6 +207,7 @@ def collect(
             "episodes": n_ep,
             "seeds": [int(s) for s in seeds[:n_ep]],
             "beta": float(beta),
+            "expert": str(getattr(expert, "name", "")),
             "mean_return": float(np.mean(ep_returns)) if ep_returns else None,
         },
     )

@@ -28,7 +28,7 @@ import numpy as np
 from hap_gym.config.training import TrainConfig
 
 CHECKPOINTS = "checkpoints"
-EXPERT = "hap"  # the agent file of the expert that BC and DAgger imitate
+ONLINE_FROM = "hap"  # the agent file whose online settings label subspaces (features, seeds)
 
 
 def train(
@@ -69,7 +69,7 @@ class Trainer:
 
         self.env = learner_env(c.env, c.tasks, motion="fast")
         # the expert's online settings: its subspaces are the feature's and the roadmap seeds'
-        self.online = load_agent_config(EXPERT).online
+        self.online = load_agent_config(ONLINE_FROM).online
         self.spec = feature_spec_for(self.env, subspace=c.subspace)
         self.net = PointerNet(self.spec, hidden=c.hidden) if c.policy == "pointer" else None
         self.curve_path = self.out / "curve.csv"
@@ -229,7 +229,7 @@ class Trainer:
     def _expert(self):
         from hap_gym.agents import make as make_agent
 
-        return make_agent(EXPERT, self.env)
+        return make_agent(self.config.expert, self.env)
 
     def _collect(self, seeds, steps, learner=None, beta=1.0, rng=None):
         from hap_gym.training.dataset import collect
@@ -266,6 +266,12 @@ class Trainer:
             self.log(f"dataset {a.dataset}: {len(data)} rows from {data.meta['episodes']} episodes")
         elif path.is_file():
             data = Dataset.load_npz(path)
+            had = data.meta.get("expert", "hap")  # datasets before the setting: HAP's
+            if had != a.expert:
+                raise ValueError(
+                    f"{path}: a dataset of expert {had!r}, and this run's expert is "
+                    f"{a.expert!r}: train into another --out or remove it"
+                )
             self.log(f"dataset {path}: {len(data)} rows (reused)")
         else:
             seeds = [train_seed(a.seed, i) for i in range(10 * steps)]
