@@ -38,9 +38,13 @@ def test_shipped_settings_files_are_what_the_manifests_commands_resolve_to(polic
         from_file
     )
     hyper = man["hyperparameters"]
+    used = {  # bc+ppo's PPO phase runs with the fine_tune settings
+        "bc": from_file.bc.model_dump(mode="json"),
+        "ppo": from_file.ppo_settings(from_file.algo == "bc+ppo").model_dump(mode="json"),
+    }
     for phase in ("bc", "ppo"):
         if phase in hyper:
-            assert hyper[phase] == from_file.model_dump(mode="json")[phase]
+            assert hyper[phase] == used[phase]
     assert hyper["hidden"] == from_file.hidden and hyper.get("envs", 2) == from_file.envs
     assert man["settings"].get("jerk_penalty", 0.0) == from_file.jerk_penalty
     assert man["settings"].get("expert", "hap") == from_file.expert
