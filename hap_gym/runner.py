@@ -154,15 +154,19 @@ def run_episode(
 
 
 def run_episodes(
-    env: gym.Env, agent: Agent, seeds: Sequence[int], label: str | None = None
+    env: gym.Env,
+    agent: Agent,
+    seeds: Sequence[int],
+    label: str | None = None,
+    on_step: StepCallback | None = None,
 ) -> list[EpisodeRecord]:
     """`run_episode` on each seed in turn with one agent (its state carries over, as an agent's
-    would); `label`: a progress line per episode on stderr."""
+    would); `label`: a progress line per episode on stderr; `on_step` as `run_episode`'s."""
     import sys
 
     out = []
     for i, seed in enumerate(seeds):
-        out.append(run_episode(env, agent, int(seed)))
+        out.append(run_episode(env, agent, int(seed), on_step=on_step))
         if label is not None:
             print(f"  {label}: episode {i + 1}/{len(seeds)}", file=sys.stderr, flush=True)
     return out

@@ -276,3 +276,50 @@ def test_bc_imitates_the_expert_its_settings_name(env, tmp_path, capsys):
     assert main([*common, "--expert", "hap"]) != 0
     err = capsys.readouterr().err
     assert "a dataset of expert 'greedy'" in err and "this run's expert is 'hap'" in err
+
+
+def test_move_kinds_classify_each_move_by_its_ends():
+    """A tour home -> subspace 0 -> 0 -> (failed) -> subspace 1 -> unmapped -> home: each move gets
+    its kind from where it started and ended (a failed move stays where it was), and the jerk
+    shares and means come from the successful moves only."""
+    from hap_gym.training.bench import move_kinds
+
+    def seg(ok, jerk, length=1.0, t=0.5):
+        return {"success": ok, "max_jerk": jerk if ok else float("nan"), "path_length": length,
+                "exec_time_s": t if ok else 0.0}  # fmt: skip
+
+    K = 3  # "no subspace"
+    segs = [seg(True, 100.0), seg(True, 300.0), seg(False, 0.0), seg(True, 500.0),
+            seg(True, 50.0), seg(True, 50.0, 2.0, 1.0)]  # fmt: skip
+    ends = [0, 0, 0, 1, K, -1]
+    out = move_kinds([segs], [ends], K)
+    assert out["home->task"]["moves"] == 1 and out["home->task"]["max_jerk_mean"] == 100.0
+    same = out["task->task same subspace"]
+    assert (same["moves"], same["failed"], same["max_jerk_mean"]) == (2, 1, 300.0)
+    other = out["task->task other"]  # 0 -> 1 and 1 -> unmapped
+    assert (other["moves"], other["max_jerk_mean"], other["max_jerk_median"]) == (2, 275.0, 275.0)
+    home = out["task->home"]
+    assert (home["moves"], home["path_length_mean"], home["exec_time_mean_s"]) == (1, 2.0, 1.0)
+    assert out["home->home"]["moves"] == 0 and out["home->home"]["max_jerk_mean"] is None
+    assert sum(k["jerk_share"] for k in out.values()) == pytest.approx(1.0)
+    assert other["jerk_share"] == pytest.approx(550.0 / 1000.0)
+    with pytest.raises(ValueError, match="6 segments but 5 end labels"):
+        move_kinds([segs], [ends[:5]], K)
+
+
+def test_bench_policies_moves_hap_never_crosses_subspaces(capsys):
+    """`bench policies --moves`: HAP's tour (its subspaces meet only at home) has no move from
+    one subspace straight to another, each episode leaves and reaches home, and the failed
+    moves are the episodes' failed segments."""
+    from hap_gym.cli import main
+
+    argv = [
+        "bench", "policies", ENV, "--agents", "hap", "--episodes", "2", "--tasks", "4",
+        "--seed", "2000000", "--motion", "fast", "--moves", "--json",
+    ]  # fmt: skip
+    assert main(argv) == 0
+    m = json.loads(capsys.readouterr().out)["agents"]["hap"]
+    kinds = m["moves"]
+    assert kinds["task->task other"]["moves"] == 0
+    assert kinds["home->task"]["moves"] >= 2 and kinds["task->home"]["moves"] >= 2
+    assert sum(k["failed"] for k in kinds.values()) == m["failed_segments"]

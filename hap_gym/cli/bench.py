@@ -52,7 +52,9 @@ def run(args: argparse.Namespace) -> int:
             agents = list(args.agent_list)
             if args.markdown:  # the normalised score needs its references on the same seeds
                 agents += [a for a in ("random", "hap") if a not in agents]
-            result = bench_policies(env, agents, args.episodes, args.tasks, args.seed, args.motion)
+            result = bench_policies(
+                env, agents, args.episodes, args.tasks, args.seed, args.motion, moves=args.moves
+            )
             if args.markdown:
                 from hap_gym.training.bench import policies_markdown
 
@@ -156,6 +158,12 @@ def add_parser(sub: Any) -> None:
         action="store_true",
         help="print the leaderboard table (adds random and hap, the normalised score's "
         "references 0 and 100, if missing)",
+    )
+    pol.add_argument(
+        "--moves",
+        action="store_true",
+        help="per agent, its moves by kind (from or to home, inside one HAP subspace, across) "
+        "with their jerk, path length and execution time",
     )
     fid.add_argument(
         "--agents",

@@ -27,6 +27,82 @@ POLICY_FIELDS = (
 SCORE_REFERENCES = ("random", "hap")
 
 
+#: move kinds of `move_kinds`: a move's ends, home or a task labelled with HAP's subspaces
+MOVE_KINDS = (
+    "home->task",
+    "task->task same subspace",
+    "task->task other",
+    "task->home",
+    "home->home",
+)
+
+
+def move_kinds(
+    segments: list[list[dict[str, Any]]], ends: list[list[int]], none: int
+) -> dict[str, dict[str, Any]]:
+    """Each move by kind, from its episode's segments and the label of where each one ended
+    (`ends`, one list per episode, aligned with its segments: -1 = home, a HAP subspace, or
+    `none` for a configuration no subspace maps; a failed move ends where it started): per kind,
+    the moves, the failed ones, the paper-measure max jerk (mean, median, share of all the
+    successful moves' jerk), the path length and execution time (means). "task->task other"
+    joins two subspaces directly or touches an unmapped configuration; HAP's subspaces meet
+    only at home, so HAP's own tour has none."""
+    rows: list[tuple[str, bool, float, float, float]] = []
+    for segs, labels in zip(segments, ends, strict=True):
+        if len(segs) != len(labels):
+            raise ValueError(f"{len(segs)} segments but {len(labels)} end labels")
+        prev = -1
+        for seg, end in zip(segs, labels, strict=True):
+            ok = bool(seg["success"])
+            here = end if ok else prev
+            if prev == -1:
+                kind = "home->home" if here == -1 else "home->task"
+            elif here == -1:
+                kind = "task->home"
+            else:
+                kind = "task->task same subspace" if here == prev != none else "task->task other"
+            jerk = float(seg.get("max_jerk", float("nan")))
+            rows.append((kind, ok, jerk, float(seg["path_length"]), float(seg["exec_time_s"])))
+            prev = here
+    total = sum(r[2] for r in rows if r[1] and np.isfinite(r[2]))
+    out: dict[str, dict[str, Any]] = {}
+    for kind in MOVE_KINDS:
+        mine = [r for r in rows if r[0] == kind]
+        good = [r for r in mine if r[1] and np.isfinite(r[2])]
+        jerk = np.array([r[2] for r in good])
+        out[kind] = {
+            "moves": len(mine),
+            "failed": sum(not r[1] for r in mine),
+            "max_jerk_mean": float(jerk.mean()) if len(jerk) else None,
+            "max_jerk_median": float(np.median(jerk)) if len(jerk) else None,
+            "jerk_share": float(jerk.sum() / total) if len(jerk) and total > 0 else 0.0,
+            "path_length_mean": float(np.mean([r[3] for r in good])) if good else None,
+            "exec_time_mean_s": float(np.mean([r[4] for r in good])) if good else None,
+        }
+    return out
+
+
+def _end_labeller(env) -> tuple[Any, list[int], int]:
+    """(an `on_step` callback that records, for each planned move, where the robot ended: -1 at
+    home, else the HAP subspace of its configuration (`Subspaces.label` under HAP's online
+    settings), the list it appends to, the label of "no subspace" (K))."""
+    from hap_gym.config.agents import load_agent_config
+    from hap_gym.hap.subspaces import Subspaces
+
+    subspaces = Subspaces.of(env.unwrapped.decomposition, load_agent_config("hap").online)
+    ends: list[int] = []
+
+    def on_step(obs, reward, terminated, truncated, info) -> None:
+        if "segment" not in info:
+            return
+        if bool(np.asarray(obs["at_home"]).reshape(-1)[0]):
+            ends.append(-1)
+        else:
+            ends.append(int(subspaces.label(np.asarray(obs["q"], dtype=float)[None])[0][0]))
+
+    return on_step, ends, subspaces.K
+
+
 def bench_policies(
     env_name: str,
     agents: list[str],
@@ -35,13 +111,15 @@ def bench_policies(
     seed: int = TEST_SEED_BASE,
     motion: str = "fast",
     progress: bool = True,
+    moves: bool = False,
 ) -> dict[str, Any]:
     """Every agent on the same episodes (seeds seed .. seed + episodes - 1); per agent the mean
     return, success rate, execution time per task, max jerk and median decision time (the
     agent's own inference or planning per step: a planner plans at reset, so its first step
     carries the plan). With `random` and `hap` among the agents, each agent's normalised score
     (D4RL's: 100 × (R − R_random) / (R_HAP − R_random), per episode against the two mean returns
-    on the same seeds) and its standard error; every mean return with its standard error."""
+    on the same seeds) and its standard error; every mean return with its standard error.
+    `moves`: per agent also `moves`, its moves by kind (`move_kinds`)."""
 
     from hap_gym.agents import make as make_agent
 
@@ -54,9 +132,15 @@ def bench_policies(
     try:
         for name in agents:
             seeds = range(seed, seed + episodes)
-            eps = run_episodes(env, make_agent(name, env), seeds, name if progress else None)
+            on_step, ends, none = _end_labeller(env) if moves else (None, [], 0)
+            agent = make_agent(name, env)
+            eps = run_episodes(env, agent, seeds, name if progress else None, on_step=on_step)
             s = summarize(eps)
             out[name] = {k: s[k] for k in POLICY_FIELDS}
+            if moves:
+                cut = np.cumsum([len(e.segments) for e in eps])[:-1]
+                per_episode = [list(map(int, c)) for c in np.split(np.asarray(ends), cut)]
+                out[name]["moves"] = move_kinds([e.segments for e in eps], per_episode, none)
             out[name]["stderr_return"] = s["std_return"] / np.sqrt(len(eps))
             out[name]["returns"] = [r.episode_return for r in eps]
     finally:
