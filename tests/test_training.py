@@ -280,9 +280,9 @@ def test_bc_imitates_the_expert_its_settings_name(env, tmp_path, capsys):
 
 def test_move_kinds_classify_each_move_by_its_ends():
     """A tour home -> subspace 0 -> 0 -> (failed) -> subspace 1 -> unmapped -> home: each move gets
-    its kind from where it started and ended (a failed move stays where it was), and the jerk
-    shares and means come from the successful moves only."""
-    from hap_gym.training.bench import move_kinds
+    its kind from where it started and ended (a failed move stays where it was and is counted
+    apart), and the jerk shares and means come from the successful moves only."""
+    from hap_gym.training.bench import MOVE_KINDS, move_kinds
 
     def seg(ok, jerk, length=1.0, t=0.5):
         return {"success": ok, "max_jerk": jerk if ok else float("nan"), "path_length": length,
@@ -295,13 +295,13 @@ def test_move_kinds_classify_each_move_by_its_ends():
     out = move_kinds([segs], [ends], K)
     assert out["home->task"]["moves"] == 1 and out["home->task"]["max_jerk_mean"] == 100.0
     same = out["task->task same subspace"]
-    assert (same["moves"], same["failed"], same["max_jerk_mean"]) == (2, 1, 300.0)
+    assert (same["moves"], same["max_jerk_mean"], out["failed"]["moves"]) == (1, 300.0, 1)
     other = out["task->task other"]  # 0 -> 1 and 1 -> unmapped
     assert (other["moves"], other["max_jerk_mean"], other["max_jerk_median"]) == (2, 275.0, 275.0)
     home = out["task->home"]
     assert (home["moves"], home["path_length_mean"], home["exec_time_mean_s"]) == (1, 2.0, 1.0)
     assert out["home->home"]["moves"] == 0 and out["home->home"]["max_jerk_mean"] is None
-    assert sum(k["jerk_share"] for k in out.values()) == pytest.approx(1.0)
+    assert sum(out[k]["jerk_share"] for k in MOVE_KINDS) == pytest.approx(1.0)
     assert other["jerk_share"] == pytest.approx(550.0 / 1000.0)
     with pytest.raises(ValueError, match="6 segments but 5 end labels"):
         move_kinds([segs], [ends[:5]], K)
@@ -322,4 +322,4 @@ def test_bench_policies_moves_hap_never_crosses_subspaces(capsys):
     kinds = m["moves"]
     assert kinds["task->task other"]["moves"] == 0
     assert kinds["home->task"]["moves"] >= 2 and kinds["task->home"]["moves"] >= 2
-    assert sum(k["failed"] for k in kinds.values()) == m["failed_segments"]
+    assert kinds["failed"]["moves"] == m["failed_segments"]

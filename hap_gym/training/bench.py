@@ -40,21 +40,24 @@ MOVE_KINDS = (
 def move_kinds(
     segments: list[list[dict[str, Any]]], ends: list[list[int]], none: int
 ) -> dict[str, dict[str, Any]]:
-    """Each move by kind, from its episode's segments and the label of where each one ended
-    (`ends`, one list per episode, aligned with its segments: -1 = home, a HAP subspace, or
-    `none` for a configuration no subspace maps; a failed move ends where it started): per kind,
-    the moves, the failed ones, the paper-measure max jerk (mean, median, share of all the
-    successful moves' jerk), the path length and execution time (means). "task->task other"
-    joins two subspaces directly or touches an unmapped configuration; HAP's subspaces meet
-    only at home, so HAP's own tour has none."""
-    rows: list[tuple[str, bool, float, float, float]] = []
+    """Each successful move by kind, from its episode's segments and the label of where each
+    move ended (`ends`, one list per episode, aligned with its segments: -1 = home, a HAP
+    subspace, or `none` for a configuration no subspace maps): per kind, the moves, the
+    paper-measure max jerk (mean, median, share of all the successful moves' jerk), the path
+    length and execution time (means). A failed move leaves the robot where it was and its
+    goal's subspace is not known: failed moves are counted apart (`failed`). "task->task
+    other" joins two subspaces directly or touches an unmapped configuration; HAP's subspaces
+    meet only at home, so HAP's own tour has none."""
+    rows: list[tuple[str, float, float, float]] = []
+    failed = 0
     for segs, labels in zip(segments, ends, strict=True):
         if len(segs) != len(labels):
             raise ValueError(f"{len(segs)} segments but {len(labels)} end labels")
         prev = -1
-        for seg, end in zip(segs, labels, strict=True):
-            ok = bool(seg["success"])
-            here = end if ok else prev
+        for seg, here in zip(segs, labels, strict=True):
+            if not seg["success"]:
+                failed += 1
+                continue
             if prev == -1:
                 kind = "home->home" if here == -1 else "home->task"
             elif here == -1:
@@ -62,22 +65,21 @@ def move_kinds(
             else:
                 kind = "task->task same subspace" if here == prev != none else "task->task other"
             jerk = float(seg.get("max_jerk", float("nan")))
-            rows.append((kind, ok, jerk, float(seg["path_length"]), float(seg["exec_time_s"])))
+            rows.append((kind, jerk, float(seg["path_length"]), float(seg["exec_time_s"])))
             prev = here
-    total = sum(r[2] for r in rows if r[1] and np.isfinite(r[2]))
-    out: dict[str, dict[str, Any]] = {}
+    total = sum(r[1] for r in rows if np.isfinite(r[1]))
+    out: dict[str, dict[str, Any]] = {"failed": {"moves": failed}}
     for kind in MOVE_KINDS:
         mine = [r for r in rows if r[0] == kind]
-        good = [r for r in mine if r[1] and np.isfinite(r[2])]
-        jerk = np.array([r[2] for r in good])
+        good = [r for r in mine if np.isfinite(r[1])]
+        jerk = np.array([r[1] for r in good])
         out[kind] = {
             "moves": len(mine),
-            "failed": sum(not r[1] for r in mine),
             "max_jerk_mean": float(jerk.mean()) if len(jerk) else None,
             "max_jerk_median": float(np.median(jerk)) if len(jerk) else None,
             "jerk_share": float(jerk.sum() / total) if len(jerk) and total > 0 else 0.0,
-            "path_length_mean": float(np.mean([r[3] for r in good])) if good else None,
-            "exec_time_mean_s": float(np.mean([r[4] for r in good])) if good else None,
+            "path_length_mean": float(np.mean([r[2] for r in good])) if good else None,
+            "exec_time_mean_s": float(np.mean([r[3] for r in good])) if good else None,
         }
     return out
 
