@@ -305,6 +305,10 @@ def test_move_kinds_classify_each_move_by_its_ends():
     assert other["jerk_share"] == pytest.approx(550.0 / 1000.0)
     with pytest.raises(ValueError, match="6 segments but 5 end labels"):
         move_kinds([segs], [ends[:5]], K)
+    assert "node_distance_mean" not in same
+    near = move_kinds([segs], [ends], K, [[0.1, 0.3, 0.3, 0.2, 2.0, 0.0]])
+    assert near["task->task same subspace"]["node_distance_mean"] == pytest.approx(0.3)
+    assert near["task->task other"]["node_distance_mean"] == pytest.approx(1.1)
 
 
 def test_bench_policies_moves_hap_never_crosses_subspaces(capsys):
@@ -323,3 +327,5 @@ def test_bench_policies_moves_hap_never_crosses_subspaces(capsys):
     assert kinds["task->task other"]["moves"] == 0
     assert kinds["home->task"]["moves"] >= 2 and kinds["task->home"]["moves"] >= 2
     assert kinds["failed"]["moves"] == m["failed_segments"]
+    # HAP's goals are its subspaces' mapped configurations: within the match threshold (0.7)
+    assert kinds["task->task same subspace"]["node_distance_mean"] < 0.7

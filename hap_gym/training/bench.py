@@ -38,23 +38,30 @@ MOVE_KINDS = (
 
 
 def move_kinds(
-    segments: list[list[dict[str, Any]]], ends: list[list[int]], none: int
+    segments: list[list[dict[str, Any]]],
+    ends: list[list[int]],
+    none: int,
+    distances: list[list[float]] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Each successful move by kind, from its episode's segments and the label of where each
     move ended (`ends`, one list per episode, aligned with its segments: -1 = home, a HAP
     subspace, or `none` for a configuration no subspace maps): per kind, the moves, the
     paper-measure max jerk (mean, median, share of all the successful moves' jerk), the path
-    length and execution time (means). A failed move leaves the robot where it was and its
-    goal's subspace is not known: failed moves are counted apart (`failed`). "task->task
-    other" joins two subspaces directly or touches an unmapped configuration; HAP's subspaces
-    meet only at home, so HAP's own tour has none."""
-    rows: list[tuple[str, float, float, float]] = []
+    length and execution time (means); with `distances` (aligned with `ends`: each end
+    configuration's C-space distance to its nearest mapped roadmap node, 0 at home) their
+    mean, `node_distance_mean`: how far the goals lie from HAP's own choice of configuration.
+    A failed move leaves the robot where it was and its goal's subspace is not known: failed
+    moves are counted apart (`failed`). "task->task other" joins two subspaces directly or
+    touches an unmapped configuration; HAP's subspaces meet only at home, so HAP's own tour
+    has none."""
+    rows: list[tuple[str, float, float, float, float]] = []
     failed = 0
-    for segs, labels in zip(segments, ends, strict=True):
-        if len(segs) != len(labels):
+    dists = distances if distances is not None else [[np.nan] * len(e) for e in ends]
+    for segs, labels, dist in zip(segments, ends, dists, strict=True):
+        if not len(segs) == len(labels) == len(dist):
             raise ValueError(f"{len(segs)} segments but {len(labels)} end labels")
         prev = -1
-        for seg, here in zip(segs, labels, strict=True):
+        for seg, here, d in zip(segs, labels, dist, strict=True):
             if not seg["success"]:
                 failed += 1
                 continue
@@ -65,7 +72,7 @@ def move_kinds(
             else:
                 kind = "task->task same subspace" if here == prev != none else "task->task other"
             jerk = float(seg.get("max_jerk", float("nan")))
-            rows.append((kind, jerk, float(seg["path_length"]), float(seg["exec_time_s"])))
+            rows.append((kind, jerk, float(seg["path_length"]), float(seg["exec_time_s"]), d))
             prev = here
     total = sum(r[1] for r in rows if np.isfinite(r[1]))
     out: dict[str, dict[str, Any]] = {"failed": {"moves": failed}}
@@ -81,28 +88,36 @@ def move_kinds(
             "path_length_mean": float(np.mean([r[2] for r in good])) if good else None,
             "exec_time_mean_s": float(np.mean([r[3] for r in good])) if good else None,
         }
+        if distances is not None:
+            d = [r[4] for r in mine]
+            out[kind]["node_distance_mean"] = float(np.mean(d)) if d else None
     return out
 
 
-def _end_labeller(env) -> tuple[Any, list[int], int]:
+def _end_labeller(env) -> tuple[Any, list[int], list[float], int]:
     """(an `on_step` callback that records, for each planned move, where the robot ended: -1 at
     home, else the HAP subspace of its configuration (`Subspaces.label` under HAP's online
-    settings), the list it appends to, the label of "no subspace" (K))."""
+    settings), and its distance to the nearest mapped node; the two lists it appends to; the
+    label of "no subspace" (K))."""
     from hap_gym.config.agents import load_agent_config
     from hap_gym.hap.subspaces import Subspaces
 
     subspaces = Subspaces.of(env.unwrapped.decomposition, load_agent_config("hap").online)
     ends: list[int] = []
+    dists: list[float] = []
 
     def on_step(obs, reward, terminated, truncated, info) -> None:
         if "segment" not in info:
             return
         if bool(np.asarray(obs["at_home"]).reshape(-1)[0]):
             ends.append(-1)
+            dists.append(0.0)
         else:
-            ends.append(int(subspaces.label(np.asarray(obs["q"], dtype=float)[None])[0][0]))
+            sub, _, dist = subspaces.label(np.asarray(obs["q"], dtype=float)[None])
+            ends.append(int(sub[0]))
+            dists.append(float(dist[0]))
 
-    return on_step, ends, subspaces.K
+    return on_step, ends, dists, subspaces.K
 
 
 def bench_policies(
@@ -134,7 +149,7 @@ def bench_policies(
     try:
         for name in agents:
             seeds = range(seed, seed + episodes)
-            on_step, ends, none = _end_labeller(env) if moves else (None, [], 0)
+            on_step, ends, dists, none = _end_labeller(env) if moves else (None, [], [], 0)
             agent = make_agent(name, env)
             eps = run_episodes(env, agent, seeds, name if progress else None, on_step=on_step)
             s = summarize(eps)
@@ -142,7 +157,10 @@ def bench_policies(
             if moves:
                 cut = np.cumsum([len(e.segments) for e in eps])[:-1]
                 per_episode = [list(map(int, c)) for c in np.split(np.asarray(ends), cut)]
-                out[name]["moves"] = move_kinds([e.segments for e in eps], per_episode, none)
+                per_dist = [list(map(float, c)) for c in np.split(np.asarray(dists), cut)]
+                out[name]["moves"] = move_kinds(
+                    [e.segments for e in eps], per_episode, none, per_dist
+                )
             out[name]["stderr_return"] = s["std_return"] / np.sqrt(len(eps))
             out[name]["returns"] = [r.episode_return for r in eps]
     finally:
