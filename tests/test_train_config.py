@@ -38,9 +38,10 @@ def test_shipped_settings_files_are_what_the_manifests_commands_resolve_to(polic
         from_file
     )
     hyper = man["hyperparameters"]
-    used = {  # bc+ppo's PPO phase runs with the fine_tune settings
+    tuned = from_file.algo == "bc+ppo" or from_file.init is not None
+    used = {  # bc+ppo's PPO phase and PPO from an init policy run with the fine_tune settings
         "bc": from_file.bc.model_dump(mode="json"),
-        "ppo": from_file.ppo_settings(from_file.algo == "bc+ppo").model_dump(mode="json"),
+        "ppo": from_file.ppo_settings(tuned).model_dump(mode="json"),
     }
     for phase in ("bc", "ppo"):
         if phase in hyper:
@@ -48,6 +49,8 @@ def test_shipped_settings_files_are_what_the_manifests_commands_resolve_to(polic
     assert hyper["hidden"] == from_file.hidden and hyper.get("envs", 2) == from_file.envs
     assert man["settings"].get("jerk_penalty", 0.0) == from_file.jerk_penalty
     assert man["settings"].get("expert", "hap") == from_file.expert
+    assert man["settings"].get("motion", "fast") == from_file.motion
+    assert man["settings"].get("init") == from_file.init
     seed_paths = man.get("seed_paths", man.get("seeds"))  # the shipped manifests: "seeds"
     assert (man["algo"], man["policy"], man["tasks"], seed_paths, man["subspace_feature"]) == (
         from_file.algo,
@@ -171,3 +174,22 @@ def test_the_expert_is_a_planner_imitated_by_bc_dagger_or_bc_ppo():
         TrainConfig(env=ENV, algo="bc", expert="no-such-agent")
     with pytest.raises(ValueError, match="expert: 'robotsp' is imitated by bc, dagger or bc"):
         TrainConfig(env=ENV, algo="ppo", expert="robotsp")
+
+
+def test_fine_tuning_in_full_mode_is_ppo_of_a_pointer_policy():
+    """`--init` and `--motion` set their fields; fine-tuning from a policy is PPO of a pointer
+    network, and full-mode training is PPO's: anything else is refused, naming the field."""
+    c = _settings([ENV, "--out", "x", "--algo", "ppo", "--init", "assets/policies/ppo-ur5",
+                   "--motion", "full"])  # fmt: skip
+    assert (c.init, c.motion) == ("assets/policies/ppo-ur5", "full")
+    lr = _settings([ENV, "--out", "x", "--algo", "ppo", "--init", "p", "--lr", "0.002"])
+    assert (lr.fine_tune.learning_rate, lr.ppo.learning_rate) == (0.002, 3e-4)  # the phase run
+    assert TrainConfig(env=ENV).motion == "fast" and TrainConfig(env=ENV).init is None
+    with pytest.raises(ValueError, match="init: fine-tuning from 'p' is PPO of a pointer"):
+        TrainConfig(env=ENV, algo="bc", init="p")
+    with pytest.raises(ValueError, match="init: .*policy mlp"):
+        TrainConfig(env=ENV, algo="ppo", policy="mlp", init="p")
+    with pytest.raises(ValueError, match="motion: full trains PPO"):
+        TrainConfig(env=ENV, algo="dagger", motion="full")
+    with pytest.raises(ValueError, match="motion"):
+        TrainConfig(env=ENV, algo="ppo", motion="slow")

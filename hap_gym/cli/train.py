@@ -40,6 +40,8 @@ FLAG_FIELDS: dict[str, tuple[str, ...]] = {
     "seed_paths": ("seed_paths",),
     "jerk_penalty": ("jerk_penalty",),
     "expert": ("expert",),
+    "motion": ("motion",),
+    "init": ("init",),
 }
 
 
@@ -51,12 +53,13 @@ def _default(*path: str) -> Any:
     return value
 
 
-def _lr_fields(algo: str) -> list[tuple[str, ...]]:
-    """The learning rates `--lr` sets: BC's (bc, dagger), PPO's (ppo), both phases' (bc+ppo)."""
+def _lr_fields(algo: str, init: bool = False) -> list[tuple[str, ...]]:
+    """The learning rates `--lr` sets: BC's (bc, dagger), PPO's (ppo; `fine_tune`'s when PPO
+    starts from an `init` policy), both phases' (bc+ppo)."""
     return {
         "bc": [("bc", "lr")],
         "dagger": [("bc", "lr")],
-        "ppo": [("ppo", "learning_rate")],
+        "ppo": [("fine_tune" if init else "ppo", "learning_rate")],
         "bc+ppo": [("bc", "lr"), ("fine_tune", "learning_rate")],
     }[algo]
 
@@ -79,7 +82,7 @@ def config_from_args(args: argparse.Namespace, env: str) -> TrainConfig:
             flags[path] = "--" + dest.replace("_", "-")
     config = load_train_config(args.config, overrides, flags)
     if args.lr is not None:
-        for path in _lr_fields(config.algo):
+        for path in _lr_fields(config.algo, config.init is not None):
             _set(overrides, path, args.lr)
             flags[path] = "--lr"
         config = load_train_config(args.config, overrides, flags)
@@ -152,7 +155,7 @@ def add_parser(sub: Any) -> None:
         type=float,
         default=None,
         help=f"learning rate of the algorithm's phases (default: BC {_default('bc', 'lr')}, "
-        f"PPO {_default('ppo', 'learning_rate')}, bc+ppo's PPO "
+        f"PPO {_default('ppo', 'learning_rate')}, bc+ppo's PPO and PPO from --init "
         f"{_default('fine_tune', 'learning_rate')})",
     )
     opt("--eval-episodes", ("eval_episodes",), "validation episodes per point", type=int)
@@ -174,6 +177,17 @@ def add_parser(sub: Any) -> None:
         ("jerk_penalty",),
         "PPO: training reward minus this many s per 1,000 of a move's paper-measure jerk",
         type=float,
+    )
+    opt(
+        "--motion",
+        ("motion",),
+        "PPO: the motion mode it trains and validates in (full: fine-tune where it scores)",
+        choices=["fast", "full"],
+    )
+    opt(
+        "--init",
+        ("init",),
+        "PPO: start from this pointer policy directory, with the fine_tune settings",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run, check=check)

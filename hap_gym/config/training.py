@@ -104,6 +104,16 @@ class TrainConfig(_Strict):
         description="PPO: the training reward is the env's minus this many seconds per 1,000 "
         "of each move's paper-measure max jerk (0: the env's reward; validation always uses it)",
     )
+    motion: Literal["fast", "full"] = Field(
+        "fast",
+        description="the motion mode PPO trains and validates in (fast: the cheap proxy; full: "
+        "the optimiser and BIT*, the mode that scores, for fine-tuning from `init`)",
+    )
+    init: str | None = Field(
+        None,
+        description="ppo: start from this pointer policy's weights (a policy directory, e.g. "
+        "assets/policies/ppo-ur5) with the `fine_tune` settings, instead of fresh weights",
+    )
     expert: str = Field(
         "hap",
         description="bc, dagger, bc+ppo: the planner agent (agents/<name>.yaml or a YAML path) "
@@ -129,6 +139,16 @@ class TrainConfig(_Strict):
             raise ValueError("subspace is a pointer-policy feature (policy pointer)")
         if self.expert != "hap":
             _check_expert(self.expert, self.algo)
+        if self.init is not None and (self.algo != "ppo" or self.policy != "pointer"):
+            raise ValueError(
+                f"init: fine-tuning from {self.init!r} is PPO of a pointer policy (algo ppo, "
+                f"policy pointer), not algo {self.algo} with policy {self.policy}"
+            )
+        if self.motion == "full" and self.algo not in ("ppo", "bc+ppo"):
+            raise ValueError(
+                "motion: full trains PPO in full mode; BC and DAgger collect the expert's "
+                "actions, which fast mode ranks as full mode does: leave it fast"
+            )
         if self.dataset is not None:
             if self.algo != "bc":
                 raise ValueError("dataset: only bc learns from a given dataset")

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from hap_gym.config.training import TrainConfig
+from hap_gym.config.training import TrainConfig, TrainConfigError
 
 CHECKPOINTS = "checkpoints"
 ONLINE_FROM = "hap"  # the agent file whose online settings label subspaces (features, seeds)
@@ -67,7 +67,7 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         from hap_gym.config.agents import load_agent_config
 
-        self.env = learner_env(c.env, c.tasks, motion="fast")
+        self.env = learner_env(c.env, c.tasks, motion=c.motion)
         # the expert's online settings: its subspaces are the feature's and the roadmap seeds'
         self.online = load_agent_config(ONLINE_FROM).online
         self.spec = feature_spec_for(self.env, subspace=c.subspace)
@@ -88,7 +88,7 @@ class Trainer:
         elif a.algo == "dagger":
             self._dagger()
         elif a.algo == "ppo":
-            self._ppo(a.timesteps, init=None)
+            self._ppo(a.timesteps, init=None if a.init is None else "policy")
         else:
             self._bc(a.bc_timesteps)
             self._ppo(a.timesteps, init="bc")
@@ -106,14 +106,16 @@ class Trainer:
         seeds = list(VALIDATION_SEEDS[: self.config.eval_episodes])
         if path.is_file():
             ref = json.loads(path.read_text())
-            if ref.get("seeds") == seeds and ref.get("tasks") == self.config.tasks:
+            same = ref.get("seeds") == seeds and ref.get("tasks") == self.config.tasks
+            if same and ref.get("motion", "fast") == self.config.motion:
                 return ref
         self.log(f"reference agents on validation seeds {seeds}")
         agents = {}
         for name in ("hap", "greedy", "random"):
             agent = make_agent(name, self.env)
             agents[name] = summarize([run_episode(self.env, agent, s) for s in seeds])
-        ref = {"seeds": seeds, "tasks": self.config.tasks, "motion": "fast", "agents": agents}
+        ref = {"seeds": seeds, "tasks": self.config.tasks, "motion": self.config.motion}
+        ref["agents"] = agents
         path.write_text(json.dumps(ref, indent=2) + "\n")
         return ref
 
@@ -364,15 +366,12 @@ class Trainer:
 
     # --- PPO --------------------------------------------------------------------------------
     def _ppo(self, timesteps: int, init: str | None) -> None:
-        from hap_gym.training.common import EnvFactory
         from hap_gym.training.ppo import EveryN, make_model, make_vec_env, policy_module
 
         a = self.config
-        st = a.ppo_settings(from_weights=init == "bc")
-        factory = EnvFactory(
-            a.env, a.tasks, None, "fast", self.online if a.subspace else None, a.jerk_penalty
-        )
-        vec = make_vec_env(factory, a.envs, seed=a.seed * 100_000 + 60_000 + 10_000)
+        st = a.ppo_settings(from_weights=init is not None)
+        start = self._init_policy() if init == "policy" else None
+        vec = make_vec_env(self.worker_envs(), a.envs, seed=a.seed * 100_000 + 60_000 + 10_000)
         tb = self.out / "tb" if self.tb is not None else None
         net_cfg = self.net.config() if self.net is not None else None
         model = make_model(vec, a.policy, st, a.seed, net_cfg, tb)
@@ -385,6 +384,9 @@ class Trainer:
         elif init == "bc":
             module.load_state_dict(self.net.state_dict())
             self.log("PPO starts from the BC weights")
+        elif start is not None:
+            module.load_state_dict(start[0].state_dict())
+            self.log(f"PPO starts from the weights of {a.init}")
         hyper = {"ppo": st.model_dump(mode="json"), "hidden": a.hidden, "envs": a.envs}
         every = a.checkpoint_every or max(st.n_steps * a.envs, timesteps // 5)
 
@@ -418,7 +420,38 @@ class Trainer:
         vec.close()
         if self.net is not None:
             self.net.load_state_dict(module.state_dict())
-        self.finish(module, a.policy, hyper, {"timesteps_done": n, "from": init or "scratch"})
+        origin: dict[str, Any] = {"from": init or "scratch"}
+        if start is not None:
+            origin["init"] = {"path": a.init, "sha256": start[1]}
+        self.finish(module, a.policy, hyper, {"timesteps_done": n, **origin})
+
+    def worker_envs(self):
+        """PPO's worker env factory: the run's env, tasks and motion mode, the subspace feature
+        if on, the jerk term if set."""
+        from hap_gym.training.common import EnvFactory
+
+        a = self.config
+        subspace = self.online if a.subspace else None
+        return EnvFactory(a.env, a.tasks, None, a.motion, subspace, a.jerk_penalty)
+
+    def _init_policy(self) -> tuple[Any, str]:
+        """The `init` policy's network (refused, naming `init`, unless it is a pointer policy
+        of this env with this run's features and width) and its weights' sha256."""
+        from hap_gym.agents.policy import resolve_policy_path
+        from hap_gym.learning.inference import LoadedPolicy
+
+        a = self.config
+        try:
+            start = LoadedPolicy.from_dir(resolve_policy_path(a.init), self.env)
+        except (OSError, ValueError) as e:
+            raise TrainConfigError(f"init: {e}") from None
+        if start.kind != "pointer" or start.module.config() != self.net.config():
+            raise TrainConfigError(
+                f"init: {a.init} is a {start.kind} policy of network {start.module.config()}, "
+                f"not this run's pointer network {self.net.config()} (set hidden and subspace "
+                "as it was trained)"
+            )
+        return start.module, str(start.manifest.get("sha256", ""))
 
     # --- learning curve plot ----------------------------------------------------------------
     def _plot(self) -> None:
