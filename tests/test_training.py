@@ -284,25 +284,27 @@ def test_move_kinds_classify_each_move_by_its_ends():
     apart), and the jerk shares and means come from the successful moves only."""
     from hap_gym.training.bench import MOVE_KINDS, move_kinds
 
-    def seg(ok, jerk, length=1.0, t=0.5):
+    def seg(ok, jerk, length=1.0, t=0.5, source="optimizer"):
         return {"success": ok, "max_jerk": jerk if ok else float("nan"), "path_length": length,
-                "exec_time_s": t if ok else 0.0}  # fmt: skip
+                "exec_time_s": t if ok else 0.0, "source": source}  # fmt: skip
 
     K = 3  # "no subspace"
     segs = [seg(True, 100.0), seg(True, 300.0), seg(False, 0.0), seg(True, 500.0),
-            seg(True, 50.0), seg(True, 50.0, 2.0, 1.0)]  # fmt: skip
+            seg(True, 0.0, source="straight"), seg(True, 50.0, 2.0, 1.0)]  # fmt: skip
     ends = [0, 0, 0, 1, K, -1]
     out = move_kinds([segs], [ends], K)
     assert out["home->task"]["moves"] == 1 and out["home->task"]["max_jerk_mean"] == 100.0
     same = out["task->task same subspace"]
     assert (same["moves"], same["max_jerk_mean"], out["failed"]["moves"]) == (1, 300.0, 1)
     other = out["task->task other"]  # 0 -> 1 and 1 -> unmapped
-    assert (other["moves"], other["max_jerk_mean"], other["max_jerk_median"]) == (2, 275.0, 275.0)
+    assert (other["moves"], other["max_jerk_mean"], other["max_jerk_median"]) == (2, 250.0, 250.0)
+    assert (other["straight_share"], other["bent_max_jerk_mean"]) == (0.5, 500.0)  # 1 -> unmapped
+    assert (same["straight_share"], same["bent_max_jerk_median"]) == (0.0, 300.0)
     home = out["task->home"]
     assert (home["moves"], home["path_length_mean"], home["exec_time_mean_s"]) == (1, 2.0, 1.0)
     assert out["home->home"]["moves"] == 0 and out["home->home"]["max_jerk_mean"] is None
     assert sum(out[k]["jerk_share"] for k in MOVE_KINDS) == pytest.approx(1.0)
-    assert other["jerk_share"] == pytest.approx(550.0 / 1000.0)
+    assert other["jerk_share"] == pytest.approx(500.0 / 950.0)
     with pytest.raises(ValueError, match="6 segments but 5 end labels"):
         move_kinds([segs], [ends[:5]], K)
     assert "node_distance_mean" not in same
@@ -329,3 +331,51 @@ def test_bench_policies_moves_hap_never_crosses_subspaces(capsys):
     assert kinds["failed"]["moves"] == m["failed_segments"]
     # HAP's goals are its subspaces' mapped configurations: within the match threshold (0.7)
     assert kinds["task->task same subspace"]["node_distance_mean"] < 0.7
+
+
+def test_ppo_fine_tunes_from_the_init_policys_weights(tmp_path):
+    """`--init DIR` starts PPO from a shipped policy's weights with the `fine_tune` settings:
+    the first validation point is that policy's own return on the validation seed, the weights
+    after one gentle update stay within a hair of it, and the manifest names the init policy
+    and its sha256. An init of another network is refused, naming `init`; `--motion full`
+    builds full-mode validation and worker envs."""
+    from hap_gym.agents.policy import PolicyAgent
+    from hap_gym.cli import main
+    from hap_gym.config.training import TrainConfig, TrainConfigError
+    from hap_gym.learning.checkpoint import load_policy
+    from hap_gym.learning.inference import LoadedPolicy
+    from hap_gym.training.train import Trainer
+    from hap_gym.util.paths import assets_dir
+
+    init = assets_dir() / "policies" / "ppo-ur5"
+    out = tmp_path / "ft"
+    argv = [
+        "train", ENV, "--algo", "ppo", "--init", str(init), "--tasks", "2", "--envs", "1",
+        "--eval-episodes", "1", "--checkpoint-every", "128", "--timesteps", "128",
+        "--no-progress", "--out", str(out),
+    ]  # fmt: skip
+    assert main(argv) == 0
+    man = json.loads((out / "manifest.json").read_text())
+    start_state, start_man = load_policy(init)
+    assert man["training"]["init"] == {"path": str(init), "sha256": start_man["sha256"]}
+    assert man["hyperparameters"]["ppo"]["clip_range"] == 0.1  # fine_tune, not ppo's 0.2
+    e2 = learner_env(ENV, 2, motion="fast")
+    try:
+        agent = PolicyAgent(LoadedPolicy.from_dir(init, e2), e2, "init", seed_paths="straight")
+        want = run_episode(e2, agent, VALIDATION_SEEDS[0]).episode_return
+    finally:
+        e2.close()
+    first = (out / "curve.csv").read_text().splitlines()[1].split(",")
+    assert first[:2] == ["ppo", "0"] and float(first[2]) == pytest.approx(want, abs=1e-9)
+    tuned, _ = load_policy(out)
+    drift = max(float((tuned[k] - start_state[k]).abs().max()) for k in start_state)
+    assert 0 < drift < 0.02  # moved, by fine-tuning steps (fresh weights differ by ~0.1-1)
+    with pytest.raises(TrainConfigError, match="init: .* not this run's pointer network"):
+        Trainer(
+            TrainConfig(env=ENV, algo="ppo", init=str(init), hidden=16, tasks=2), tmp_path / "x"
+        )._init_policy()
+    full = Trainer(TrainConfig(env=ENV, algo="ppo", motion="full", tasks=2), tmp_path / "f")
+    try:
+        assert full.env.unwrapped.motion_mode == "full" and full.worker_envs().motion == "full"
+    finally:
+        full.env.close()

@@ -47,14 +47,15 @@ def move_kinds(
     move ended (`ends`, one list per episode, aligned with its segments: -1 = home, a HAP
     subspace, or `none` for a configuration no subspace maps): per kind, the moves, the
     paper-measure max jerk (mean, median, share of all the successful moves' jerk), the path
-    length and execution time (means); with `distances` (aligned with `ends`: each end
-    configuration's C-space distance to its nearest mapped roadmap node, 0 at home) their
-    mean, `node_distance_mean`: how far the goals lie from HAP's own choice of configuration.
-    A failed move leaves the robot where it was and its goal's subspace is not known: failed
-    moves are counted apart (`failed`). "task->task other" joins two subspaces directly or
-    touches an unmapped configuration; HAP's subspaces meet only at home, so HAP's own tour
-    has none."""
-    rows: list[tuple[str, float, float, float, float]] = []
+    length and execution time (means), the share of free straight lines (`source` "straight",
+    zero jerk) and the max jerk of the other, bent moves (mean, median). With `distances`
+    (aligned with `ends`: each end configuration's C-space distance to its nearest mapped
+    roadmap node, 0 at home), their mean, `node_distance_mean`: how far the goals lie from
+    HAP's own choice of configuration. A failed move leaves the robot where it was and its
+    goal's subspace is not known: failed moves are counted apart (`failed`). "task->task
+    other" joins two subspaces directly or touches an unmapped configuration; HAP's subspaces
+    meet only at home, so HAP's own tour has none."""
+    rows: list[tuple[str, float, float, float, float, bool]] = []
     failed = 0
     dists = distances if distances is not None else [[np.nan] * len(e) for e in ends]
     for segs, labels, dist in zip(segments, ends, dists, strict=True):
@@ -72,7 +73,10 @@ def move_kinds(
             else:
                 kind = "task->task same subspace" if here == prev != none else "task->task other"
             jerk = float(seg.get("max_jerk", float("nan")))
-            rows.append((kind, jerk, float(seg["path_length"]), float(seg["exec_time_s"]), d))
+            straight = seg.get("source") == "straight"
+            rows.append(
+                (kind, jerk, float(seg["path_length"]), float(seg["exec_time_s"]), d, straight)
+            )
             prev = here
     total = sum(r[1] for r in rows if np.isfinite(r[1]))
     out: dict[str, dict[str, Any]] = {"failed": {"moves": failed}}
@@ -80,6 +84,7 @@ def move_kinds(
         mine = [r for r in rows if r[0] == kind]
         good = [r for r in mine if np.isfinite(r[1])]
         jerk = np.array([r[1] for r in good])
+        bent = np.array([r[1] for r in good if not r[5]])
         out[kind] = {
             "moves": len(mine),
             "max_jerk_mean": float(jerk.mean()) if len(jerk) else None,
@@ -87,6 +92,9 @@ def move_kinds(
             "jerk_share": float(jerk.sum() / total) if len(jerk) and total > 0 else 0.0,
             "path_length_mean": float(np.mean([r[2] for r in good])) if good else None,
             "exec_time_mean_s": float(np.mean([r[3] for r in good])) if good else None,
+            "straight_share": float(np.mean([r[5] for r in good])) if good else None,
+            "bent_max_jerk_mean": float(bent.mean()) if len(bent) else None,
+            "bent_max_jerk_median": float(np.median(bent)) if len(bent) else None,
         }
         if distances is not None:
             d = [r[4] for r in mine]
