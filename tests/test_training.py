@@ -333,7 +333,7 @@ def test_bench_policies_moves_hap_never_crosses_subspaces(capsys):
     assert kinds["task->task same subspace"]["node_distance_mean"] < 0.7
 
 
-def test_ppo_fine_tunes_from_the_init_policys_weights(tmp_path):
+def test_ppo_fine_tunes_from_the_init_policys_weights(tmp_path, capsys):
     """`--init DIR` starts PPO from a shipped policy's weights with the `fine_tune` settings:
     the first validation point is that policy's own return on the validation seed, the weights
     after one gentle update stay within a hair of it, and the manifest names the init policy
@@ -374,6 +374,12 @@ def test_ppo_fine_tunes_from_the_init_policys_weights(tmp_path):
         Trainer(
             TrainConfig(env=ENV, algo="ppo", init=str(init), hidden=16, tasks=2), tmp_path / "x"
         )._init_policy()
+    sawyer = str(assets_dir() / "policies" / "ppo-sawyer")
+    other = [*argv[:5], sawyer, *argv[6:-1], str(tmp_path / "o")]
+    capsys.readouterr()
+    assert main(other) == 2  # refused before any episode: no reference file is written
+    assert "init: policy " in capsys.readouterr().err
+    assert not (tmp_path / "o" / "reference.json").exists()
     full = Trainer(TrainConfig(env=ENV, algo="ppo", motion="full", tasks=2), tmp_path / "f")
     try:
         assert full.env.unwrapped.motion_mode == "full" and full.worker_envs().motion == "full"

@@ -82,6 +82,8 @@ class Trainer:
     # --- orchestration ----------------------------------------------------------------------
     def run(self) -> None:
         a = self.config
+        if a.init is not None:
+            self._init_policy()  # a wrong init fails now, not after the reference episodes
         self.reference = self._reference()
         if a.algo == "bc":
             self._bc(a.timesteps)
