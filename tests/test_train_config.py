@@ -51,6 +51,7 @@ def test_shipped_settings_files_are_what_the_manifests_commands_resolve_to(polic
     assert man["settings"].get("expert", "hap") == from_file.expert
     assert man["settings"].get("motion", "fast") == from_file.motion
     assert man["settings"].get("init") == from_file.init
+    assert man["settings"].get("straight_free", 0) == from_file.straight_free
     seed_paths = man.get("seed_paths", man.get("seeds"))  # the shipped manifests: "seeds"
     assert (man["algo"], man["policy"], man["tasks"], seed_paths, man["subspace_feature"]) == (
         from_file.algo,

@@ -385,3 +385,43 @@ def test_ppo_fine_tunes_from_the_init_policys_weights(tmp_path, capsys):
         assert full.env.unwrapped.motion_mode == "full" and full.worker_envs().motion == "full"
     finally:
         full.env.close()
+
+
+def test_ppo_fine_tunes_with_the_straight_line_feature_from_a_policy_without_it(tmp_path):
+    """`--init ppo-ur5 --straight-free M`: the init policy gains the feature with a zero weight
+    column, so the first validation point is still `ppo-ur5`'s own return; the tuned policy
+    reads the feature (its column moved off zero) and, loaded as an agent in a raw env,
+    computes the feature itself: the same return there as in the wrapped env."""
+    from hap_gym.agents.policy import PolicyAgent
+    from hap_gym.cli import main
+    from hap_gym.learning.checkpoint import load_policy
+    from hap_gym.learning.inference import LoadedPolicy
+    from hap_gym.util.paths import assets_dir
+
+    init = assets_dir() / "policies" / "ppo-ur5"
+    out = tmp_path / "sf"
+    argv = [
+        "train", ENV, "--algo", "ppo", "--init", str(init), "--straight-free", "8", "--tasks",
+        "2", "--envs", "1", "--eval-episodes", "1", "--checkpoint-every", "128", "--timesteps",
+        "128", "--no-progress", "--out", str(out),
+    ]  # fmt: skip
+    assert main(argv) == 0
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["straight_free_feature"] == 8 and man["net"]["features"]["straight_free"] == 8
+    raw = learner_env(ENV, 2, motion="fast")
+    wrapped = learner_env(ENV, 2, motion="fast", straight_free=8)
+    try:
+        base = PolicyAgent(LoadedPolicy.from_dir(init, raw), raw, "init", seed_paths="straight")
+        want = run_episode(raw, base, VALIDATION_SEEDS[0]).episode_return
+        first = (out / "curve.csv").read_text().splitlines()[1].split(",")
+        assert first[:2] == ["ppo", "0"] and float(first[2]) == pytest.approx(want, abs=1e-9)
+        tuned, _ = load_policy(out)
+        assert float(tuned["enc_slot.weight"][:, -1].abs().max()) > 0
+        returns = []
+        for e in (raw, wrapped):
+            agent = PolicyAgent(LoadedPolicy.from_dir(out, e), e, "sf", seed_paths="straight")
+            returns.append(run_episode(e, agent, VALIDATION_SEEDS[1]).episode_return)
+        assert returns[0] == pytest.approx(returns[1], abs=1e-9)
+    finally:
+        raw.close()
+        wrapped.close()

@@ -42,6 +42,7 @@ FLAG_FIELDS: dict[str, tuple[str, ...]] = {
     "expert": ("expert",),
     "motion": ("motion",),
     "init": ("init",),
+    "straight_free": ("straight_free",),
 }
 
 
@@ -188,6 +189,12 @@ def add_parser(sub: Any) -> None:
         "--init",
         ("init",),
         "PPO: start from this pointer policy directory, with the fine_tune settings",
+    )
+    opt(
+        "--straight-free",
+        ("straight_free",),
+        "PPO: the straight-line slot feature over this many nearest candidates (0: off)",
+        type=int,
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run, check=check)

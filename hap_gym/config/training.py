@@ -92,6 +92,12 @@ class TrainConfig(_Strict):
     envs: int = Field(2, ge=1, description="subprocess envs (PPO)")
     seed: int = Field(0, ge=0)
     subspace: bool = Field(False, description="add the HAP-subspace slot feature")
+    straight_free: int = Field(
+        0,
+        ge=0,
+        description="add the straight-line slot feature: whether the straight line to each of "
+        "this many valid candidates nearest the robot is free (0: off; PPO of a pointer policy)",
+    )
     hidden: int = Field(32, ge=1, description="pointer width")
     eval_episodes: int = Field(4, ge=1, description="validation episodes per curve point")
     checkpoint_every: int = Field(0, ge=0, description="PPO env steps / BC epochs; 0 = auto")
@@ -137,6 +143,12 @@ class TrainConfig(_Strict):
             raise ValueError("jerk_penalty shapes PPO's reward: use it with algo ppo or bc+ppo")
         if self.policy == "mlp" and self.subspace:
             raise ValueError("subspace is a pointer-policy feature (policy pointer)")
+        if self.straight_free and (self.algo != "ppo" or self.policy != "pointer"):
+            raise ValueError(
+                "straight_free is checked on each episode's scene, which a dataset does not "
+                f"store: use it with algo ppo and policy pointer, not algo {self.algo} with "
+                f"policy {self.policy}"
+            )
         if self.expert != "hap":
             _check_expert(self.expert, self.algo)
         if self.init is not None and (self.algo != "ppo" or self.policy != "pointer"):

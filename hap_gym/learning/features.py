@@ -4,10 +4,12 @@ A slot is one (task, candidate) pair. Its features are: the candidate configurat
 L∞ and L2 distance from the current configuration and from home, the task pose, the task's status,
 the candidate's base pose and the at-home flag; optionally (an ablation) the HAP subspace of the
 candidate's nearest mapped roadmap node and the distance to it, and (with it) whether that is the
-subspace the robot is in. The global features are the current configuration, the at-home flag,
-the current base, the fraction of tasks pending and (with the subspace feature) the robot's
-subspace: HAP's subspaces meet only at home, so "is this slot in my subspace" is what a move
-that leaves one without going home turns on.
+subspace the robot is in; optionally whether the straight line from the current configuration to
+the candidate is free (`straight_free_obs`, for the M valid candidates nearest the robot: a
+blocked straight line is a bent, jerkier move, which the policy cannot see otherwise). The global
+features are the current configuration, the at-home flag, the current base, the fraction of
+tasks pending and (with the subspace feature) the robot's subspace: HAP's subspaces meet only at
+home, so "is this slot in my subspace" is what a move that leaves one without going home turns on.
 
 Observations come flat (the `DiscreteActions` wrapper, each array 1-D) or structured (the env's
 own Dict); `structure` reshapes either to (B, T, C, ...) with T and C read from the arrays, so the
@@ -16,6 +18,7 @@ same weights serve any task count.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -30,6 +33,7 @@ from hap_gym.hap.subspaces import Subspaces
 SUBSPACE_KEY = "candidate_subspace"
 SUBSPACE_DIST_KEY = "candidate_subspace_dist"
 CURRENT_SUBSPACE_KEY = "q_subspace"
+STRAIGHT_KEY = "candidate_straight_free"
 N_STATUS = 4  # padding, pending, done, failed (sequencing.problem)
 
 
@@ -43,15 +47,23 @@ class FeatureSpec:
     n_subspaces: int = 0  # > 0: the subspace feature is on (one-hot over K + 1, last = none)
     q_scale: float = float(np.pi)
     current_subspace: bool = False  # with n_subspaces: the robot's subspace and "same as mine"
+    straight_free: int = 0  # > 0: the straight-line feature over this many nearest candidates
+
+    def __post_init__(self) -> None:
+        if isinstance(self.straight_free, bool) or int(self.straight_free) < 0:
+            raise ValueError(
+                f"feature spec: straight_free must be an int >= 0, not {self.straight_free!r}"
+            )
 
     @property
     def slot_dim(self) -> int:
         """Features that vary per slot: cand, cand - q, L∞/L2 to q and to home, base one-hot
-        (+ subspace one-hot over K + 1 and the distance to that node)."""
+        (+ subspace one-hot over K + 1 and the distance to that node) (+ straight line free,
+        last)."""
         n = 2 * self.dof + 4 + self.n_bases
         if self.n_subspaces:
             n += self.n_subspaces + 1 + 1 + int(self.current_subspace)
-        return n
+        return n + int(self.straight_free > 0)
 
     @property
     def task_dim(self) -> int:
@@ -81,8 +93,9 @@ class FeatureSpec:
         return cls(**{**d, "q_home": tuple(float(x) for x in d["q_home"])})
 
 
-def feature_spec_for(env: gym.Env, subspace: bool = False) -> FeatureSpec:
-    """The feature spec of an env (its public attributes; the subspace count if asked)."""
+def feature_spec_for(env: gym.Env, subspace: bool = False, straight_free: int = 0) -> FeatureSpec:
+    """The feature spec of an env (its public attributes; the subspace count if asked; the
+    straight-line feature over `straight_free` nearest candidates if > 0)."""
     u = env.unwrapped
     return FeatureSpec(
         dof=int(u.dof),
@@ -90,6 +103,7 @@ def feature_spec_for(env: gym.Env, subspace: bool = False) -> FeatureSpec:
         q_home=tuple(float(x) for x in u.q_home),
         n_subspaces=int(u.decomposition.n_subspaces) if subspace else 0,
         current_subspace=bool(subspace),
+        straight_free=int(straight_free),
     )
 
 
@@ -135,6 +149,66 @@ def subspace_obs(subspaces: Subspaces, obs: dict[str, np.ndarray]) -> dict[str, 
     }
 
 
+def straight_free_obs(
+    check: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    obs: dict[str, np.ndarray],
+    nearest: int,
+    base_poses: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """The straight-line observation of an env observation (structured, the env's own Dict):
+    `candidate_straight_free` (T, C), +1 if the straight line from `q` to the slot's candidate
+    is free, -1 if blocked, 0 if not checked. Checked are the `nearest` distinct valid
+    candidates (`candidate_mask`, at the robot's current base: a candidate at another base is
+    reached after the base moves, from another scene frame) nearest `q` in L2, with
+    `check(q, goals) -> (B,) bool` (an env's `planner.straight_free`); a task's repeated slots
+    (the env repeats its `candidate_count` candidates cyclically) take their source's value."""
+    mask = np.asarray(obs["candidate_mask"]) > 0
+    T, C = mask.shape
+    count = np.clip(np.rint(np.asarray(obs["candidate_count"])).astype(int), 1, C)
+    cand = np.asarray(obs["candidates"], dtype=float).reshape(T, C, -1)
+    q = np.asarray(obs["q"], dtype=float).ravel()
+    poses = np.asarray(base_poses, dtype=float).reshape(-1, 4)
+    here = int(np.argmin(np.abs(poses - np.asarray(obs["base"], float).ravel()).sum(1)))
+    c = np.arange(C)[None, :]
+    src = mask & (c < count[:, None]) & (np.asarray(obs["candidate_base"]) == here)
+    ts, cs = np.nonzero(src)
+    val = np.zeros((T, C))
+    if ts.size and nearest > 0:
+        d = np.linalg.norm(cand[ts, cs] - q, axis=1)
+        pick = np.argsort(d, kind="stable")[:nearest]
+        free = np.asarray(check(q, cand[ts[pick], cs[pick]]), dtype=bool)
+        val[ts[pick], cs[pick]] = np.where(free, 1.0, -1.0)
+    out = np.take_along_axis(val, c % count[:, None], axis=1)  # repeats take their source's
+    return {STRAIGHT_KEY: np.where(mask, out, 0.0)}
+
+
+class StraightFree(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """Adds `candidate_straight_free` (T, C) to the env's Dict observation
+    (`straight_free_obs` over the `nearest` valid candidates nearest the robot), checked with
+    the env's public `planner.straight_free`, on the episode's scene as the planner sees it.
+    Wrap the raw env (before `DiscreteActions`)."""
+
+    def __init__(self, env: gym.Env, nearest: int) -> None:
+        if isinstance(nearest, bool) or int(nearest) < 1:
+            raise ValueError(f"StraightFree: nearest must be an int >= 1, not {nearest!r}")
+        gym.utils.RecordConstructorArgs.__init__(self, nearest=nearest)
+        gym.ObservationWrapper.__init__(self, env)
+        u = env.unwrapped
+        self.nearest = int(nearest)
+        self._check = u.planner.straight_free
+        self._poses = np.asarray(u.env_spec.base.poses, dtype=float)
+        T, C = u.max_tasks, u.max_candidates
+        self.observation_space = spaces.Dict(
+            {
+                **env.observation_space.spaces,
+                STRAIGHT_KEY: spaces.Box(-1.0, 1.0, (T, C), dtype=np.float64),
+            }
+        )
+
+    def observation(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {**obs, **straight_free_obs(self._check, obs, self.nearest, self._poses)}
+
+
 def to_tensors(obs: dict[str, Any], device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:
     """numpy (or tensor) observation, batched or not, to float32 tensors with a batch dim."""
     out = {}
@@ -167,7 +241,7 @@ def structure(obs: dict[str, torch.Tensor], dof: int) -> dict[str, torch.Tensor]
             else obs["q"].new_full((B, T), float(C))
         ),
     }
-    for k in (SUBSPACE_KEY, SUBSPACE_DIST_KEY):
+    for k in (SUBSPACE_KEY, SUBSPACE_DIST_KEY, STRAIGHT_KEY):
         if k in obs:
             out[k] = obs[k].reshape(B, T, C)
     if CURRENT_SUBSPACE_KEY in obs:
@@ -227,6 +301,13 @@ def slot_features(
             own = _current_subspace(s, spec)
             mine = own[b]
             parts.append(((sub == mine) & (mine < K)).float().unsqueeze(-1))
+    if spec.straight_free:
+        if STRAIGHT_KEY not in s:
+            raise ValueError(
+                f"this policy uses the straight-line feature: the observation needs "
+                f"{STRAIGHT_KEY!r} (wrap the env in hap_gym.learning.features.StraightFree)"
+            )
+        parts.append(s[STRAIGHT_KEY].reshape(-1)[lin].unsqueeze(-1))
     F = torch.cat(parts, dim=-1)
     status = torch.nn.functional.one_hot(s["task_status"].long().clamp(0, N_STATUS - 1), N_STATUS)
     Ft = torch.cat([s["task_poses"], status.float()], dim=-1)

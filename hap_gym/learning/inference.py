@@ -18,7 +18,13 @@ from hap_gym.config.agents import HAPOnlineSpec
 from hap_gym.envs.actions import flat_space, learner_masks
 from hap_gym.hap.subspaces import Subspaces
 from hap_gym.learning.checkpoint import check_compatible, load_policy
-from hap_gym.learning.features import SUBSPACE_KEY, subspace_obs, to_tensors
+from hap_gym.learning.features import (
+    STRAIGHT_KEY,
+    SUBSPACE_KEY,
+    straight_free_obs,
+    subspace_obs,
+    to_tensors,
+)
 from hap_gym.learning.networks import PointerNet
 
 MLP_OBS_KEYS = (
@@ -83,6 +89,11 @@ class LoadedPolicy:
                 f"{where}: uses the subspace feature over {module.spec.n_subspaces} HAP "
                 f"subspaces, but this env's decomposition has {dec.n_subspaces}"
             )
+        #: the straight-line feature's candidate count (0: off), checked on the env's planner
+        self.straight = int(module.spec.straight_free) if self.kind == "pointer" else 0
+        u = env.unwrapped
+        self._check = u.planner.straight_free if self.straight else None
+        self._poses = np.asarray(u.env_spec.base.poses, dtype=float)
 
     @classmethod
     def from_dir(cls, path: str | Path, env) -> LoadedPolicy:
@@ -100,9 +111,13 @@ class LoadedPolicy:
         return cls(module, man, env, where)
 
     def prepare(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """The observation the network reads (adds the subspace feature if it uses it)."""
+        """The observation the network reads (adds the subspace and straight-line features if it
+        uses them and they are not there: the straight line is checked on the env's planner,
+        which holds the episode's scene)."""
         if self.features and SUBSPACE_KEY not in obs:
             obs = {**obs, **subspace_obs(self.subspaces, obs)}
+        if self.straight and STRAIGHT_KEY not in obs:
+            obs = {**obs, **straight_free_obs(self._check, obs, self.straight, self._poses)}
         return obs
 
     @torch.no_grad()

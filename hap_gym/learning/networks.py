@@ -102,6 +102,23 @@ class PointerNet(nn.Module):
         return cls(FeatureSpec.from_dict(cfg["features"]), hidden=int(cfg["hidden"]))
 
 
+def pad_straight_free(net: PointerNet, nearest: int) -> PointerNet:
+    """A copy of `net` (without the straight-line feature) that reads it over `nearest`
+    candidates and acts exactly as `net` did: the new feature is the slot encoder's last input
+    (`slot_features`), and its weight column is zero. Fine-tuning starts from it."""
+    import dataclasses
+
+    if net.spec.straight_free:
+        raise ValueError("pad_straight_free: the network has the straight-line feature already")
+    spec = dataclasses.replace(net.spec, straight_free=int(nearest))
+    out = PointerNet(spec, hidden=net.hidden)
+    state = dict(net.state_dict())
+    w = state["enc_slot.weight"]
+    state["enc_slot.weight"] = torch.cat([w, w.new_zeros(w.shape[0], 1)], dim=1)
+    out.load_state_dict(state, strict=True)
+    return out.train(net.training)
+
+
 class PointerPolicy(MaskableActorCriticPolicy):
     """MaskablePPO policy around `PointerNet` (`policy_kwargs=dict(net_config=net.config())`).
 

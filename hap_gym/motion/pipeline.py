@@ -516,6 +516,30 @@ class SegmentPlanner:
         if kernel is not None:
             rrt_warm_up(kernel)
 
+    def straight_free(self, q: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """(B,) bool: is the straight line from `q` to each of `goals` (B, dof) free on the
+        planning model at the validation resolution: the check a segment makes first
+        (`straight_shortcut`), so True means that move, if planned now, is the straight line
+        (full mode: zero jerk in the paper's measure). The ends are not checked: callers pass
+        valid configurations (an env's candidates). One batched compiled call where the model
+        has one (`segments_free`), else one `check_path` per goal."""
+        goals = np.atleast_2d(np.asarray(goals, dtype=float))
+        q = np.asarray(q, dtype=float).ravel()
+        if goals.ndim != 2 or goals.shape[1] != q.size or q.size != int(self.model.dof):
+            raise ValueError(
+                f"straight_free: q must have {self.model.dof} joints and goals shape "
+                f"(B, {self.model.dof}), got {q.shape} and {goals.shape}"
+            )
+        if len(goals) == 0:
+            return np.zeros(0, dtype=bool)
+        checker = planning_model(self.model)
+        res = self.spec.validation_resolution
+        batched = getattr(checker, "segments_free", None)
+        if batched is not None:
+            starts = np.broadcast_to(q, goals.shape)
+            return np.asarray(batched(starts, goals, res), dtype=bool)
+        return np.array([check_path(checker, np.vstack([q, g]), res) for g in goals], bool)
+
     def plan(
         self,
         q_start: np.ndarray,

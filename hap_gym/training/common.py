@@ -20,7 +20,7 @@ import torch
 from hap_gym.config.agents import HAPOnlineSpec
 from hap_gym.envs.actions import learner_masks
 from hap_gym.envs.wrappers import DiscreteActions
-from hap_gym.learning.features import SubspaceFeature
+from hap_gym.learning.features import StraightFree, SubspaceFeature
 
 TRAIN_SEED_BASE = 10_000
 VALIDATION_SEED_BASE = 1_000_000
@@ -39,14 +39,17 @@ def learner_env(
     motion: str = "fast",
     subspace: HAPOnlineSpec | None = None,
     discrete: bool = False,
+    straight_free: int = 0,
 ) -> gym.Env:
     """A bookshelf env as `hap_gym.make_env` makes it (by its registered gym id, so `env.spec`
     says it is nondeterministic: step infos carry wall-clock timings), optionally with the
-    subspace feature under the online settings `subspace` (the expert's) and
-    `DiscreteActions`."""
+    straight-line feature over `straight_free` nearest candidates, the subspace feature under
+    the online settings `subspace` (the expert's) and `DiscreteActions`."""
     import hap_gym
 
     out = hap_gym.make_env(env, num_tasks=tasks, max_tasks=max_tasks, motion=motion)
+    if straight_free:
+        out = StraightFree(out, straight_free)
     if subspace is not None:
         out = SubspaceFeature(out, subspace)
     if discrete:
@@ -101,10 +104,13 @@ class EnvFactory:
     motion: str
     subspace: HAPOnlineSpec | None  # the subspace feature's online settings (None: no feature)
     jerk_penalty: float = 0.0
+    straight_free: int = 0  # the straight-line feature's candidate count (0: off)
 
     def __call__(self) -> gym.Env:
         torch.set_num_threads(1)
-        env = NoIdleHome(
-            learner_env(self.env_name, self.tasks, self.max_tasks, self.motion, self.subspace, True)
-        )
+        raw = learner_env(
+            self.env_name, self.tasks, self.max_tasks, self.motion, self.subspace, True,
+            self.straight_free,
+        )  # fmt: skip
+        env = NoIdleHome(raw)
         return JerkPenalty(env, self.jerk_penalty) if self.jerk_penalty > 0 else env

@@ -67,10 +67,10 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         from hap_gym.config.agents import load_agent_config
 
-        self.env = learner_env(c.env, c.tasks, motion=c.motion)
+        self.env = learner_env(c.env, c.tasks, motion=c.motion, straight_free=c.straight_free)
         # the expert's online settings: its subspaces are the feature's and the roadmap seeds'
         self.online = load_agent_config(ONLINE_FROM).online
-        self.spec = feature_spec_for(self.env, subspace=c.subspace)
+        self.spec = feature_spec_for(self.env, subspace=c.subspace, straight_free=c.straight_free)
         self.net = PointerNet(self.spec, hidden=c.hidden) if c.policy == "pointer" else None
         self.curve_path = self.out / "curve.csv"
         self.tb = _tb_writer(self.out / "tb")
@@ -176,6 +176,7 @@ class Trainer:
             "tasks": self.config.tasks,
             "seed_paths": self.config.seed_paths,
             "subspace_feature": bool(self.config.subspace),
+            "straight_free_feature": int(self.config.straight_free),
             "online": self.online.model_dump(),
             "command": self.command,
             "settings": self.config.model_dump(mode="json"),
@@ -434,11 +435,14 @@ class Trainer:
 
         a = self.config
         subspace = self.online if a.subspace else None
-        return EnvFactory(a.env, a.tasks, None, a.motion, subspace, a.jerk_penalty)
+        return EnvFactory(a.env, a.tasks, None, a.motion, subspace, a.jerk_penalty, a.straight_free)
 
     def _init_policy(self) -> tuple[Any, str]:
         """The `init` policy's network (refused, naming `init`, unless it is a pointer policy
-        of this env with this run's features and width) and its weights' sha256."""
+        of this env with this run's features and width) and its weights' sha256. A policy
+        without the straight-line feature starts a run with it (`straight_free` > 0): its
+        first layer gets a zero column for the new feature (`pad_straight_free`), so the run
+        starts from the same policy."""
         from hap_gym.agents.policy import resolve_policy_path
         from hap_gym.learning.inference import LoadedPolicy
 
@@ -447,13 +451,19 @@ class Trainer:
             start = LoadedPolicy.from_dir(resolve_policy_path(a.init), self.env)
         except (OSError, ValueError) as e:
             raise TrainConfigError(f"init: {e}") from None
-        if start.kind != "pointer" or start.module.config() != self.net.config():
+        module = start.module
+        if start.kind == "pointer" and self.spec.straight_free and not module.spec.straight_free:
+            from hap_gym.learning.networks import pad_straight_free
+
+            module = pad_straight_free(module, self.spec.straight_free)
+            self.log(f"init: {a.init} gains the straight-line feature (a zero weight column)")
+        if start.kind != "pointer" or module.config() != self.net.config():
             raise TrainConfigError(
                 f"init: {a.init} is a {start.kind} policy of network {start.module.config()}, "
                 f"not this run's pointer network {self.net.config()} (set hidden and subspace "
                 "as it was trained)"
             )
-        return start.module, str(start.manifest.get("sha256", ""))
+        return module, str(start.manifest.get("sha256", ""))
 
     # --- learning curve plot ----------------------------------------------------------------
     def _plot(self) -> None:
