@@ -1,11 +1,11 @@
 # Training settings of the shipped policy assets/policies/ppo-sawyer-straight: bcppo-sawyer's weights
 # fine-tuned with PPO in full mode (the optimiser and BIT*, the mode that scores) for 24,576 env
 # steps, with the straight-line slot feature over the 32 nearest candidates (its weight column
-# starts at zero, so the run starts from bcppo-sawyer's policy) and a jerk term of 0.35 s per 1,000 of
-# the paper's measure in the training reward. Trained at git:8ba5bc1 (the manifest says -dirty:
-# this file, its agent file and the README were not yet committed; no code differed). Full mode's
-# BIT* stops at 2 s of wall clock, so a rerun matches bit for bit only where no fallback reaches
-# it (README: "Learned policies"). It trains with exactly these settings:
+# starts at zero, so the run starts from bcppo-sawyer's policy) and a jerk term of 0.35 s per 1,000
+# of the paper's measure in the training reward. Full mode's BIT* runs on a work budget of
+# 200,000 collision-checked states (motion_settings) instead of the env file's 2 s of wall clock
+# (about 2 s on the 2-core reference machine), so the run repeats bit for bit on any machine
+# (README: "Learned policies"). It trains with exactly these settings:
 #   hap-gym train bookshelf-sawyer --config hyperparams/ppo-sawyer-straight.yaml --out runs/ppo-sawyer-straight
 env: bookshelf-sawyer
 algo: ppo
@@ -19,6 +19,8 @@ subspace: false
 straight_free: 32
 jerk_penalty: 0.35
 motion: full
+motion_settings:
+  fallback_max_checks: 200000
 init: assets/policies/bcppo-sawyer
 hidden: 32
 eval_episodes: 4

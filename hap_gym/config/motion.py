@@ -10,9 +10,10 @@ is the env's `motion=` argument, not a setting here.
 from __future__ import annotations
 
 import math
-from typing import Literal
+from collections.abc import Mapping
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 MODES = ("full", "fast")
 
@@ -87,9 +88,17 @@ class MotionSpec(TrajOptSpec):
     own limits (in planning, retiming and the measures alike). `fallback_box_margin`: BIT*
     samples the joint box spanned by start and goal widened by this much (rad) on each side,
     within the limits; None = the full limits. `validation_resolution`: the dense check of every
-    returned trajectory (and the optimiser's)."""
+    returned trajectory (and the optimiser's). `fallback_max_checks`: a work budget for full
+    mode's BIT* in place of its wall clock, for runs that must repeat bit for bit (training in
+    full mode); the shipped env files keep the wall clock, the paper's budget."""
 
     fallback_time_limit: float = Field(2.0, gt=0, description="BIT* budget, full mode (s)")
+    fallback_max_checks: int | None = Field(
+        None,
+        ge=1,
+        description="full mode: BIT*'s budget in collision-checked states instead of "
+        "fallback_time_limit (the same search on any machine and load); None: the wall clock",
+    )
     fallback_stop_at_first: bool = True
     fallback_simplify: Literal["shortcut", "max", "none"] = "shortcut"
     fallback_box_margin: float | None = Field(
@@ -120,3 +129,20 @@ class MotionSpec(TrajOptSpec):
     toppra_gridpoints: int = Field(100, ge=2)
     velocity_limit: float | None = Field(None, gt=0, description="rad/s for every joint")
     acceleration_limit: float | None = Field(None, gt=0, description="rad/s² for every joint")
+
+
+def with_motion_settings(
+    spec: MotionSpec, settings: Mapping[str, Any] | None, where: str = "motion_settings"
+) -> MotionSpec:
+    """`spec` with the fields in `settings` replaced, validated as the env file's `motion:`
+    section is; a bad field raises ValueError naming `where.<field>` and the problem."""
+    if not settings:
+        return spec
+    if not isinstance(settings, Mapping):
+        raise ValueError(f"{where}: expected a mapping of motion settings, got {settings!r}")
+    try:
+        return MotionSpec.model_validate({**spec.model_dump(), **dict(settings)})
+    except ValidationError as e:
+        err = e.errors()[0]
+        field = ".".join(str(p) for p in err["loc"]) or "?"
+        raise ValueError(f"{where}.{field}: {err['msg']} (got {err.get('input')!r})") from None

@@ -115,6 +115,12 @@ class TrainConfig(_Strict):
         description="the motion mode PPO trains and validates in (fast: the cheap proxy; full: "
         "the optimiser and BIT*, the mode that scores, for fine-tuning from `init`)",
     )
+    motion_settings: dict[str, Any] = Field(
+        default_factory=dict,
+        description="fields of the env file's motion: section replaced in every env of the run "
+        "(training, validation, references), e.g. {fallback_max_checks: N}: full mode's BIT* on "
+        "a work budget, so the run repeats bit for bit on any machine",
+    )
     init: str | None = Field(
         None,
         description="ppo: start from this pointer policy's weights (a policy directory, e.g. "
@@ -161,6 +167,10 @@ class TrainConfig(_Strict):
                 "motion: full trains PPO in full mode; BC and DAgger collect the expert's "
                 "actions, which fast mode ranks as full mode does: leave it fast"
             )
+        if self.motion_settings:
+            from hap_gym.config.motion import MotionSpec, with_motion_settings
+
+            with_motion_settings(MotionSpec(), self.motion_settings)  # names a bad field
         if self.dataset is not None:
             if self.algo != "bc":
                 raise ValueError("dataset: only bc learns from a given dataset")
@@ -171,9 +181,14 @@ class TrainConfig(_Strict):
     def resolved(self) -> TrainConfig:
         """The settings with `tasks` set (the env's `tasks.default_tasks` if None) and checked
         against the env's `tasks.max_tasks`."""
+        from hap_gym.config.motion import with_motion_settings
         from hap_gym.config.spec import load_env_spec
 
         spec = load_env_spec(self.env)
+        try:
+            with_motion_settings(spec.motion, self.motion_settings)
+        except ValueError as e:
+            raise TrainConfigError(f"{e} (over the motion: section of {spec.source})") from None
         tasks = spec.tasks.default_tasks if self.tasks is None else self.tasks
         if tasks > spec.tasks.max_tasks:
             raise TrainConfigError(

@@ -46,7 +46,10 @@ A candidate at another base than the current one can be chosen only at home: the
 moves only there. Masks (`action_masks()`, also `obs["candidate_mask"]`) forbid exactly the
 invalid choices; the action space (which holds no env reference, so it pickles) gets a copy of
 them after every reset and step and its `sample()` draws from it, so random agents and
-`check_env` act validly. A home action without a seed is seeded with the validated way back (the
+`check_env` act validly. `motion_settings` (a constructor argument) replaces fields of the env
+file's `motion:` section for this env's planner, validated as the file is (`motion_spec`; e.g.
+`{"fallback_max_checks": N}`, full mode's BIT* on a work budget so a run repeats bit for bit).
+A home action without a seed is seeded with the validated way back (the
 reverse of the moves since home).
 
 info: `base_index` and `task_status` every step; at reset also `ik_time_s`, `candidates_cut`,
@@ -64,12 +67,14 @@ to a Rerun viewer (`gym.make(..., render_mode="human")` applies it; this env nev
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from hap_gym.config.motion import with_motion_settings
 from hap_gym.config.spec import EnvSpec, load_env_spec
 from hap_gym.envs.actions import (
     InvalidChoice,
@@ -94,8 +99,9 @@ INVALID_ACTION_POLICIES = ("auto", "raise", "penalise", "resample")
 #: it); everything else is the env's own
 PUBLIC_API = (
     "action_space", "observation_space", "render_mode", "metadata", "spec", "np_random",
-    "env_spec", "motion_mode", "max_tasks", "max_candidates", "max_seed_waypoints", "dof",
-    "n_bases", "q_home", "num_tasks", "n_tasks", "at_home", "decomposition", "planner", "view",
+    "env_spec", "motion_mode", "motion_spec", "max_tasks", "max_candidates",
+    "max_seed_waypoints", "dof", "n_bases", "q_home", "num_tasks", "n_tasks", "at_home",
+    "decomposition", "planner", "view",
     "failure_penalty", "invalid_action", "max_steps", "action_masks", "problem",
     "episode_metrics", "last_trajectory", "reset", "step", "render", "close", "unwrapped",
 )  # fmt: skip
@@ -119,6 +125,7 @@ class BookshelfEnv(gym.Env):
         decomposition: Decomposition | None = None,
         objects: bool = True,
         invalid_action: str = "auto",
+        motion_settings: Mapping[str, Any] | None = None,
     ) -> None:
         if invalid_action not in INVALID_ACTION_POLICIES:
             raise ValueError(
@@ -146,7 +153,9 @@ class BookshelfEnv(gym.Env):
         self.failure_penalty = float(failure_penalty)
         self._world = World(spec)
         robot = self._world.robot
-        self.planner = SegmentPlanner(self._world, spec.motion, motion)  # checks `motion`
+        #: the planner's motion settings: the env file's `motion:` with `motion_settings` over it
+        self.motion_spec = with_motion_settings(spec.motion, motion_settings)
+        self.planner = SegmentPlanner(self._world, self.motion_spec, motion)  # checks `motion`
         self.motion_mode = motion
         self.planner.warm_up()
         self.dof = robot.dof

@@ -9,7 +9,9 @@ Determinism: OMPL draws every seed from one process-wide generator; `plan_bitsta
 `stop_at_first=True` the same inputs and seed give the same path, provided a solution is found
 before the time limit and the model is deterministic. With `stop_at_first=False` BIT* keeps
 improving until the wall-clock limit, so the number of batches (hence the path) depends on
-machine speed and load, and so does any run that hits the time limit.
+machine speed and load, and so does any run that hits the time limit. `max_checks` replaces the
+wall clock by a work budget (collision-checked states, counted in the validity checker and the
+motion validator): a run that spends it stops at the same point of the search on any machine.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ class FallbackResult:
     simplify_time_s: float
     status: str
     raw_vertices: int
+    checks: int = 0  # states collision-checked by BIT* and the simplifier
 
 
 def _ompl():
@@ -65,6 +68,7 @@ def plan_bitstar(
     simplify: str = "shortcut",
     simplify_time: float = 0.25,
     box_margin: float | None = None,
+    max_checks: int | None = None,
 ) -> FallbackResult:
     """Plan from q_start to q_goal with BIT* (path-length objective) within `time_limit` seconds.
 
@@ -77,7 +81,12 @@ def plan_bitstar(
     `box_margin` (rad): if set, plan in the joint box spanned by start and goal, widened by this
     margin on each side (and cut to the limits) instead of the full limits. With ±2π limits the
     full box is mostly volume no useful path visits, where BIT*'s uniform batches are wasted.
+
+    `max_checks`: if set, BIT* stops once it has collision-checked this many states (edge points
+    included) instead of at `time_limit`, which is then not used: deterministic under any load.
     """
+    if max_checks is not None and int(max_checks) < 1:
+        raise ValueError(f"max_checks must be >= 1 or None, got {max_checks!r}")
     t0 = time.perf_counter()
     ob, og, ou = _ompl()
     q_start = np.asarray(q_start, float).ravel()
@@ -89,10 +98,13 @@ def plan_bitstar(
         lower = np.maximum(lower, np.minimum(q_start, q_goal) - box_margin)
         upper = np.minimum(upper, np.maximum(q_start, q_goal) + box_margin)
 
+    checks = [0]  # states collision-checked by BIT* (the work budget's counter)
+
     def empty(status: str, plan_t: float = 0.0, n_raw: int = 0) -> FallbackResult:
         return FallbackResult(
-            False, np.zeros((0, dof)), time.perf_counter() - t0, plan_t, 0.0, status, n_raw
-        )
+            False, np.zeros((0, dof)), time.perf_counter() - t0, plan_t, 0.0, status, n_raw,
+            checks[0],
+        )  # fmt: skip
 
     ends_ok = np.asarray(model.are_valid(np.vstack([q_start, q_goal])), bool)
     if not ends_ok[0]:
@@ -115,6 +127,7 @@ def plan_bitstar(
         return np.array(state[0:dof], dtype=float)
 
     def is_valid(state) -> bool:
+        checks[0] += 1
         return bool(model.are_valid(to_np(state)[None])[0])
 
     class BatchMotionValidator(ob.MotionValidator):
@@ -122,6 +135,7 @@ def plan_bitstar(
 
         def checkMotion(self, s1, s2) -> bool:  # noqa: N802 (OMPL's name)
             pts = densify(np.vstack([to_np(s1), to_np(s2)]), resolution)[1:]
+            checks[0] += len(pts)
             return bool(np.all(model.are_valid(pts)))
 
     si.setStateValidityChecker(is_valid)
@@ -142,9 +156,14 @@ def plan_bitstar(
     planner.setStopOnSolnImprovement(bool(stop_at_first))
     planner.setProblemDefinition(pdef)
     planner.setup()
-    remaining = max(0.0, time_limit - (time.perf_counter() - t0))
+    if max_checks is None:
+        remaining = max(0.0, time_limit - (time.perf_counter() - t0))
+        ptc = ob.timedPlannerTerminationCondition(remaining)
+    else:
+        budget = int(max_checks)
+        ptc = ob.PlannerTerminationCondition(lambda: checks[0] >= budget)
     try:
-        status = planner.solve(ob.timedPlannerTerminationCondition(remaining))
+        status = planner.solve(ptc)
         plan_t = time.perf_counter() - t0
         exact = status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION
         if not exact or not pdef.hasExactSolution():
@@ -168,5 +187,5 @@ def plan_bitstar(
         ou.setLogLevel(level)
     Q[0], Q[-1] = q_start, q_goal
     return FallbackResult(
-        True, Q, time.perf_counter() - t0, plan_t, simp_t, "exact_solution", n_raw
+        True, Q, time.perf_counter() - t0, plan_t, simp_t, "exact_solution", n_raw, checks[0]
     )

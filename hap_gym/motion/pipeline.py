@@ -224,14 +224,18 @@ def _checked(checker: CollisionModel, Q: np.ndarray, resolution: float, led: _Le
     return ok
 
 
-def _bitstar(q: _Query, time_limit: float, simplify: str, led: _Ledger) -> np.ndarray | None:
-    """BIT* on the planning model, seeded with the segment's rng seed; its path or None."""
+def _bitstar(
+    q: _Query, time_limit: float, simplify: str, led: _Ledger, max_checks: int | None = None
+) -> np.ndarray | None:
+    """BIT* on the planning model, seeded with the segment's rng seed, within `time_limit` s
+    or, if given, `max_checks` collision-checked states; its path or None."""
     s = q.settings
     led.fallback_used = True
     fb = plan_bitstar(
         q.planner, q.q_start, q.q_goal, time_limit=time_limit,
         resolution=s.validation_resolution, stop_at_first=s.fallback_stop_at_first,
         seed=q.rng_seed, simplify=simplify, box_margin=s.fallback_box_margin,
+        max_checks=max_checks,
     )  # fmt: skip
     led.fallback_time_s += fb.time_s
     if not fb.success:
@@ -394,7 +398,7 @@ def _plan_full(q: _Query, led: _Ledger) -> _Path | None:
         led.optimizer_success = True
         return _Path(opt.waypoints, "optimizer")
     led.notes.append(f"optimizer: {opt.status}")
-    fb_path = _bitstar(q, s.fallback_time_limit, s.fallback_simplify, led)
+    fb_path = _bitstar(q, s.fallback_time_limit, s.fallback_simplify, led, s.fallback_max_checks)
     if fb_path is None:
         return None
     opt = _optimised(q, fb_path[1:-1], led)

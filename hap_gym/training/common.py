@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -40,14 +41,17 @@ def learner_env(
     subspace: HAPOnlineSpec | None = None,
     discrete: bool = False,
     straight_free: int = 0,
+    motion_settings: dict[str, Any] | None = None,
 ) -> gym.Env:
     """A bookshelf env as `hap_gym.make_env` makes it (by its registered gym id, so `env.spec`
     says it is nondeterministic: step infos carry wall-clock timings), optionally with the
     straight-line feature over `straight_free` nearest candidates, the subspace feature under
-    the online settings `subspace` (the expert's) and `DiscreteActions`."""
+    the online settings `subspace` (the expert's) and `DiscreteActions`; `motion_settings`
+    replace fields of the env file's `motion:` section (the env's `motion_settings`)."""
     import hap_gym
 
-    out = hap_gym.make_env(env, num_tasks=tasks, max_tasks=max_tasks, motion=motion)
+    extra = {"motion_settings": dict(motion_settings)} if motion_settings else {}
+    out = hap_gym.make_env(env, num_tasks=tasks, max_tasks=max_tasks, motion=motion, **extra)
     if straight_free:
         out = StraightFree(out, straight_free)
     if subspace is not None:
@@ -105,12 +109,13 @@ class EnvFactory:
     subspace: HAPOnlineSpec | None  # the subspace feature's online settings (None: no feature)
     jerk_penalty: float = 0.0
     straight_free: int = 0  # the straight-line feature's candidate count (0: off)
+    motion_settings: dict[str, Any] | None = None  # over the env file's motion: section
 
     def __call__(self) -> gym.Env:
         torch.set_num_threads(1)
         raw = learner_env(
             self.env_name, self.tasks, self.max_tasks, self.motion, self.subspace, True,
-            self.straight_free,
+            self.straight_free, self.motion_settings,
         )  # fmt: skip
         env = NoIdleHome(raw)
         return JerkPenalty(env, self.jerk_penalty) if self.jerk_penalty > 0 else env

@@ -67,7 +67,10 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         from hap_gym.config.agents import load_agent_config
 
-        self.env = learner_env(c.env, c.tasks, motion=c.motion, straight_free=c.straight_free)
+        self.env = learner_env(
+            c.env, c.tasks, motion=c.motion, straight_free=c.straight_free,
+            motion_settings=c.motion_settings,
+        )  # fmt: skip
         # the expert's online settings: its subspaces are the feature's and the roadmap seeds'
         self.online = load_agent_config(ONLINE_FROM).online
         self.spec = feature_spec_for(self.env, subspace=c.subspace, straight_free=c.straight_free)
@@ -109,6 +112,7 @@ class Trainer:
         if path.is_file():
             ref = json.loads(path.read_text())
             same = ref.get("seeds") == seeds and ref.get("tasks") == self.config.tasks
+            same = same and ref.get("motion_settings", {}) == self.config.motion_settings
             if same and ref.get("motion", "fast") == self.config.motion:
                 return ref
         self.log(f"reference agents on validation seeds {seeds}")
@@ -117,6 +121,8 @@ class Trainer:
             agent = make_agent(name, self.env)
             agents[name] = summarize([run_episode(self.env, agent, s) for s in seeds])
         ref = {"seeds": seeds, "tasks": self.config.tasks, "motion": self.config.motion}
+        if self.config.motion_settings:
+            ref["motion_settings"] = dict(self.config.motion_settings)
         ref["agents"] = agents
         path.write_text(json.dumps(ref, indent=2) + "\n")
         return ref
@@ -435,7 +441,10 @@ class Trainer:
 
         a = self.config
         subspace = self.online if a.subspace else None
-        return EnvFactory(a.env, a.tasks, None, a.motion, subspace, a.jerk_penalty, a.straight_free)
+        return EnvFactory(
+            a.env, a.tasks, None, a.motion, subspace, a.jerk_penalty, a.straight_free,
+            dict(a.motion_settings) or None,
+        )  # fmt: skip
 
     def _init_policy(self) -> tuple[Any, str]:
         """The `init` policy's network (refused, naming `init`, unless it is a pointer policy
