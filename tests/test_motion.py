@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from pydantic import ValidationError
 from toy_collision import PointRobot, disc_world, wall_world
 
-from hap_gym.config.motion import MotionSpec, TrajOptSpec
+from hap_gym.config.motion import MotionSpec, TrajOptSpec, with_motion_settings
 from hap_gym.motion import (
     check_path,
     dense_checkpoints,
@@ -573,3 +575,69 @@ def test_optional_capabilities_are_asked_through_the_protocols(ur5_world) -> Non
     assert geo is ur5_world.fast_checker and geo is not ur5_world
     assert compiled(ur5_world) is None and path_checker(ur5_world) is None
     assert compiled(geo) is geo and path_checker(geo) is geo
+
+
+class _Slowed:
+    """`model` whose every validity call first sleeps: the same answers on a loaded machine."""
+
+    def __init__(self, model: PointRobot, delay_s: float) -> None:
+        self.model, self.delay_s = model, delay_s
+        self.dof, self.lower, self.upper = model.dof, model.lower, model.upper
+
+    def are_valid(self, Q: np.ndarray) -> np.ndarray:
+        time.sleep(self.delay_s)
+        return self.model.are_valid(Q)
+
+
+def _ring() -> tuple[PointRobot, np.ndarray]:
+    """A goal inside a closed ring of overlapping discs: valid but unreachable."""
+    angles = np.arange(0.0, 2 * np.pi, 0.3)
+    ring = [(np.array([0.5 + 0.25 * np.cos(a), 0.25 * np.sin(a)]), 0.08) for a in angles]
+    return PointRobot(dof=2, spheres=ring), np.array([0.5, 0.0])
+
+
+def test_bitstar_work_budget_stops_at_the_same_search_under_any_load() -> None:
+    # a doomed move spends the whole budget; the wall-clock limit (1 ms) is not used
+    model, goal = _ring()
+    runs = [
+        plan_bitstar(m, A, goal, time_limit=1e-3, max_checks=3000, seed=5)
+        for m in (model, _Slowed(model, 2e-4))
+    ]
+    assert [r.success for r in runs] == [False, False]
+    assert runs[0].checks == runs[1].checks
+    assert 3000 <= runs[0].checks < 3000 + 200  # stops within one edge (≤ 2√2/0.02 points)
+    assert runs[1].time_s > runs[0].time_s  # the slowed run did take longer
+    # a solvable move that keeps improving to the budget returns the same path under load
+    wall = wall_world()
+    paths = [
+        plan_bitstar(m, A, B, max_checks=4000, stop_at_first=False, seed=5, simplify="none")
+        for m in (wall, _Slowed(wall, 2e-4))
+    ]
+    assert paths[0].success and paths[1].success and paths[0].raw_vertices > 2
+    np.testing.assert_array_equal(paths[0].path, paths[1].path)
+    assert paths[0].checks == paths[1].checks >= 4000
+    with pytest.raises(ValueError, match="max_checks"):
+        plan_bitstar(wall, A, B, max_checks=0)
+
+
+def test_full_mode_fallback_runs_on_the_settings_work_budget() -> None:
+    model, goal = _ring()
+    s = MotionSpec(fallback_time_limit=1e-3, fallback_max_checks=2500)
+    res = plan_segment(model, A, goal, spec=s)
+    assert not res.success and res.fallback_used
+    assert res.failure_reason == "optimizer_and_fallback_failed"
+    assert res.fallback_time_s > s.fallback_time_limit  # the budget, not the 1 ms wall clock
+
+
+def test_motion_settings_replace_validated_fields_and_name_a_bad_one() -> None:
+    base = MotionSpec()
+    new = with_motion_settings(base, {"fallback_max_checks": 123, "shortcut_attempts": 7})
+    assert (new.fallback_max_checks, new.shortcut_attempts) == (123, 7)
+    assert new.model_copy(update={"fallback_max_checks": None, "shortcut_attempts": 60}) == base
+    assert with_motion_settings(base, None) is base
+    with pytest.raises(ValueError, match=r"motion_settings\.fallback_max_chex: Extra inputs"):
+        with_motion_settings(base, {"fallback_max_chex": 1})
+    with pytest.raises(ValueError, match=r"env\.fallback_max_checks: Input should be greater"):
+        with_motion_settings(base, {"fallback_max_checks": 0}, where="env")
+    with pytest.raises(ValueError, match="distance_margin must be >= safety_margin"):
+        with_motion_settings(base, {"distance_margin": 0.01})

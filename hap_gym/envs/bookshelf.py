@@ -151,10 +151,10 @@ class BookshelfEnv(gym.Env):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None")
         self.render_mode = render_mode
         self.failure_penalty = float(failure_penalty)
-        self._world = World(spec)
-        robot = self._world.robot
         #: the planner's motion settings: the env file's `motion:` with `motion_settings` over it
         self.motion_spec = with_motion_settings(spec.motion, motion_settings)
+        self._world = World(spec)
+        robot = self._world.robot
         self.planner = SegmentPlanner(self._world, self.motion_spec, motion)  # checks `motion`
         self.motion_mode = motion
         self.planner.warm_up()
