@@ -52,6 +52,7 @@ def test_shipped_settings_files_are_what_the_manifests_commands_resolve_to(polic
     assert man["settings"].get("motion", "fast") == from_file.motion
     assert man["settings"].get("init") == from_file.init
     assert man["settings"].get("straight_free", 0) == from_file.straight_free
+    assert man["settings"].get("motion_settings", {}) == from_file.motion_settings
     seed_paths = man.get("seed_paths", man.get("seeds"))  # the shipped manifests: "seeds"
     assert (man["algo"], man["policy"], man["tasks"], seed_paths, man["subspace_feature"]) == (
         from_file.algo,
@@ -92,6 +93,8 @@ def test_flags_override_the_files_fields(tmp_path):
         ("algo: bc\nppo:\n  clip_range: -1\n", ":3: ppo.clip_range: Input should be greater"),
         ("policy: mlp\n", ": policy mlp is the flat PPO baseline: use it with algo ppo"),
         ("algo: [bc\n", ":2: not valid YAML"),
+        ("motion_settings:\n  fallback_max_chex: 1\n", ": motion_settings.fallback_max_chex: "),
+        ("motion_settings: 3\n", ":1: motion_settings: Input should be a valid dictionary"),
     ],
 )
 def test_bad_fields_are_named_with_file_and_line(tmp_path, capsys, text, where):
@@ -194,3 +197,24 @@ def test_fine_tuning_in_full_mode_is_ppo_of_a_pointer_policy():
         TrainConfig(env=ENV, algo="dagger", motion="full")
     with pytest.raises(ValueError, match="motion"):
         TrainConfig(env=ENV, algo="ppo", motion="slow")
+
+
+def test_motion_settings_reach_every_env_of_a_run(tmp_path):
+    """`motion_settings` replace fields of the env file's motion: section in the run's own env
+    (validation, references) and in PPO's worker envs; a field the env's section would make
+    inconsistent is refused with the env file named."""
+    from hap_gym.training.train import Trainer
+
+    budget = {"fallback_max_checks": 1234}
+    c = TrainConfig(env=ENV, algo="ppo", motion="full", tasks=3, motion_settings=budget)
+    t = Trainer(c, tmp_path / "run", progress=False)
+    factory = t.worker_envs()
+    assert factory.motion_settings == budget
+    for env in (t.env, factory()):
+        u = env.unwrapped
+        assert u.motion_spec.fallback_max_checks == 1234 and u.motion_mode == "full"
+        assert u.planner.spec is u.motion_spec
+        env.close()
+    assert TrainConfig(env=ENV).motion_settings == {}
+    with pytest.raises(ValueError, match="motion_settings: .*distance_margin must be >= safety"):
+        TrainConfig(env=ENV, motion_settings={"distance_margin": 0.001})

@@ -144,5 +144,7 @@ def with_motion_settings(
         return MotionSpec.model_validate({**spec.model_dump(), **dict(settings)})
     except ValidationError as e:
         err = e.errors()[0]
-        field = ".".join(str(p) for p in err["loc"]) or "?"
+        if not err["loc"]:  # a check across fields
+            raise ValueError(f"{where}: {err['msg']}") from None
+        field = ".".join(str(p) for p in err["loc"])
         raise ValueError(f"{where}.{field}: {err['msg']} (got {err.get('input')!r})") from None
