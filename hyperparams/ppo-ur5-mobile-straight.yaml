@@ -14,7 +14,7 @@ timesteps: 24576
 bc_timesteps: 2000
 tasks: 10
 envs: 2
-seed: 0
+seed: 1
 subspace: false
 straight_free: 32
 jerk_penalty: 0.2

@@ -1,7 +1,7 @@
 # Training settings of the shipped policy assets/policies/ppo-ur5-straight: ppo-ur5's weights
 # fine-tuned with PPO in full mode (the optimiser and BIT*, the mode that scores) for 24,576 env
 # steps, with the straight-line slot feature over the 64 nearest candidates (its weight column
-# starts at zero, so the run starts from ppo-ur5's policy) and a jerk term of 0.2 s per 1,000
+# starts at zero, so the run starts from ppo-ur5's policy) and a jerk term of 0.35 s per 1,000
 # of the paper's measure in the training reward. Full mode's BIT* runs on a work budget of
 # 200,000 collision-checked states (motion_settings) instead of the env file's 2 s of wall clock
 # (about 2 s on the 2-core reference machine), so the run repeats bit for bit on any machine
@@ -17,7 +17,7 @@ envs: 2
 seed: 0
 subspace: false
 straight_free: 64
-jerk_penalty: 0.2
+jerk_penalty: 0.35
 motion: full
 motion_settings:
   fallback_max_checks: 200000
