@@ -259,6 +259,11 @@ def test_bad_arguments_exit_2(capsys):
     assert "unknown environment" in capsys.readouterr().err
     assert main(["decompose", "bookshelf-ur5", "--set", "epsilonn=1"]) == 2
     assert "epsilonn" in capsys.readouterr().err
+    bench = ["bench", "policies", "bookshelf-ur5", "--agents", "random", "--motion-set"]
+    assert main([*bench, "fallback_max_checks=0"]) == 2
+    assert "argument --motion-set: motion.fallback_max_checks" in capsys.readouterr().err
+    assert main([*bench, "velocity_limitt=1"]) == 2
+    assert "motion.velocity_limitt: Extra inputs" in capsys.readouterr().err
 
 
 def test_rollout_takes_an_env_file_by_path(tmp_path, capsys):

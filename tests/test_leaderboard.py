@@ -33,3 +33,22 @@ def test_normalised_scores_against_independent_runs():
     md = policies_markdown(out)
     assert f"| greedy | {g['mean_return']:.2f} ± {g['stderr_return']:.2f} |" in md
     assert f"{g['normalised_score']:.1f} ± {g['stderr_normalised_score']:.1f} |" in md
+
+
+def test_motion_settings_reach_the_benchmarks_env_and_are_recorded():
+    slow = {"velocity_limit": 0.5}
+    out = bench_policies(
+        "bookshelf-ur5", ["greedy"], 1, 2, 7, "fast", False, motion_settings=slow
+    )
+    env = hap_gym.make_env("bookshelf-ur5", num_tasks=2, motion="fast", motion_settings=slow)
+    try:
+        assert env.unwrapped.motion_spec.velocity_limit == 0.5
+        alone = run_episode(env, make_agent("greedy", env), 7)
+    finally:
+        env.close()
+    base = bench_policies("bookshelf-ur5", ["greedy"], 1, 2, 7, "fast", False)
+    g = out["agents"]["greedy"]
+    assert out["motion_settings"] == slow and base["motion_settings"] == {}
+    assert g["returns"] == [alone.episode_return]
+    # every joint at half a rad/s at most: the same tasks take longer than at the robot's limits
+    assert g["exec_time_per_task_s"] > 1.5 * base["agents"]["greedy"]["exec_time_per_task_s"]

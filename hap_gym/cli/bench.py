@@ -11,6 +11,7 @@ from hap_gym.cli.inputs import (
     count,
     counts,
     env_reference,
+    motion_overrides,
     resolve_agents,
     resolve_env,
     seed,
@@ -53,8 +54,9 @@ def run(args: argparse.Namespace) -> int:
             if args.markdown:  # the normalised score needs its references on the same seeds
                 agents += [a for a in ("random", "hap") if a not in agents]
             result = bench_policies(
-                env, agents, args.episodes, args.tasks, args.seed, args.motion, moves=args.moves
-            )
+                env, agents, args.episodes, args.tasks, args.seed, args.motion, moves=args.moves,
+                motion_settings=args.motion_settings,
+            )  # fmt: skip
             if args.markdown:
                 from hap_gym.training.bench import policies_markdown
 
@@ -92,6 +94,8 @@ def check(args: argparse.Namespace) -> None:
     elif args.what in ("policies", "fidelity"):
         args.tasks = task_count(args.spec, args.tasks)
         args.agent_list = resolve_agents(args.agents)
+        if args.what == "policies":
+            args.motion_settings = motion_overrides(args.spec, args.motion_set)
     elif args.what == "train":
         args.tasks = task_count(args.spec, args.tasks)
         if args.init is not None:
@@ -158,6 +162,15 @@ def add_parser(sub: Any) -> None:
         action="store_true",
         help="print the leaderboard table (adds random and hap, the normalised score's "
         "references 0 and 100, if missing)",
+    )
+    pol.add_argument(
+        "--motion-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="replace a field of the env file's motion: section for this run, e.g. "
+        "fallback_max_checks=200000 (BIT* on a work budget: the figures do not move with the "
+        "machine's load); repeatable",
     )
     pol.add_argument(
         "--moves",

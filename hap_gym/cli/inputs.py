@@ -281,6 +281,19 @@ def parse_overrides(items: list[str], argument: str = "--set") -> dict[str, Any]
     return out
 
 
+def motion_overrides(spec: EnvSpec, items: list[str], argument: str = "--motion-set") -> dict:
+    """`KEY=VALUE` replacements of the env's `motion:` fields (`parse_overrides`), checked
+    against its section as the env file is (`config.motion.with_motion_settings`)."""
+    from hap_gym.config.motion import with_motion_settings
+
+    settings = parse_overrides(items, argument)
+    try:
+        with_motion_settings(spec.motion, settings, "motion")
+    except ValueError as e:
+        raise UsageError(argument, str(e)) from None
+    return settings
+
+
 # --- output -----------------------------------------------------------------------------------
 @contextlib.contextmanager
 def decomposition_bar(total: int, desc: str = "subspaces") -> Iterator[Callable[[Any], None]]:

@@ -137,6 +137,7 @@ def bench_policies(
     motion: str = "fast",
     progress: bool = True,
     moves: bool = False,
+    motion_settings: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Every agent on the same episodes (seeds seed .. seed + episodes - 1); per agent the mean
     return, success rate, execution time per task, max jerk and median decision time (the
@@ -144,7 +145,10 @@ def bench_policies(
     carries the plan). With `random` and `hap` among the agents, each agent's normalised score
     (D4RL's: 100 × (R − R_random) / (R_HAP − R_random), per episode against the two mean returns
     on the same seeds) and its standard error; every mean return with its standard error.
-    `moves`: per agent also `moves`, its moves by kind (`move_kinds`)."""
+    `moves`: per agent also `moves`, its moves by kind (`move_kinds`). `motion_settings` replace
+    fields of the env file's `motion:` section (the env's `motion_settings`; e.g. BIT* on a work
+    budget, so that full-mode figures do not move with the machine's load); the result records
+    them."""
 
     from hap_gym.agents import make as make_agent
 
@@ -152,7 +156,7 @@ def bench_policies(
         raise ValueError("--agents: give at least one agent")
     if episodes < 1 or tasks < 1:
         raise ValueError("--episodes and --tasks must be >= 1")
-    env = learner_env(env_name, tasks, motion=motion)
+    env = learner_env(env_name, tasks, motion=motion, motion_settings=motion_settings)
     out: dict[str, Any] = {}
     try:
         for name in agents:
@@ -185,6 +189,7 @@ def bench_policies(
         "tasks": tasks,
         "seed": seed,
         "motion": motion,
+        "motion_settings": dict(motion_settings or {}),
         "agents": out,
     }
 
