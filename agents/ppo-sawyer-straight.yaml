@@ -1,5 +1,5 @@
 # PPO fine-tuned in full mode on bookshelf-sawyer from bcppo-sawyer, with the straight-line slot feature
-# (is the straight line to each of the 32 nearest candidates free?) and a jerk term of 0.35 in
+# (is the straight line to each of the 32 nearest candidates free?) and a jerk term of 0.4 in
 # the training reward; trained by the command in assets/policies/ppo-sawyer-straight/manifest.json
 # (README: "Learned policies").
 kind: policy

@@ -2,11 +2,11 @@
 # fine-tuned with PPO in full mode (the optimiser and BIT*, the mode that scores) for 24,576 env
 # steps, with the straight-line slot feature over the 32 nearest candidates (its weight column
 # starts at zero, so the run starts from bcppo-sawyer's policy) and a jerk term of 0.4 s per 1,000
-# of the paper's measure in the training reward (W 0.4 and seed 2 chosen among seven candidates on
-# the selection seeds: README, "The straight-line feature"). Full mode's BIT* runs on a work budget of
-# 200,000 collision-checked states (motion_settings) instead of the env file's 2 s of wall clock
-# (about 2 s on the 2-core reference machine), so the run repeats bit for bit on any machine
-# (README: "Learned policies"). It trains with exactly these settings:
+# of the paper's measure in the training reward (W 0.4 and seed 2 chosen among seven candidates
+# on the selection seeds: README, "The straight-line feature"). Full mode's BIT* runs on a work
+# budget of 200,000 collision-checked states (motion_settings) instead of the env file's 2 s of
+# wall clock (about 2 s on the 2-core reference machine), so the run repeats bit for bit on any
+# machine (README: "Learned policies"). It trains with exactly these settings:
 #   hap-gym train bookshelf-sawyer --config hyperparams/ppo-sawyer-straight.yaml --out runs/ppo-sawyer-straight
 env: bookshelf-sawyer
 algo: ppo
