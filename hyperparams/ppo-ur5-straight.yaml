@@ -1,27 +1,31 @@
-# Training settings of the shipped policy assets/policies/ppo-ur5-straight: ppo-ur5's weights
-# fine-tuned with PPO in full mode (the optimiser and BIT*, the mode that scores) for 24,576 env
-# steps, with the straight-line slot feature over the 64 nearest candidates (its weight column
-# starts at zero, so the run starts from ppo-ur5's policy) and a jerk term of 0.35 s per 1,000
-# of the paper's measure in the training reward. Full mode's BIT* runs on a work budget of
-# 200,000 collision-checked states (motion_settings) instead of the env file's 2 s of wall clock
-# (about 2 s on the 2-core reference machine), so the run repeats bit for bit on any machine
-# (README: "Learned policies"). It trains with exactly these settings:
+# Training settings of the shipped policy assets/policies/ppo-ur5-straight, the second stage of
+# a two-stage fine-tune. Stage 1 (assets/policies/ppo-ur5-straight-stage1, its manifest holds
+# its command and settings) fine-tuned ppo-ur5's weights with PPO in full mode (the optimiser
+# and BIT*, the mode that scores) for 24,576 env steps, with the straight-line slot feature over
+# the 64 nearest candidates and a jerk term of 0.35 s per 1,000 of the paper's measure in the
+# training reward. Stage 2, this file, continues from stage 1's weights for 4,864 env steps (19
+# PPO updates of 2 x 128 steps) with a jerk term of 0.5: chosen on the selection seeds among
+# the checkpoints of two 24,576-step stage-2 runs, where the longer runs lost return (README:
+# "The straight-line feature"). Full mode's BIT* runs on a work budget of 200,000
+# collision-checked states (motion_settings) instead of the env file's 2 s of wall clock, so
+# the run repeats bit for bit on any machine (README: "Learned policies"). It trains with
+# exactly these settings:
 #   hap-gym train bookshelf-ur5 --config hyperparams/ppo-ur5-straight.yaml --out runs/ppo-ur5-straight
 env: bookshelf-ur5
 algo: ppo
 policy: pointer
-timesteps: 24576
+timesteps: 4864
 bc_timesteps: 2000
 tasks: 10
 envs: 2
 seed: 0
 subspace: false
 straight_free: 64
-jerk_penalty: 0.35
+jerk_penalty: 0.5
 motion: full
 motion_settings:
   fallback_max_checks: 200000
-init: assets/policies/ppo-ur5
+init: assets/policies/ppo-ur5-straight-stage1
 hidden: 32
 eval_episodes: 4
 checkpoint_every: 0
