@@ -63,6 +63,27 @@ def test_shipped_settings_files_are_what_the_manifests_commands_resolve_to(polic
     )
 
 
+@pytest.mark.parametrize("policy", sorted(p.name for p in (assets_dir() / "policies").iterdir()))
+def test_a_shipped_policys_init_weights_ship_unchanged(policy):
+    """A policy fine-tuned from other weights (`init`) reproduces only from those weights: the
+    init its manifest recorded ships in the repo, with the sha256 it had when the run started
+    (so replacing an init, as a retrained stage would, fails here instead of silently breaking
+    the chain of commands, e.g. ppo-ur5 -> ppo-ur5-straight-stage1 -> ppo-ur5-straight)."""
+    import hashlib
+
+    man = json.loads((assets_dir() / "policies" / policy / "manifest.json").read_text())
+    init = man.get("training", {}).get("init")
+    assert man["settings"].get("init") == (init or {}).get("path")
+    if init is None:
+        return
+    path = assets_dir().parent / init["path"]
+    assert path.resolve().is_relative_to(assets_dir().resolve() / "policies"), init["path"]
+    weights = (path / "weights.safetensors").read_bytes()
+    assert hashlib.sha256(weights).hexdigest() == init["sha256"], (policy, init["path"])
+    start = json.loads((path / "manifest.json").read_text())
+    assert start["sha256"] == init["sha256"] and start["env"] == man["env"]
+
+
 def test_defaults_live_in_the_model_and_tasks_follow_the_env():
     c = TrainConfig(env=ENV)
     assert c.tasks is None and c.resolved().tasks == 10  # envs/bookshelf-ur5.yaml's default
