@@ -183,3 +183,69 @@ def test_batched_segment_check_matches_the_per_configuration_check(ur5_world):
         assert not geo.segments_free(q[None], out[None], 0.05)[0]
     finally:
         world.set_objects([])
+
+
+def test_yes_no_check_is_the_verdict_of_every_pair(ur5_world, sawyer_world):
+    """`collision_free` (which tries the pair that failed last first, skips obstacles away from
+    the robot's AABB and stops GJK once its simplex holds the origin) answers as the exact
+    signed distance of every robot-shape / obstacle pair (the base and the static scene
+    excepted) and every checked self pair would, at clearance 0 and 1 cm, along a random walk
+    (consecutive configurations tend to fail on the same pair)."""
+    from hap_gym.scene.geometry import _pose_shapes, workspace
+
+    for world in (ur5_world, sawyer_world):
+        rng = np.random.default_rng(5)
+        world.set_objects(sample_objects(world.spec, rng))
+        try:
+            geo = world.geometry
+            G = geo.kernel_args()
+            q = world.home_solutions[0]
+            walk = [q]
+            for _ in range(239):
+                walk.append(
+                    np.clip(walk[-1] + rng.normal(0, 0.08, world.dof), geo.lower, geo.upper)
+                )
+            Q = np.array(walk)
+            W = workspace(world.dof, geo.n_shapes)
+            nearest = np.full(len(Q), np.inf)
+            w = np.empty(9)
+            for b, qb in enumerate(Q):
+                _pose_shapes(qb, G, W)
+                Rs, ts = W[3], W[4]
+                d = [
+                    pair_distance(
+                        G.s_type[s],
+                        G.s_par[s],
+                        Rs[s],
+                        ts[s],
+                        G.o_type[o],
+                        G.o_par[o],
+                        G.o_R[o],
+                        G.o_t[o],
+                        w,
+                    )  # fmt: skip
+                    for s in range(geo.n_shapes)
+                    for o in range(len(G.o_type))
+                    if not (G.s_joint[s] == 0 and G.o_static[o])
+                ]
+                d += [
+                    pair_distance(
+                        G.s_type[a],
+                        G.s_par[a],
+                        Rs[a],
+                        ts[a],
+                        G.s_type[c],
+                        G.s_par[c],
+                        Rs[c],
+                        ts[c],
+                        w,
+                    )
+                    for a, c in G.pairs
+                ]
+                nearest[b] = min(d)
+            for clearance in (0.0, 0.01):
+                expected = nearest >= clearance
+                assert 0.15 < expected.mean() < 0.85, (world.spec.name, clearance, expected.mean())
+                np.testing.assert_array_equal(geo.collision_free(Q, clearance), expected)
+        finally:
+            world.set_objects([])

@@ -29,7 +29,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from hap_gym.kinematics.linalg import mm3, rodrigues
+from hap_gym.kinematics.linalg import rodrigues
 from hap_gym.util.threads import in_threads
 
 SPHERE, CYLINDER, BOX = 0, 1, 2
@@ -246,37 +246,52 @@ def _closest_on_simplex(W, n, lam, idx):
 
 
 @njit(cache=True)
-def pair_distance(ta, pa, Ra, ca, tb, pb, Rb, cb, out, cutoff=np.inf):
+def pair_distance(ta, pa, Ra, ca, tb, pb, Rb, cb, out, cutoff=np.inf, overlap_only=False):
     """Signed distance between convex shapes A and B; `out` gets the witness point on A, the
     one on B and the unit normal from B to A (9 values). If the shapes are proven farther apart
     than `cutoff`, returns a lower bound ≥ cutoff at once and leaves `out` unset. Separation by
     GJK on the shapes' support functions; overlap (or contact closer than `_TOUCH`) by
-    `_penetration`."""
+    `_penetration`. `overlap_only` (for yes/no checks against a cutoff ≥ 0): once GJK's
+    simplex holds the origin, returns −1 at once, unset `out`, instead of the depth, which is
+    then negative anyway (every support overlap of shapes whose Minkowski difference holds the
+    origin inside is positive)."""
+    v0, v1, v2 = ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2]
+    if v0 * v0 + v1 * v1 + v2 * v2 < 1e-24:
+        v0 = 1.0
+    # the first support pair before the scratch is allocated: along the centres' line most
+    # pairs that pass the AABB test are already proven apart
+    _, a0, a1, a2 = _support(ta, pa, Ra, ca, -v0, -v1, -v2)
+    _, b0, b1, b2 = _support(tb, pb, Rb, cb, v0, v1, v2)
+    w0, w1, w2 = a0 - b0, a1 - b1, a2 - b2
+    vv = v0 * v0 + v1 * v1 + v2 * v2
+    vw = v0 * w0 + v1 * w1 + v2 * w2
+    if vw > 0.0 and vw * vw > cutoff * cutoff * vv:
+        return vw / np.sqrt(vv)  # a separating plane farther than the cutoff
     W = np.empty((4, 3))
     WA = np.empty((4, 3))
     WB = np.empty((4, 3))
     lam = np.zeros(4)
     idx = np.empty(3, dtype=np.int64)
-    v0, v1, v2 = ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2]
-    if v0 * v0 + v1 * v1 + v2 * v2 < 1e-24:
-        v0 = 1.0
     n = 0
     dist2 = np.inf
-    for _ in range(_MAX_ITER):
-        _, a0, a1, a2 = _support(ta, pa, Ra, ca, -v0, -v1, -v2)
-        _, b0, b1, b2 = _support(tb, pb, Rb, cb, v0, v1, v2)
-        w0, w1, w2 = a0 - b0, a1 - b1, a2 - b2
-        vv = v0 * v0 + v1 * v1 + v2 * v2
-        vw = v0 * w0 + v1 * w1 + v2 * w2
-        if vw > 0.0 and vw * vw > cutoff * cutoff * vv:
-            return vw / np.sqrt(vv)  # a separating plane farther than the cutoff
-        if n > 0 and vv - vw <= _GJK_REL * vv:
-            break
+    for it in range(_MAX_ITER):
+        if it > 0:
+            _, a0, a1, a2 = _support(ta, pa, Ra, ca, -v0, -v1, -v2)
+            _, b0, b1, b2 = _support(tb, pb, Rb, cb, v0, v1, v2)
+            w0, w1, w2 = a0 - b0, a1 - b1, a2 - b2
+            vv = v0 * v0 + v1 * v1 + v2 * v2
+            vw = v0 * w0 + v1 * w1 + v2 * w2
+            if vw > 0.0 and vw * vw > cutoff * cutoff * vv:
+                return vw / np.sqrt(vv)  # a separating plane farther than the cutoff
+            if n > 0 and vv - vw <= _GJK_REL * vv:
+                break
         W[n, 0], W[n, 1], W[n, 2] = w0, w1, w2
         WA[n, 0], WA[n, 1], WA[n, 2] = a0, a1, a2
         WB[n, 0], WB[n, 1], WB[n, 2] = b0, b1, b2
         n += 1
         d2 = _closest_on_simplex(W, n, lam, idx)
+        if overlap_only and d2 < 0.0:
+            return -1.0
         if d2 < 0.0 or d2 < _TOUCH * _TOUCH:
             dist2 = 0.0
             break
@@ -366,58 +381,78 @@ class GeometryKernel(NamedTuple):
 
 
 @njit(cache=True)
-def _frames(placements, axes, T_base, q, Rj, pj, zj):
+def _frames(placements, axes, T_base, q, Rj, pj, zj, tmp, K):
     """World rotation/origin of every joint frame after its rotation (index 0 = the base) and
-    every joint's world axis."""
-    Rj[0] = T_base[:3, :3]
-    pj[0] = T_base[:3, 3]
-    tmp = np.empty((3, 3))
-    K = np.empty((3, 3))
+    every joint's world axis; tmp and K: 3x3 scratch. Indexed element by element (a view of
+    an array costs a reference count in numba, more than the arithmetic at this size), with
+    the products in `mm3`'s order."""
+    for a in range(3):
+        pj[0, a] = T_base[a, 3]
+        for b in range(3):
+            Rj[0, a, b] = T_base[a, b]
     for j in range(len(q)):
-        P = placements[j]
-        R = Rj[j]
         for a in range(3):
-            pj[j + 1, a] = pj[j, a] + R[a, 0] * P[0, 3] + R[a, 1] * P[1, 3] + R[a, 2] * P[2, 3]
-        mm3(R, P[:3, :3], tmp)
-        k = axes[j]
+            pj[j + 1, a] = (
+                pj[j, a] + Rj[j, a, 0] * placements[j, 0, 3] + Rj[j, a, 1] * placements[j, 1, 3]
+                + Rj[j, a, 2] * placements[j, 2, 3]
+            )  # fmt: skip
+            for b in range(3):
+                tmp[a, b] = (
+                    Rj[j, a, 0] * placements[j, 0, b] + Rj[j, a, 1] * placements[j, 1, b]
+                    + Rj[j, a, 2] * placements[j, 2, b]
+                )  # fmt: skip
         for a in range(3):
-            zj[j, a] = tmp[a, 0] * k[0] + tmp[a, 1] * k[1] + tmp[a, 2] * k[2]
-        rodrigues(k, q[j], K)
-        mm3(tmp, K, Rj[j + 1])
+            zj[j, a] = tmp[a, 0] * axes[j, 0] + tmp[a, 1] * axes[j, 1] + tmp[a, 2] * axes[j, 2]
+        rodrigues(axes[j], q[j], K)
+        for a in range(3):
+            for b in range(3):
+                Rj[j + 1, a, b] = tmp[a, 0] * K[0, b] + tmp[a, 1] * K[1, b] + tmp[a, 2] * K[2, b]
 
 
 @njit(cache=True)
 def _shape_poses(Rj, pj, s_joint, s_T, s_type, s_par, Rs, ts, hs):
-    """World pose (Rs, ts) and AABB half extents hs of every robot shape."""
+    """World pose (Rs, ts) and AABB half extents hs of every robot shape (indexed as in
+    `_frames`)."""
     for s in range(len(s_joint)):
         j = s_joint[s]
-        R, L = Rj[j], s_T[s]
         for a in range(3):
-            ts[s, a] = pj[j, a] + R[a, 0] * L[0, 3] + R[a, 1] * L[1, 3] + R[a, 2] * L[2, 3]
-        mm3(R, L[:3, :3], Rs[s])
+            ts[s, a] = (
+                pj[j, a] + Rj[j, a, 0] * s_T[s, 0, 3] + Rj[j, a, 1] * s_T[s, 1, 3]
+                + Rj[j, a, 2] * s_T[s, 2, 3]
+            )  # fmt: skip
+            for b in range(3):
+                Rs[s, a, b] = (
+                    Rj[j, a, 0] * s_T[s, 0, b] + Rj[j, a, 1] * s_T[s, 1, b]
+                    + Rj[j, a, 2] * s_T[s, 2, b]
+                )  # fmt: skip
+        R, par = Rs[s], s_par[s]
         for a in range(3):
-            hs[s, a] = _half_extent(s_type[s], s_par[s], Rs[s], a)
+            hs[s, a] = _half_extent(s_type[s], par, R, a)
 
 
 @njit(cache=True)
 def workspace(dof, S):
+    """Scratch of one thread's checks: joint frames (Rj, pj, zj), shape poses and AABBs (Rs, ts,
+    hs), a witness (9), two 3x3 for `_frames`, the robot's world AABB (lo, hi) and the
+    (shape, obstacle) pair that last failed `_free_one` (−1: none yet)."""
     return (
         np.empty((dof + 1, 3, 3)), np.empty((dof + 1, 3)), np.empty((dof, 3)),
         np.empty((S, 3, 3)), np.empty((S, 3)), np.empty((S, 3)), np.empty(9),
+        np.empty((3, 3)), np.empty((3, 3)), np.empty(6), np.full(2, -1, dtype=np.int64),
     )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _pose_shapes(q, G, W):
     """Fill the workspace with the joint frames and robot shape poses at q."""
-    Rj, pj, zj, Rs, ts, hs, _ = W
-    _frames(G[0], G[1], G[2], q, Rj, pj, zj)
+    Rj, pj, zj, Rs, ts, hs = W[0], W[1], W[2], W[3], W[4], W[5]
+    _frames(G[0], G[1], G[2], q, Rj, pj, zj, W[7], W[8])
     _shape_poses(Rj, pj, G[3], G[4], G[5], G[6], Rs, ts, hs)
 
 
 @njit(cache=True)
 def _obstacle_distance(s, o, Rs, ts, s_type, s_par, s_bound, o_type, o_par, o_R, o_t, w,
-                       cutoff):  # fmt: skip
+                       cutoff, overlap_only=False):  # fmt: skip
     """Signed distance of robot shape s to obstacle o (witness in w), or a value ≥ cutoff once
     they are proven farther apart: the shape's bounding ball, then GJK. Callers test the world
     AABBs first (`_far`), in their loop: most pairs end there, before any call."""
@@ -426,17 +461,37 @@ def _obstacle_distance(s, o, Rs, ts, s_type, s_par, s_bound, o_type, o_par, o_R,
     if np.sqrt((x[0] - y0) ** 2 + (x[1] - y1) ** 2 + (x[2] - y2) ** 2) - s_bound[s] >= cutoff:
         return cutoff
     return pair_distance(
-        s_type[s], s_par[s], Rs[s], ts[s], o_type[o], o_par[o], o_R[o], o_t[o], w, cutoff
+        s_type[s],
+        s_par[s],
+        Rs[s],
+        ts[s],
+        o_type[o],
+        o_par[o],
+        o_R[o],
+        o_t[o],
+        w,
+        cutoff,
+        overlap_only,
     )
 
 
 @njit(cache=True)
-def _self_distance(sa, sb, Rs, ts, s_type, s_par, s_bound, w, cutoff):
+def _self_distance(sa, sb, Rs, ts, s_type, s_par, s_bound, w, cutoff, overlap_only=False):
     """As `_obstacle_distance`, for the robot shapes sa and sb."""
     if np.sqrt(np.sum((ts[sa] - ts[sb]) ** 2)) - s_bound[sa] - s_bound[sb] >= cutoff:
         return cutoff
     return pair_distance(
-        s_type[sa], s_par[sa], Rs[sa], ts[sa], s_type[sb], s_par[sb], Rs[sb], ts[sb], w, cutoff
+        s_type[sa],
+        s_par[sa],
+        Rs[sa],
+        ts[sa],
+        s_type[sb],
+        s_par[sb],
+        Rs[sb],
+        ts[sb],
+        w,
+        cutoff,
+        overlap_only,
     )
 
 
@@ -460,7 +515,7 @@ def _distance_rows(Q, G, margin, out_d, out_g, out_n):
     S, O = len(s_joint), len(o_type)
     block = out_d.shape[0] // B
     W = workspace(dof, S)
-    _, pj, zj, Rs, ts, hs, w = W
+    pj, zj, Rs, ts, hs, w = W[1], W[2], W[3], W[4], W[5], W[6]
     for b in range(B):
         _pose_shapes(Q[b], G, W)
         row = b * block
@@ -496,28 +551,72 @@ def _distance_rows(Q, G, margin, out_d, out_g, out_n):
         out_n[b] = row - b * block
 
 
+@njit(cache=True, inline="always")
+def _far_rows(A, i, HA, B, j, HB, margin):
+    """`_far` of the AABBs A[i], HA[i] and B[j], HB[j], indexed in place (no array views)."""
+    for a in range(3):
+        if abs(A[i, a] - B[j, a]) - HA[i, a] - HB[j, a] >= margin:
+            return True
+    return False
+
+
+@njit(cache=True, inline="always")
+def _near_box(o_t, o_h, o, box, margin):
+    """Is obstacle o's world AABB within `margin` of the box (lo, hi) on every axis?"""
+    for a in range(3):
+        if o_t[o, a] - o_h[o, a] - box[3 + a] >= margin or box[a] - o_t[o, a] - o_h[o, a] >= margin:
+            return False
+    return True
+
+
 @njit(cache=True)
 def _free_one(q, G, clearance, W):
     """Is configuration q collision-free (no robot shape within `clearance` of an obstacle or of
-    a checked robot shape)? W: a workspace from `workspace`."""
+    a checked robot shape)? W: a workspace from `workspace`.
+
+    The answer is that of checking every robot-shape / obstacle pair whose AABBs are within
+    `clearance` and every checked self pair; three shortcuts only reach it sooner. The pair
+    that failed the last call on W is tried first (consecutive checks along an edge tend to
+    fail on the same pair); an obstacle whose AABB is farther than `clearance` from the whole
+    robot's skips its loop over shapes; and a pair whose GJK simplex holds the origin is
+    counted as a collision without computing its depth (`pair_distance`'s overlap_only)."""
     (_, _, _, s_joint, _, s_type, s_par, s_bound,
      o_type, o_par, o_R, o_t, o_h, o_static, pairs) = G  # fmt: skip
-    _, _, _, Rs, ts, hs, w = W
+    Rs, ts, hs, w, box, last = W[3], W[4], W[5], W[6], W[9], W[10]
+    only = clearance >= 0.0
     _pose_shapes(q, G, W)
-    for s in range(len(s_joint)):
-        for o in range(len(o_type)):
-            if (s_joint[s] == 0 and o_static[o]) or _far(ts[s], hs[s], o_t[o], o_h[o], clearance):
-                continue  # the base rests on the static scene; or the AABBs are apart
+    S, O = len(s_joint), len(o_type)
+    s, o = last[0], last[1]
+    if 0 <= s < S and 0 <= o < O and not (s_joint[s] == 0 and o_static[o]):
+        if not _far_rows(ts, s, hs, o_t, o, o_h, clearance):
             d = _obstacle_distance(
-                s, o, Rs, ts, s_type, s_par, s_bound, o_type, o_par, o_R, o_t, w, clearance
+                s, o, Rs, ts, s_type, s_par, s_bound, o_type, o_par, o_R, o_t, w, clearance, only
             )
             if d < clearance:
                 return False
+    for a in range(3):
+        box[a], box[3 + a] = np.inf, -np.inf
+    for s in range(S):
+        for a in range(3):
+            box[a] = min(box[a], ts[s, a] - hs[s, a])
+            box[3 + a] = max(box[3 + a], ts[s, a] + hs[s, a])
+    for o in range(O):
+        if not _near_box(o_t, o_h, o, box, clearance):
+            continue  # apart from every robot shape's AABB
+        for s in range(S):
+            if (s_joint[s] == 0 and o_static[o]) or _far_rows(ts, s, hs, o_t, o, o_h, clearance):
+                continue  # the base rests on the static scene; or the AABBs are apart
+            d = _obstacle_distance(
+                s, o, Rs, ts, s_type, s_par, s_bound, o_type, o_par, o_R, o_t, w, clearance, only
+            )
+            if d < clearance:
+                last[0], last[1] = s, o
+                return False
     for i in range(len(pairs)):
         sa, sb = pairs[i, 0], pairs[i, 1]
-        if _far(ts[sa], hs[sa], ts[sb], hs[sb], clearance):
+        if _far_rows(ts, sa, hs, ts, sb, hs, clearance):
             continue
-        if _self_distance(sa, sb, Rs, ts, s_type, s_par, s_bound, w, clearance) < clearance:
+        if _self_distance(sa, sb, Rs, ts, s_type, s_par, s_bound, w, clearance, only) < clearance:
             return False
     return True
 
