@@ -72,4 +72,8 @@ motion:                           # hap_gym.motion.MotionSettings; the rest are 
   # often cannot both clear a board where the optimiser pushes the middle of the line aside.
   fast_repair_via_points: 2
   fast_fallback_samples: 2000
-  fast_smoothing_passes: 4
+  # smoothing passes 4 -> 8 (2026-12-25): on the same tuning seeds, eight agents, the largest
+  # fast/full return gap 5.5 % -> 3.7 % (rank correlation 0.976 both); fast mode's taut paths were
+  # 8-16 % longer than the optimiser's. The Sawyer's fast-mode policies pin 4, the value they
+  # trained with (motion_settings in hyperparams/{ppo,bc,bcppo}-sawyer.yaml).
+  fast_smoothing_passes: 8

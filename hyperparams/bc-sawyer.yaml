@@ -11,6 +11,10 @@ tasks: 10
 envs: 2
 seed: 0
 subspace: true
+# The env file's fast_smoothing_passes was 4 when this policy trained; it is 8 since 2026-12-25,
+# so the run pins 4 and repeats bit for bit.
+motion_settings:
+  fast_smoothing_passes: 4
 hidden: 32
 eval_episodes: 4
 checkpoint_every: 0
