@@ -245,6 +245,16 @@ def _closest_on_simplex(W, n, lam, idx):
     return best
 
 
+@njit(cache=True, inline="always")
+def _support_pair(ta, pa, Ra, ca, tb, pb, Rb, cb, v0, v1, v2):
+    """GJK's new vertex along v: A's support point against v, B's along v, and v·v and v·w
+    for w = a − b."""
+    _, a0, a1, a2 = _support(ta, pa, Ra, ca, -v0, -v1, -v2)
+    _, b0, b1, b2 = _support(tb, pb, Rb, cb, v0, v1, v2)
+    w0, w1, w2 = a0 - b0, a1 - b1, a2 - b2
+    return a0, a1, a2, b0, b1, b2, v0 * v0 + v1 * v1 + v2 * v2, v0 * w0 + v1 * w1 + v2 * w2
+
+
 @njit(cache=True)
 def pair_distance(ta, pa, Ra, ca, tb, pb, Rb, cb, out, cutoff=np.inf, overlap_only=False):
     """Signed distance between convex shapes A and B; `out` gets the witness point on A, the
@@ -260,11 +270,7 @@ def pair_distance(ta, pa, Ra, ca, tb, pb, Rb, cb, out, cutoff=np.inf, overlap_on
         v0 = 1.0
     # the first support pair before the scratch is allocated: along the centres' line most
     # pairs that pass the AABB test are already proven apart
-    _, a0, a1, a2 = _support(ta, pa, Ra, ca, -v0, -v1, -v2)
-    _, b0, b1, b2 = _support(tb, pb, Rb, cb, v0, v1, v2)
-    w0, w1, w2 = a0 - b0, a1 - b1, a2 - b2
-    vv = v0 * v0 + v1 * v1 + v2 * v2
-    vw = v0 * w0 + v1 * w1 + v2 * w2
+    a0, a1, a2, b0, b1, b2, vv, vw = _support_pair(ta, pa, Ra, ca, tb, pb, Rb, cb, v0, v1, v2)
     if vw > 0.0 and vw * vw > cutoff * cutoff * vv:
         return vw / np.sqrt(vv)  # a separating plane farther than the cutoff
     W = np.empty((4, 3))
@@ -276,16 +282,14 @@ def pair_distance(ta, pa, Ra, ca, tb, pb, Rb, cb, out, cutoff=np.inf, overlap_on
     dist2 = np.inf
     for it in range(_MAX_ITER):
         if it > 0:
-            _, a0, a1, a2 = _support(ta, pa, Ra, ca, -v0, -v1, -v2)
-            _, b0, b1, b2 = _support(tb, pb, Rb, cb, v0, v1, v2)
-            w0, w1, w2 = a0 - b0, a1 - b1, a2 - b2
-            vv = v0 * v0 + v1 * v1 + v2 * v2
-            vw = v0 * w0 + v1 * w1 + v2 * w2
+            a0, a1, a2, b0, b1, b2, vv, vw = _support_pair(
+                ta, pa, Ra, ca, tb, pb, Rb, cb, v0, v1, v2
+            )
             if vw > 0.0 and vw * vw > cutoff * cutoff * vv:
                 return vw / np.sqrt(vv)  # a separating plane farther than the cutoff
             if n > 0 and vv - vw <= _GJK_REL * vv:
                 break
-        W[n, 0], W[n, 1], W[n, 2] = w0, w1, w2
+        W[n, 0], W[n, 1], W[n, 2] = a0 - b0, a1 - b1, a2 - b2
         WA[n, 0], WA[n, 1], WA[n, 2] = a0, a1, a2
         WB[n, 0], WB[n, 1], WB[n, 2] = b0, b1, b2
         n += 1
