@@ -37,9 +37,7 @@ def test_normalised_scores_against_independent_runs():
 
 def test_motion_settings_reach_the_benchmarks_env_and_are_recorded():
     slow = {"velocity_limit": 0.5}
-    out = bench_policies(
-        "bookshelf-ur5", ["greedy"], 1, 2, 7, "fast", False, motion_settings=slow
-    )
+    out = bench_policies("bookshelf-ur5", ["greedy"], 1, 2, 7, "fast", False, motion_settings=slow)
     env = hap_gym.make_env("bookshelf-ur5", num_tasks=2, motion="fast", motion_settings=slow)
     try:
         assert env.unwrapped.motion_spec.velocity_limit == 0.5
@@ -52,3 +50,6 @@ def test_motion_settings_reach_the_benchmarks_env_and_are_recorded():
     assert g["returns"] == [alone.episode_return]
     # every joint at half a rad/s at most: the same tasks take longer than at the robot's limits
     assert g["exec_time_per_task_s"] > 1.5 * base["agents"]["greedy"]["exec_time_per_task_s"]
+    # the table says which settings its figures were made with
+    assert "fast mode, velocity_limit=0.5, 1 episodes" in policies_markdown(out)
+    assert "fast mode, 1 episodes" in policies_markdown(base)

@@ -283,9 +283,12 @@ def _env_only_steps_per_s(vec, steps: int, seed: int) -> float:
 
 
 def policies_markdown(result: dict[str, Any]) -> str:
-    """`bench_policies`' result as the leaderboard's Markdown table of one env."""
+    """`bench_policies`' result as the leaderboard's Markdown table of one env; its heading names
+    the run's `motion_settings` (e.g. BIT* on a work budget), which the figures depend on."""
+    settings = result.get("motion_settings") or {}
+    given = "".join(f", {k}={v}" for k, v in sorted(settings.items()))
     head = (
-        f"**{result['env']}**, {result['tasks']} tasks, {result['motion']} mode, "
+        f"**{result['env']}**, {result['tasks']} tasks, {result['motion']} mode{given}, "
         f"{result['episodes']} episodes on seeds {result['seed']}.."
         f"{result['seed'] + result['episodes'] - 1}\n\n"
         "| agent | return (± s.e.) | success | exec time / task | max jerk, paper's measure "
