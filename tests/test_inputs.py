@@ -78,8 +78,17 @@ def files(tmp_path_factory) -> dict[str, Path]:
         "skew": d / "skew.npy",
         "far": d / "far.npy",
         "file": d / "a-file",
+        "saved_sawyer": d / "saved-sawyer.json",
+        "saved_short": d / "saved-short.json",
         "dir": d,
     }
+    run = {"episodes": 2, "tasks": 10, "seed": 0, "motion": "full"}
+    f["saved_sawyer"].write_text(
+        json.dumps({"env": "bookshelf-sawyer", **run, "agents": {"hap": {"returns": [-1, -2]}}})
+    )
+    f["saved_short"].write_text(
+        json.dumps({"env": UR5, **run, "agents": {"hap": {"returns": [-1.0]}}})
+    )
     f["list"].write_text("- 1\n- 2\n")
     f["text"].write_text("0 0 0 1\n")
     f["txt_npy"].write_text("not numpy\n")
@@ -97,6 +106,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
 # --- the CLI table: (id, argv, fragments the one error line must contain) -----------------------
 UR5 = "bookshelf-ur5"
 ROLL = ["rollout", UR5, "--agent", "greedy"]
+POL = ["bench", "policies", UR5]
 CLI_ROWS = [
     ("env-unknown-name", ["rollout", "no-such-env", "--agent", "hap"], ["unknown environment"]),
     ("env-missing-path", ["rollout", "{dir}/nope.yaml", "--agent", "hap"], ["no such env file"]),
@@ -134,6 +144,15 @@ CLI_ROWS = [
     ("bench-kin-checks-0", ["bench", "kinematics", UR5, "--checks", "0"], ["--checks"]),
     ("bench-other-option", ["bench", "motion", UR5, "--trials", "3"], ["unrecognized"]),
     ("bench-unknown", ["bench", "speed", UR5], ["invalid choice"]),
+    (
+        "bench-pol-paired-not-run",
+        ["bench", "policies", UR5, "--agents", "greedy", "--paired", "robotsp"],
+        ["--paired", "'robotsp'", "not among", "greedy"],
+    ),
+    ("bench-pol-load-missing", [*POL, "--load", "{dir}/no.json"], ["--load", "no such file"]),
+    ("bench-pol-load-not-json", [*POL, "--load", "{file}"], ["--load", "a-file", "not JSON"]),
+    ("bench-pol-load-other-env", [*POL, "--load", "{saved_sawyer}"], ["bookshelf-sawyer, not"]),
+    ("bench-pol-load-returns", [*POL, "--load", "{saved_short}"], ["agents.hap.returns", "2"]),
     ("poses-spacing-0", ["poses", UR5, "--spacing", "0", "--out", "{dir}/p.npy"], ["--spacing"]),
     ("poses-margin-neg", ["poses", UR5, "--margin", "-1", "--out", "{dir}/p.npy"], ["--margin"]),
     ("poses-spacing-nan", ["poses", UR5, "--spacing", "nan", "--out", "{dir}/p.npy"], ["> 0"]),

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
+
 import numpy as np
 import pytest
 
 import hap_gym
 from hap_gym.agents import make as make_agent
 from hap_gym.runner import run_episode
-from hap_gym.training.bench import bench_policies, policies_markdown
+from hap_gym.training.bench import bench_policies, paired_differences, policies_markdown
 
 
 def test_normalised_scores_against_independent_runs():
@@ -30,6 +34,12 @@ def test_normalised_scores_against_independent_runs():
     assert g["stderr_return"] == pytest.approx(np.std(ret["greedy"]) / np.sqrt(2))
     assert out["agents"]["hap"]["normalised_score"] == pytest.approx(100.0)
     assert out["agents"]["random"]["normalised_score"] == pytest.approx(0.0)
+    # the paired difference against HAP (the default reference), from the independent runs
+    d = np.asarray(ret["greedy"]) - np.asarray(ret["hap"])
+    assert out["paired_references"] == ["hap"]
+    assert g["paired"]["hap"]["mean"] == pytest.approx(d.mean())
+    assert g["paired"]["hap"]["stderr"] == pytest.approx(d.std(ddof=1) / np.sqrt(2))
+    assert out["agents"]["hap"]["paired"] == {}
     md = policies_markdown(out)
     assert f"| greedy | {g['mean_return']:.2f} ± {g['stderr_return']:.2f} |" in md
     assert f"{g['normalised_score']:.1f} ± {g['stderr_normalised_score']:.1f} |" in md
@@ -53,3 +63,52 @@ def test_motion_settings_reach_the_benchmarks_env_and_are_recorded():
     # the table says which settings its figures were made with
     assert "fast mode, velocity_limit=0.5, 1 episodes" in policies_markdown(out)
     assert "fast mode, 1 episodes" in policies_markdown(base)
+
+
+def test_paired_differences_by_hand():
+    agents = {
+        "ref": {"returns": [-10.0, -20.0, -12.0, -14.0]},
+        "a": {"returns": [-9.0, -17.0, -11.0, -11.0]},  # differences 1, 3, 1, 3
+        "b": {"returns": [-11.0, -21.0, -13.0, -15.0]},  # every difference -1: no spread
+    }
+    out = paired_differences(agents, ["ref", "missing"])
+    a = out["a"]["ref"]
+    assert a["mean"] == pytest.approx(2.0)
+    assert a["stderr"] == pytest.approx(np.std([1, 3, 1, 3], ddof=1) / 2)  # 1.1547 / 2
+    assert a["z"] == pytest.approx(2.0 / (np.std([1, 3, 1, 3], ddof=1) / 2))
+    assert a["percent"] == pytest.approx(100 * 2.0 / 14.0)  # of |mean R_ref| = 14
+    assert out["b"]["ref"]["mean"] == pytest.approx(-1.0) and np.isnan(out["b"]["ref"]["z"])
+    assert out["ref"] == {} and "missing" not in out["a"]
+    with pytest.raises(ValueError, match="a has 2 episode returns, ref 4"):
+        paired_differences({"ref": agents["ref"], "a": {"returns": [1.0, 2.0]}}, ["ref"])
+    # the table: one column per reference, the reference's own cell empty
+    result = {"env": "e", "tasks": 1, "motion": "fast", "episodes": 4, "seed": 0, "agents": {}}
+    for name, m in agents.items():
+        r = np.asarray(m["returns"])
+        result["agents"][name] = {
+            "returns": m["returns"], "mean_return": r.mean(), "stderr_return": 0.0,
+            "success_rate": 1.0, "exec_time_per_task_s": 1.0, "max_jerk_mean": 1.0,
+            "max_jerk_median": 1.0, "max_jerk_p95": 1.0,
+        }  # fmt: skip
+    md = policies_markdown(result, ["ref"])
+    assert "return − ref's, paired (± s.e.) |" in md
+    assert "| +2.00 ± 0.58 (+14.3 %, 3.46 s.e.) |" in md
+    assert "| -1.00 ± 0.00 (-7.1 %, – s.e.) |" in md
+    assert md.splitlines()[4].endswith("| – |")  # the reference's row
+
+
+def test_cli_renders_a_saved_run(tmp_path):
+    from hap_gym.cli import main
+
+    out = bench_policies("bookshelf-ur5", ["greedy", "hap", "random"], 2, 2, 5, "fast", False)
+    f = tmp_path / "run.json"
+    f.write_text(json.dumps(out))
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(
+            ["bench", "policies", "bookshelf-ur5", "--load", str(f), "--markdown",
+             "--paired", "hap,greedy"]
+        )  # fmt: skip
+    assert code == 0
+    assert buf.getvalue() == policies_markdown(out, ["hap", "greedy"]) + "\n"
+    assert "return − greedy's, paired" in buf.getvalue()

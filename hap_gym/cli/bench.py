@@ -14,6 +14,7 @@ from hap_gym.cli.inputs import (
     motion_overrides,
     resolve_agents,
     resolve_env,
+    saved_policies,
     seed,
     task_count,
 )
@@ -53,16 +54,23 @@ def run(args: argparse.Namespace) -> int:
             agents = list(args.agent_list)
             if args.markdown:  # the normalised score needs its references on the same seeds
                 agents += [a for a in ("random", "hap") if a not in agents]
-            result = bench_policies(
-                env, agents, args.episodes, args.tasks, args.seed, args.motion, moves=args.moves,
-                motion_settings=args.motion_settings,
-            )  # fmt: skip
+            if args.saved is not None:
+                result = args.saved
+            else:
+                result = bench_policies(
+                    env, agents, args.episodes, args.tasks, args.seed, args.motion,
+                    moves=args.moves, motion_settings=args.motion_settings,
+                    paired=args.paired_list,
+                )  # fmt: skip
             if args.markdown:
                 from hap_gym.training.bench import policies_markdown
 
-                print(policies_markdown(result))
+                print(policies_markdown(result, args.paired_list))
                 if not args.json:
                     return 0
+            if args.saved is not None:
+                emit(result, args.json)
+                return 0
         else:
             result = bench_train(
                 env,
@@ -96,6 +104,21 @@ def check(args: argparse.Namespace) -> None:
         args.agent_list = resolve_agents(args.agents)
         if args.what == "policies":
             args.motion_settings = motion_overrides(args.spec, args.motion_set)
+            args.saved = saved_policies(args.load, env_reference(args.spec))
+            runs = (
+                list(args.saved["agents"])
+                if args.saved is not None
+                else args.agent_list + (["random", "hap"] if args.markdown else [])
+            )
+            if args.paired is None:  # HAP, the expert (bench.PAIRED_REFERENCES), when it runs
+                args.paired_list = [r for r in ("hap",) if r in runs]
+            else:
+                args.paired_list = resolve_agents(args.paired, "--paired")
+            for r in args.paired_list:
+                if r not in runs:
+                    raise UsageError(
+                        "--paired", f"{r!r} is not among the agents run: {', '.join(runs)}"
+                    )
     elif args.what == "train":
         args.tasks = task_count(args.spec, args.tasks)
         if args.init is not None:
@@ -171,6 +194,20 @@ def add_parser(sub: Any) -> None:
         help="replace a field of the env file's motion: section for this run, e.g. "
         "fallback_max_checks=200000 (BIT* on a work budget: the figures do not move with the "
         "machine's load); repeatable",
+    )
+    pol.add_argument(
+        "--paired",
+        default=None,
+        help="comma-separated agents that every agent's return is compared with, episode by "
+        "episode (mean difference ± standard error, %% and standard errors; each must be "
+        "among the agents run; default: hap if it runs)",
+    )
+    pol.add_argument(
+        "--load",
+        default=None,
+        metavar="FILE.json",
+        help="print a saved run (this command's --json output) instead of running: with "
+        "--markdown, its leaderboard table; the agents, episodes and seeds are the file's",
     )
     pol.add_argument(
         "--moves",

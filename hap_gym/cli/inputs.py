@@ -134,6 +134,36 @@ def env_reference(spec: EnvSpec) -> str:
     return str(source)
 
 
+def saved_policies(path: str | None, env: str) -> dict[str, Any] | None:
+    """A saved `bench policies --json` result for `--load` (None without one): JSON with the
+    run's fields, of `env`, every agent with one return per episode."""
+    if path is None:
+        return None
+    import json
+
+    f = Path(path)
+    if not f.is_file():
+        raise UsageError("--load", f"no such file: {path}")
+    try:
+        d = json.loads(f.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise UsageError("--load", f"{path}: not JSON ({e})") from None
+    need = ("env", "episodes", "tasks", "seed", "motion", "agents")
+    if not isinstance(d, dict) or any(k not in d for k in need):
+        raise UsageError("--load", f"{path}: not a bench policies result (needs {', '.join(need)})")
+    if d["env"] != env:
+        raise UsageError("--load", f"{path} is a run of {d['env']}, not of {env}")
+    if not isinstance(d["agents"], dict) or not d["agents"]:
+        raise UsageError("--load", f"{path}: field agents holds no agent")
+    for name, m in d["agents"].items():
+        r = m.get("returns") if isinstance(m, dict) else None
+        if not isinstance(r, list) or len(r) != d["episodes"]:
+            raise UsageError(
+                "--load", f"{path}: agents.{name}.returns must hold {d['episodes']} episode returns"
+            )
+    return d
+
+
 def resolve_agents(text: str, argument: str = "--agents") -> list[str]:
     """Comma-separated agent names (or agent YAML paths, or `policy:DIR`), each existing, none
     twice."""
