@@ -239,3 +239,43 @@ def test_motion_settings_reach_every_env_of_a_run(tmp_path):
     assert TrainConfig(env=ENV).motion_settings == {}
     with pytest.raises(ValueError, match="motion_settings: .*distance_margin must be >= safety"):
         TrainConfig(env=ENV, motion_settings={"distance_margin": 0.001})
+
+
+def test_task_mix_draws_each_training_episodes_count(tmp_path):
+    """`task_mix` (`--task-mix 2,3`): PPO's worker envs are padded to the largest count and
+    each reset draws its episode's count from the mix, repeatably from the reset seed; the
+    run's own env (validation, references) stays at `tasks`. Other algorithms, counts over
+    the env's `tasks.max_tasks` and a bad flag are refused, naming the field or flag."""
+    from hap_gym.agents.base import episode_task_count
+    from hap_gym.training.train import Trainer
+
+    c = _settings([ENV, "--out", "x", "--algo", "ppo", "--tasks", "2", "--task-mix", "2,3"])
+    assert c.task_mix == (2, 3) and TrainConfig(env=ENV).task_mix is None
+    t = Trainer(c, tmp_path / "run", progress=False)
+    assert t.env.unwrapped.max_tasks == 2
+    factory = t.worker_envs()
+    assert factory.task_mix == (2, 3)
+
+    def counts_of(seed: int) -> list[int]:
+        env = factory()
+        try:
+            assert env.unwrapped.max_tasks == 3
+            first = env.reset(seed=seed)[0]
+            obs = [first] + [env.reset()[0] for _ in range(11)]
+            return [episode_task_count(o["task_status"]) for o in obs]
+        finally:
+            env.close()
+
+    a = counts_of(7)
+    assert set(a) == {2, 3}  # both counts, 12 draws (a fixed draw would give one)
+    assert counts_of(7) == a  # repeatable from the seed
+    assert counts_of(8) != a  # and the seed matters
+    t.env.close()
+    with pytest.raises(ValueError, match="task_mix draws PPO's"):
+        TrainConfig(env=ENV, algo="bc", task_mix=(5, 10))
+    with pytest.raises(ValueError, match="task_mix: every count must be >= 1"):
+        TrainConfig(env=ENV, algo="ppo", task_mix=(0, 10))
+    with pytest.raises(TrainConfigError, match="task_mix: 31 is above the env's tasks.max_tasks"):
+        TrainConfig(env=ENV, algo="ppo", task_mix=(10, 31)).resolved()
+    with pytest.raises(SystemExit):
+        _settings([ENV, "--out", "x", "--algo", "ppo", "--task-mix", "5,x"])

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any, get_args
 
-from hap_gym.cli.inputs import env_reference, resolve_env, task_count
+from hap_gym.cli.inputs import counts, env_reference, resolve_env, task_count
 from hap_gym.cli.parser import env_arg, known
 from hap_gym.config.agents import PolicySeeds
 from hap_gym.config.training import ALGOS, TrainConfig, load_train_config
@@ -43,6 +43,7 @@ FLAG_FIELDS: dict[str, tuple[str, ...]] = {
     "motion": ("motion",),
     "init": ("init",),
     "straight_free": ("straight_free",),
+    "task_mix": ("task_mix",),
 }
 
 
@@ -138,6 +139,12 @@ def add_parser(sub: Any) -> None:
         default=None,
         help="tasks per episode, up to the env's tasks.max_tasks (default: its "
         "tasks.default_tasks)",
+    )
+    opt(
+        "--task-mix",
+        ("task_mix",),
+        "PPO: draw each training episode's task count from these (e.g. 5,10,20)",
+        type=counts,
     )
     opt("--envs", ("envs",), "subprocess envs (PPO)", type=int)
     opt("--seed", ("seed",), "the run's seed", type=int)

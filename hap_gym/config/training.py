@@ -89,6 +89,13 @@ class TrainConfig(_Strict):
     timesteps: int = Field(3000, ge=1, description="env steps (see above)")
     bc_timesteps: int = Field(2000, ge=1, description="bc+ppo: BC dataset steps")
     tasks: int | None = Field(None, ge=1, description="tasks per episode; None: the env's")
+    task_mix: tuple[int, ...] | None = Field(
+        None,
+        min_length=1,
+        description="PPO: each training episode's task count is drawn uniformly from these "
+        "counts (the pointer network takes any count); validation and the references stay at "
+        "`tasks`. None: every episode has `tasks` tasks",
+    )
     envs: int = Field(2, ge=1, description="subprocess envs (PPO)")
     seed: int = Field(0, ge=0)
     subspace: bool = Field(False, description="add the HAP-subspace slot feature")
@@ -149,6 +156,15 @@ class TrainConfig(_Strict):
             raise ValueError("jerk_penalty shapes PPO's reward: use it with algo ppo or bc+ppo")
         if self.policy == "mlp" and self.subspace:
             raise ValueError("subspace is a pointer-policy feature (policy pointer)")
+        if self.task_mix is not None:
+            if self.algo not in ("ppo", "bc+ppo") or self.policy != "pointer":
+                raise ValueError(
+                    "task_mix draws PPO's episode task counts for a pointer policy (whose "
+                    f"weights take any count): use it with algo ppo or bc+ppo and policy "
+                    f"pointer, not algo {self.algo} with policy {self.policy}"
+                )
+            if min(self.task_mix) < 1:
+                raise ValueError(f"task_mix: every count must be >= 1, got {list(self.task_mix)}")
         if self.straight_free and (self.algo != "ppo" or self.policy != "pointer"):
             raise ValueError(
                 "straight_free is checked on each episode's scene, which a dataset does not "
@@ -193,6 +209,12 @@ class TrainConfig(_Strict):
         if tasks > spec.tasks.max_tasks:
             raise TrainConfigError(
                 f"tasks: {tasks} is above the env's tasks.max_tasks {spec.tasks.max_tasks} "
+                f"({spec.source})"
+            )
+        top = max(self.task_mix or (tasks,))
+        if top > spec.tasks.max_tasks:
+            raise TrainConfigError(
+                f"task_mix: {top} is above the env's tasks.max_tasks {spec.tasks.max_tasks} "
                 f"({spec.source})"
             )
         return self.model_copy(update={"tasks": tasks})

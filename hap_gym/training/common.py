@@ -97,6 +97,31 @@ class JerkPenalty(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self.env.action_masks()
 
 
+class TaskCountMix(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Training-only: each reset draws the episode's task count uniformly from `counts` (the
+    env's `num_tasks` reset option; the env must be made with `max_tasks` >= every count), from
+    a generator reseeded by each seeded reset, so a vector env's episodes repeat bit for bit."""
+
+    def __init__(self, env: gym.Env, counts: tuple[int, ...]) -> None:
+        counts = tuple(int(c) for c in counts)
+        top = int(env.unwrapped.max_tasks)
+        if not counts or min(counts) < 1 or max(counts) > top:
+            raise ValueError(f"task counts must be in 1..{top} (the env's max_tasks), got {counts}")
+        gym.utils.RecordConstructorArgs.__init__(self, counts=counts)
+        gym.Wrapper.__init__(self, env)
+        self.counts = np.asarray(counts, dtype=np.int64)
+        self._rng = np.random.default_rng(0)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng([int(seed), 0x7A5C])  # its own stream of the seed
+        n = int(self.counts[self._rng.integers(len(self.counts))])
+        return self.env.reset(seed=seed, options={"num_tasks": n, **(options or {})})
+
+    def action_masks(self) -> np.ndarray:
+        return self.env.action_masks()
+
+
 @dataclass
 class EnvFactory:
     """A picklable env constructor for SubprocVecEnv workers (`jerk_penalty` > 0: the
@@ -110,12 +135,18 @@ class EnvFactory:
     jerk_penalty: float = 0.0
     straight_free: int = 0  # the straight-line feature's candidate count (0: off)
     motion_settings: dict[str, Any] | None = None  # over the env file's motion: section
+    task_mix: tuple[int, ...] | None = None  # each episode's count drawn from these (None: tasks)
 
     def __call__(self) -> gym.Env:
         torch.set_num_threads(1)
+        top = self.max_tasks
+        if self.task_mix:
+            top = max(top or self.tasks, *self.task_mix)
         raw = learner_env(
-            self.env_name, self.tasks, self.max_tasks, self.motion, self.subspace, True,
+            self.env_name, self.tasks, top, self.motion, self.subspace, True,
             self.straight_free, self.motion_settings,
         )  # fmt: skip
+        if self.task_mix:
+            raw = TaskCountMix(raw, self.task_mix)
         env = NoIdleHome(raw)
         return JerkPenalty(env, self.jerk_penalty) if self.jerk_penalty > 0 else env

@@ -435,15 +435,15 @@ class Trainer:
         self.finish(module, a.policy, hyper, {"timesteps_done": n, **origin})
 
     def worker_envs(self):
-        """PPO's worker env factory: the run's env, tasks and motion mode, the subspace feature
-        if on, the jerk term if set."""
+        """PPO's worker env factory: the run's env, tasks (or its mix of counts) and motion
+        mode, the subspace feature if on, the jerk term if set."""
         from hap_gym.training.common import EnvFactory
 
         a = self.config
         subspace = self.online if a.subspace else None
         return EnvFactory(
             a.env, a.tasks, None, a.motion, subspace, a.jerk_penalty, a.straight_free,
-            dict(a.motion_settings) or None,
+            dict(a.motion_settings) or None, a.task_mix,
         )  # fmt: skip
 
     def _init_policy(self) -> tuple[Any, str]:
