@@ -12,7 +12,8 @@ import pytest
 import hap_gym
 from hap_gym.agents import make as make_agent
 from hap_gym.runner import run_episode
-from hap_gym.training.bench import bench_policies, paired_differences, policies_markdown
+from hap_gym.training.bench import bench_policies
+from hap_gym.training.leaderboard import paired_differences, policies_markdown
 
 
 def test_normalised_scores_against_independent_runs():
@@ -112,3 +113,18 @@ def test_cli_renders_a_saved_run(tmp_path):
     assert code == 0
     assert buf.getvalue() == policies_markdown(out, ["hap", "greedy"]) + "\n"
     assert "return − greedy's, paired" in buf.getvalue()
+    # and in a fresh interpreter, without importing the simulator (or the training stack)
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys; from hap_gym.cli import main; "
+        f"code = main(['bench', 'policies', 'bookshelf-ur5', '--load', {str(f)!r}, '--markdown']); "
+        "heavy = sorted(m for m in ('pybullet', 'torch', 'hap_gym.runner') if m in sys.modules); "
+        "print('HEAVY', heavy, code)"
+    )
+    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.splitlines()[-1] == "HEAVY [] 0"
+    assert "pybullet build time" not in run.stdout + run.stderr
+    assert run.stdout.startswith(policies_markdown(out, ["hap"]))

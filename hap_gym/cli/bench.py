@@ -22,7 +22,22 @@ from hap_gym.cli.output import emit
 from hap_gym.cli.parser import env_arg, known, tasks_arg
 
 
+def _saved(args: argparse.Namespace) -> int:
+    """`bench policies --load FILE`: the saved run's table (`--markdown`) and/or its JSON,
+    without importing the simulator."""
+    from hap_gym.training.leaderboard import policies_markdown
+
+    if args.markdown:
+        print(policies_markdown(args.saved, args.paired_list))
+        if not args.json:
+            return 0
+    emit(args.saved, args.json)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.what == "policies" and args.saved is not None:
+        return _saved(args)
     from hap_gym import bench
 
     env = env_reference(args.spec)
@@ -54,23 +69,17 @@ def run(args: argparse.Namespace) -> int:
             agents = list(args.agent_list)
             if args.markdown:  # the normalised score needs its references on the same seeds
                 agents += [a for a in ("random", "hap") if a not in agents]
-            if args.saved is not None:
-                result = args.saved
-            else:
-                result = bench_policies(
-                    env, agents, args.episodes, args.tasks, args.seed, args.motion,
-                    moves=args.moves, motion_settings=args.motion_settings,
-                    paired=args.paired_list,
-                )  # fmt: skip
+            result = bench_policies(
+                env, agents, args.episodes, args.tasks, args.seed, args.motion,
+                moves=args.moves, motion_settings=args.motion_settings,
+                paired=args.paired_list,
+            )  # fmt: skip
             if args.markdown:
-                from hap_gym.training.bench import policies_markdown
+                from hap_gym.training.leaderboard import policies_markdown
 
                 print(policies_markdown(result, args.paired_list))
                 if not args.json:
                     return 0
-            if args.saved is not None:
-                emit(result, args.json)
-                return 0
         else:
             result = bench_train(
                 env,
