@@ -140,9 +140,11 @@ def test_train_ppo_resumes_from_its_checkpoint(tmp_path, capsys):
     assert np.isfinite(man["evaluation"]["validation"]["mean_return"])
 
 
-def test_ppo_training_is_bit_reproducible(tmp_path):
+@pytest.mark.parametrize("mix", [[], ["--task-mix", "1,3"]], ids=["tasks", "task-mix"])
+def test_ppo_training_is_bit_reproducible(tmp_path, mix):
     """The same `hap-gym train --algo ppo` command twice (two subprocess envs) gives the same
-    weights: every draw is seeded, and the update runs on one torch thread."""
+    weights: every draw is seeded (with `--task-mix`, each worker's episode counts too), and
+    the update runs on one torch thread."""
     from hap_gym.cli import main
 
     sums = []
@@ -150,11 +152,13 @@ def test_ppo_training_is_bit_reproducible(tmp_path):
         out = tmp_path / run
         argv = [
             "train", ENV, "--algo", "ppo", "--tasks", "2", "--envs", "2", "--eval-episodes", "1",
-            "--no-progress", "--out", str(out), "--timesteps", "512",
+            "--no-progress", "--out", str(out), "--timesteps", "256", *mix,
         ]  # fmt: skip
         assert main(argv) == 0
-        sums.append(json.loads((out / "manifest.json").read_text())["sha256"])
+        manifest = json.loads((out / "manifest.json").read_text())
+        sums.append(manifest["sha256"])
     assert sums[0] == sums[1]
+    assert manifest["settings"]["task_mix"] == ([1, 3] if mix else None)
 
 
 def test_shipped_policy_is_an_agent_in_compare_and_traces(tmp_path, capsys):
