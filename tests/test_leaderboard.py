@@ -12,7 +12,7 @@ import pytest
 import hap_gym
 from hap_gym.agents import make as make_agent
 from hap_gym.runner import run_episode
-from hap_gym.training.bench import bench_policies
+from hap_gym.training.bench import bench_policies, straight_split
 from hap_gym.training.leaderboard import paired_differences, policies_markdown
 
 
@@ -21,11 +21,20 @@ def test_normalised_scores_against_independent_runs():
     env = hap_gym.make_env("bookshelf-ur5", num_tasks=2, motion="fast")
     try:
         ret = {}
+        segs = {}
         for a in ("greedy", "hap", "random"):
             agent = make_agent(a, env)
-            ret[a] = [run_episode(env, agent, 5 + e).episode_return for e in range(2)]
+            eps = [run_episode(env, agent, 5 + e) for e in range(2)]
+            ret[a] = [e.episode_return for e in eps]
+            segs[a] = [s for e in eps for s in e.segments if s["success"]]
     finally:
         env.close()
+    for a in ("greedy", "hap"):  # the straight / bent split, from the independent runs
+        straight = [s["source"] == "straight" for s in segs[a]]
+        bent = [s["max_jerk"] for s in segs[a] if s["source"] != "straight"]
+        row = out["agents"][a]
+        assert row["straight_share"] == pytest.approx(np.mean(straight))
+        assert row["bent_max_jerk_mean"] == (pytest.approx(np.mean(bent)) if bent else None)
     lo, hi = np.mean(ret["random"]), np.mean(ret["hap"])
     g = out["agents"]["greedy"]
     assert g["mean_return"] == pytest.approx(np.mean(ret["greedy"]))
@@ -128,3 +137,29 @@ def test_cli_renders_a_saved_run(tmp_path):
     assert run.stdout.splitlines()[-1] == "HEAVY [] 0"
     assert "pybullet build time" not in run.stdout + run.stderr
     assert run.stdout.startswith(policies_markdown(out, ["hap"]))
+
+
+def test_straight_split_by_hand():
+    """The share of straight-line moves and the bent moves' jerk, over successful moves with a
+    jerk; a failed move and a move without a jerk count in neither."""
+    ok = [
+        [{"success": True, "source": "straight", "max_jerk": 0.0},
+         {"success": True, "source": "optimizer", "max_jerk": 100.0},
+         {"success": False, "source": "optimizer", "max_jerk": float("nan")}],
+        [{"success": True, "source": "fallback+optimizer", "max_jerk": 300.0},
+         {"success": True, "source": "optimizer", "max_jerk": float("nan")},
+         {"success": True, "source": "straight", "max_jerk": 0.0}],
+    ]  # fmt: skip
+    out = straight_split(ok)
+    assert out["straight_share"] == pytest.approx(0.5)
+    assert out["bent_max_jerk_mean"] == pytest.approx(200.0)
+    assert out["bent_max_jerk_median"] == pytest.approx(200.0)
+    assert out["bent_max_jerk_p95"] == pytest.approx(290.0)
+    only_straight = straight_split([[{"success": True, "source": "straight", "max_jerk": 0.0}]])
+    assert only_straight == {
+        "straight_share": 1.0,
+        "bent_max_jerk_mean": None,
+        "bent_max_jerk_median": None,
+        "bent_max_jerk_p95": None,
+    }
+    assert straight_split([[]])["straight_share"] is None

@@ -99,6 +99,28 @@ def move_kinds(
     return out
 
 
+def straight_split(segments: list[list[dict[str, Any]]]) -> dict[str, float | None]:
+    """Over every successful move with a jerk (`segments`: one list per episode): the share that
+    are free straight lines (`source` "straight", zero jerk in the paper's measure) and the max
+    jerk of the others, the bent moves (mean, median, p95). About half of every agent's moves
+    are straight lines, so the median over all moves is a low percentile of the bent ones;
+    these say how smooth the moves are that the optimiser or the fallback shaped."""
+    moves = [
+        (seg.get("source") == "straight", float(seg["max_jerk"]))
+        for segs in segments
+        for seg in segs
+        if seg["success"] and np.isfinite(float(seg.get("max_jerk", float("nan"))))
+    ]
+    bent = np.array([j for straight, j in moves if not straight])
+    have = len(bent) > 0
+    return {
+        "straight_share": float(np.mean([m[0] for m in moves])) if moves else None,
+        "bent_max_jerk_mean": float(bent.mean()) if have else None,
+        "bent_max_jerk_median": float(np.median(bent)) if have else None,
+        "bent_max_jerk_p95": float(np.percentile(bent, 95)) if have else None,
+    }
+
+
 def _end_labeller(env) -> tuple[Any, list[int], list[float], int]:
     """(an `on_step` callback that records, for each planned move, where the robot ended: -1 at
     home, else the HAP subspace of its configuration (`Subspaces.label` under HAP's online
@@ -138,7 +160,8 @@ def bench_policies(
     paired: tuple[str, ...] | list[str] = PAIRED_REFERENCES,
 ) -> dict[str, Any]:
     """Every agent on the same episodes (seeds seed .. seed + episodes - 1); per agent the mean
-    return, success rate, execution time per task, max jerk and median decision time (the
+    return, success rate, execution time per task, max jerk (also split into the share of
+    straight-line moves and the bent moves' jerk, `straight_split`) and median decision time (the
     agent's own inference or planning per step: a planner plans at reset, so its first step
     carries the plan). With `random` and `hap` among the agents, each agent's normalised score
     (D4RL's: 100 × (R − R_random) / (R_HAP − R_random), per episode against the two mean returns
@@ -165,6 +188,7 @@ def bench_policies(
             eps = run_episodes(env, agent, seeds, name if progress else None, on_step=on_step)
             s = summarize(eps)
             out[name] = {k: s[k] for k in POLICY_FIELDS}
+            out[name].update(straight_split([e.segments for e in eps]))
             if moves:
                 cut = np.cumsum([len(e.segments) for e in eps])[:-1]
                 per_episode = [list(map(int, c)) for c in np.split(np.asarray(ends), cut)]
