@@ -1,6 +1,6 @@
 """The `hap-gym` command line: one module per command (`bench`, `poses`, `decompose`, `rollout`
-with `compare` and `demo`, `train`, `dataset`, `experiments` with `benchmark` and `report`),
-their shared parser pieces (`parser`), output (`output`) and argument checks (`inputs`).
+with `compare` and `demo`, `train`, `dataset`, `select`, `experiments` with `benchmark` and
+`report`), their shared parser pieces (`parser`), output (`output`) and argument checks (`inputs`).
 
 Every argument is checked before any work starts (`inputs`): a bad one exits with status 2 and
 one line naming it and what it accepts. An env is a name in `envs/`, the path of an env YAML
@@ -14,7 +14,7 @@ import sys
 import warnings
 
 from hap_gym import __version__
-from hap_gym.cli import bench, dataset, decompose, experiments, poses, rollout, train
+from hap_gym.cli import bench, dataset, decompose, experiments, poses, rollout, select, train
 from hap_gym.cli.inputs import UsageError
 from hap_gym.cli.parser import Parser, known
 from hap_gym.config.spec import SpecError
@@ -36,6 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     rollout.add_parser(sub)
     train.add_parser(sub)
     dataset.add_parser(sub)
+    select.add_parser(sub)
     experiments.add_parsers(sub)
     return p
 

@@ -139,27 +139,34 @@ def saved_policies(path: str | None, env: str) -> dict[str, Any] | None:
     run's fields, of `env`, every agent with one return per episode."""
     if path is None:
         return None
+    d = saved_run(path, "--load")
+    if d["env"] != env:
+        raise UsageError("--load", f"{path} is a run of {d['env']}, not of {env}")
+    return d
+
+
+def saved_run(path: str, argument: str) -> dict[str, Any]:
+    """A saved `bench policies --json` result: JSON with the run's fields and every agent with
+    one return per episode; errors name `argument`, the file and the field."""
     import json
 
     f = Path(path)
     if not f.is_file():
-        raise UsageError("--load", f"no such file: {path}")
+        raise UsageError(argument, f"no such file: {path}")
     try:
         d = json.loads(f.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise UsageError("--load", f"{path}: not JSON ({e})") from None
+        raise UsageError(argument, f"{path}: not JSON ({e})") from None
     need = ("env", "episodes", "tasks", "seed", "motion", "agents")
     if not isinstance(d, dict) or any(k not in d for k in need):
-        raise UsageError("--load", f"{path}: not a bench policies result (needs {', '.join(need)})")
-    if d["env"] != env:
-        raise UsageError("--load", f"{path} is a run of {d['env']}, not of {env}")
+        raise UsageError(argument, f"{path}: not a bench policies result (needs {', '.join(need)})")
     if not isinstance(d["agents"], dict) or not d["agents"]:
-        raise UsageError("--load", f"{path}: field agents holds no agent")
+        raise UsageError(argument, f"{path}: field agents holds no agent")
     for name, m in d["agents"].items():
         r = m.get("returns") if isinstance(m, dict) else None
         if not isinstance(r, list) or len(r) != d["episodes"]:
             raise UsageError(
-                "--load", f"{path}: agents.{name}.returns must hold {d['episodes']} episode returns"
+                argument, f"{path}: agents.{name}.returns must hold {d['episodes']} episode returns"
             )
     return d
 
