@@ -279,3 +279,20 @@ def test_task_mix_draws_each_training_episodes_count(tmp_path):
         TrainConfig(env=ENV, algo="ppo", task_mix=(10, 31)).resolved()
     with pytest.raises(SystemExit):
         _settings([ENV, "--out", "x", "--algo", "ppo", "--task-mix", "5,x"])
+
+
+def test_manifest_records_the_code_version_at_the_start(tmp_path, monkeypatch):
+    """The manifest's `code_version` is the checkout's when the run started, not when it saved:
+    a commit during a 30-minute run must not be credited with its weights."""
+    import hap_gym.learning.checkpoint as checkpoint
+    from hap_gym.training.train import Trainer
+
+    monkeypatch.setattr(checkpoint, "code_version", lambda: "git:start")
+    t = Trainer(TrainConfig(env=ENV, algo="ppo", tasks=2), tmp_path / "run", progress=False)
+    try:
+        monkeypatch.setattr(checkpoint, "code_version", lambda: "git:later")
+        t.reference = {"agents": {}}
+        hyper = {"ppo": {"mlp_net_arch": [8]}}
+        assert t.manifest("pointer", hyper, {})["code_version"] == "git:start"
+    finally:
+        t.env.close()

@@ -78,6 +78,11 @@ class Trainer:
         self.curve_path = self.out / "curve.csv"
         self.tb = _tb_writer(self.out / "tb")
         self.evaluation: dict[str, Any] = {}
+        from hap_gym.learning.checkpoint import code_version
+
+        # the code that runs is the checkout's at the start: a commit made while a long run
+        # trains must not be recorded as its version
+        self.code_version = code_version()
 
     def log(self, msg: str) -> None:
         print(f"[train] {msg}", file=sys.stderr, flush=True)
@@ -168,7 +173,7 @@ class Trainer:
 
     # --- checkpoints ------------------------------------------------------------------------
     def manifest(self, kind: str, hyper: dict[str, Any], progress: dict[str, Any]) -> dict:
-        from hap_gym.learning.checkpoint import code_version, env_shape
+        from hap_gym.learning.checkpoint import env_shape
 
         net = self.net.config() if kind == "pointer" else {"net_arch": hyper["ppo"]["mlp_net_arch"]}
         return {
@@ -186,7 +191,7 @@ class Trainer:
             "online": self.online.model_dump(),
             "command": self.command,
             "settings": self.config.model_dump(mode="json"),
-            "code_version": code_version(),
+            "code_version": self.code_version,
             "evaluation": {"validation": self.evaluation, "reference": self.reference["agents"]},
         }
 
