@@ -123,20 +123,13 @@ def test_cli_renders_a_saved_run(tmp_path):
     assert buf.getvalue() == policies_markdown(out, ["hap", "greedy"]) + "\n"
     assert "return − greedy's, paired" in buf.getvalue()
     # and in a fresh interpreter, without importing the simulator (or the training stack)
-    import subprocess
-    import sys
+    from light_cli import run_fresh
 
-    probe = (
-        "import sys; from hap_gym.cli import main; "
-        f"code = main(['bench', 'policies', 'bookshelf-ur5', '--load', {str(f)!r}, '--markdown']); "
-        "heavy = sorted(m for m in ('pybullet', 'torch', 'hap_gym.runner') if m in sys.modules); "
-        "print('HEAVY', heavy, code)"
+    code, heavy, stdout = run_fresh(
+        ["bench", "policies", "bookshelf-ur5", "--load", str(f), "--markdown"]
     )
-    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.splitlines()[-1] == "HEAVY [] 0"
-    assert "pybullet build time" not in run.stdout + run.stderr
-    assert run.stdout.startswith(policies_markdown(out, ["hap"]))
+    assert (code, heavy) == (0, [])
+    assert stdout.startswith(policies_markdown(out, ["hap"]))
 
 
 def test_straight_split_by_hand():

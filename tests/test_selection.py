@@ -176,19 +176,10 @@ def test_sixth_round_choice_repeats_from_its_files():
 
 
 def test_select_imports_no_simulator(tmp_path):
-    import subprocess
-    import sys
+    from light_cli import run_fresh
 
-    c = _candidates()
     f = tmp_path / "run.json"
-    f.write_text(json.dumps(_run(c)))
-    probe = (
-        "import sys; from hap_gym.cli import main; "
-        f"code = main(['select', {str(f)!r}, '--candidates', 'a,b']); "
-        "heavy = sorted(m for m in ('pybullet', 'torch', 'hap_gym.runner') if m in sys.modules); "
-        "print('HEAVY', heavy, code)"
-    )
-    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.splitlines()[-1] == "HEAVY [] 0"
-    assert "chosen: b" in run.stdout
+    f.write_text(json.dumps(_run(_candidates())))
+    code, heavy, stdout = run_fresh(["select", str(f), "--candidates", "a,b"])
+    assert (code, heavy) == (0, [])
+    assert stdout.rstrip().endswith("chosen: b")
