@@ -183,3 +183,13 @@ def test_select_imports_no_simulator(tmp_path):
     code, heavy, stdout = run_fresh(["select", str(f), "--candidates", "a,b"])
     assert (code, heavy) == (0, [])
     assert stdout.rstrip().endswith("chosen: b")
+
+
+def test_select_help_text(capsys):
+    from hap_gym.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["select", "--help"])
+    out = capsys.readouterr().out
+    assert "MIN_GAIN % over the reference's" in out and "%%" not in out
+    assert "(default: 1.0)" in out  # the tie margin's and the tolerance's defaults are shown

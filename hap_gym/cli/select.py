@@ -72,13 +72,14 @@ def add_parser(sub: Any) -> None:
         "select",
         help="which trained policy ships: the selection rule over saved bench policies runs",
         description=(
-            "Apply the selection rule to candidates in saved `hap-gym bench policies --json` runs "
-            "of the same episodes (same env, seeds, tasks, motion mode and settings). Eligible: "
-            "return at least MIN_GAIN %% over the reference's, success at least the reference's "
-            "minus SUCCESS_TOLERANCE points, jerk (mean, median, p95) at most the reference's. "
-            "Of the eligible, the highest return is B; the candidates within TIE_STDERR paired "
-            "standard errors of B tie, and the lowest jerk score (the mean ratio of the three "
-            "jerk figures to the reference's) among them is chosen. --tie-stderr none chooses B."
+            "Apply the selection rule to candidates in saved `hap-gym bench policies --json`\n"
+            "runs of the same episodes (same env, seeds, tasks, motion mode and settings).\n"
+            "Eligible: return at least MIN_GAIN % over the reference's, success at least the\n"
+            "reference's minus SUCCESS_TOLERANCE points, and jerk (mean, median, p95) at most\n"
+            "the reference's. Of the eligible, the highest return is B; the candidates within\n"
+            "TIE_STDERR paired standard errors of B tie, and the one among them with the lowest\n"
+            "jerk score (the mean ratio of its three jerk figures to the reference's) is\n"
+            "chosen. --tie-stderr none chooses B."
         ),
     )
     p.add_argument("runs", nargs="+", metavar="RUN", help="bench policies --json files")
