@@ -10,7 +10,13 @@ import numpy as np
 
 from hap_gym.runner import run_episodes, summarize
 from hap_gym.training.common import TEST_SEED_BASE, learner_env
-from hap_gym.training.leaderboard import PAIRED_REFERENCES, SCORE_REFERENCES, paired_differences
+from hap_gym.training.leaderboard import (
+    JERK_BOOTSTRAP,
+    PAIRED_REFERENCES,
+    SCORE_REFERENCES,
+    paired_differences,
+    paired_jerk,
+)
 
 POLICY_FIELDS = (
     "mean_return",
@@ -170,7 +176,9 @@ def bench_policies(
     fields of the env file's `motion:` section (the env's `motion_settings`; e.g. BIT* on a work
     budget, so that full-mode figures do not move with the machine's load); the result records
     them. `paired`: per agent also `paired`, its return against each of these agents' episode by
-    episode (`paired_differences`; those not run are skipped)."""
+    episode (`paired_differences`; those not run are skipped), and `paired_jerk`, its jerk
+    figures against theirs with a paired bootstrap interval (`leaderboard.paired_jerk`, from
+    `max_jerks`: each episode's successful moves' max jerk)."""
 
     from hap_gym.agents import make as make_agent
 
@@ -198,6 +206,9 @@ def bench_policies(
                 )
             out[name]["stderr_return"] = s["std_return"] / np.sqrt(len(eps))
             out[name]["returns"] = [r.episode_return for r in eps]
+            out[name]["max_jerks"] = [
+                [j for j in r.row()["max_jerk"] if np.isfinite(j)] for r in eps
+            ]
     finally:
         env.close()
     if all(a in out for a in SCORE_REFERENCES):
@@ -208,6 +219,8 @@ def bench_policies(
             m["stderr_normalised_score"] = float(score.std() / np.sqrt(len(score)))
     for name, row in paired_differences(out, tuple(paired)).items():
         out[name]["paired"] = row
+    for name, row in paired_jerk(out, tuple(paired)).items():
+        out[name]["paired_jerk"] = row
     return {
         "env": env_name,
         "episodes": episodes,
@@ -216,6 +229,7 @@ def bench_policies(
         "motion": motion,
         "motion_settings": dict(motion_settings or {}),
         "paired_references": [r for r in paired if r in out],
+        "jerk_bootstrap": dict(JERK_BOOTSTRAP),
         "agents": out,
     }
 

@@ -13,6 +13,10 @@ import numpy as np
 SCORE_REFERENCES = ("random", "hap")
 #: the agents every other agent is compared with, episode by episode, by default
 PAIRED_REFERENCES = ("hap",)
+#: the jerk figures' paired bootstrap: draws, the Generator's seed, the interval's coverage
+JERK_BOOTSTRAP = {"draws": 2000, "seed": 0, "interval": 0.95}
+#: the jerk figures compared (over every successful move of the episodes)
+JERK_FIGURES = ("mean", "median", "p95")
 
 
 def paired_differences(
@@ -44,6 +48,120 @@ def paired_differences(
             ref_mean = float(b.mean())
             pct = 100.0 * mean / abs(ref_mean) if ref_mean != 0 else float("nan")
             row[ref] = {"mean": mean, "stderr": se, "z": z, "percent": pct}
+        out[name] = row
+    return out
+
+
+def _jerk_figures(moves: np.ndarray) -> np.ndarray:
+    """(mean, median, p95) of one pool of moves' max jerk, as `runner.summarize` computes them
+    (NaN for an empty pool)."""
+    if moves.size == 0:
+        return np.full(3, np.nan)
+    return np.array([moves.mean(), *np.quantile(moves, [0.5, 0.95])])
+
+
+def _episode_draws(n: int, draws: int, seed: int) -> np.ndarray:
+    """(draws, n) how many times each of n episodes is drawn in each bootstrap draw (n draws
+    with replacement, numpy Generator `seed`)."""
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, n, (draws, n)) if n else np.zeros((draws, 0), int)
+    counts = np.zeros((draws, n), np.int64)
+    np.add.at(counts, (np.arange(draws)[:, None], idx), 1)
+    return counts
+
+
+def _drawn_figures(episodes: list[np.ndarray], counts: np.ndarray) -> np.ndarray:
+    """(draws, 3) `_jerk_figures` of each draw's pool, the moves of episode e repeated
+    counts[:, e] times, without building the pools: the moves sorted once, each draw's
+    cumulative multiplicities locate np.quantile's (linear) order statistics."""
+    draws = counts.shape[0]
+    sizes = np.array([len(e) for e in episodes], np.int64)
+    moves = np.concatenate(episodes) if episodes else np.zeros(0)
+    owner = np.repeat(np.arange(len(episodes)), sizes)
+    order = np.argsort(moves, kind="stable")
+    x, owner = moves[order], owner[order]
+    out = np.full((draws, 3), np.nan)
+    total = counts @ sizes  # each draw's pool size
+    ok = total > 0
+    if not ok.any():
+        return out
+    sums = np.array([e.sum() for e in episodes]) if episodes else np.zeros(0)
+    out[ok, 0] = (counts @ sums)[ok] / total[ok]
+    mult = counts[:, owner]  # (draws, moves): each sorted move's multiplicity
+    cum = np.cumsum(mult, axis=1)
+    rows = np.flatnonzero(ok)
+    span = int(total.max()) + 1
+    flat = (cum[rows] + (np.arange(rows.size) * span)[:, None]).ravel()
+    for j, q in ((1, 0.5), (2, 0.95)):
+        h = (total[rows] - 1) * q
+        lo = np.floor(h).astype(np.int64)
+        frac = h - lo
+        hi = np.minimum(lo + 1, total[rows] - 1)
+        base = np.arange(rows.size) * span
+        i_lo = np.searchsorted(flat, lo + base, side="right") - np.arange(rows.size) * x.size
+        i_hi = np.searchsorted(flat, hi + base, side="right") - np.arange(rows.size) * x.size
+        out[rows, j] = x[i_lo] + frac * (x[i_hi] - x[i_lo])
+    return out
+
+
+def paired_jerk(
+    agents: dict[str, dict[str, Any]],
+    references: tuple[str, ...] | list[str],
+    draws: int = JERK_BOOTSTRAP["draws"],
+    seed: int = JERK_BOOTSTRAP["seed"],
+    interval: float = JERK_BOOTSTRAP["interval"],
+) -> dict[str, dict[str, dict[str, dict[str, float]]]]:
+    """Each agent's jerk figures (mean, median, p95 of the paper-measure max jerk over all its
+    successful moves) against each reference's, with a paired cluster bootstrap: the episodes
+    are resampled with replacement, the same draw for both agents (their moves in one episode
+    are not independent, and the episodes' shared difficulty cancels), and each draw's figures
+    are computed over the pooled moves of the drawn episodes. Per figure: the agent's value,
+    the reference's, `difference` (agent − reference), `ratio`, the `interval`'s percentile
+    bounds of the difference (`low`, `high`) and `share_le`, the share of draws in which the
+    agent's figure is ≤ the reference's (draws where either pool is empty are left out). Needs
+    each agent's `max_jerks` (one list of moves per episode); agents or references without them
+    are skipped. Returns {agent: {reference: {figure: {...}}}}."""
+    if draws < 1:
+        raise ValueError(f"paired jerk: draws must be >= 1, got {draws}")
+    if not 0 < interval < 1:
+        raise ValueError(f"paired jerk: interval must be in (0, 1), got {interval}")
+    have = {n: m["max_jerks"] for n, m in agents.items() if m.get("max_jerks") is not None}
+    out: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
+    for name, mine in have.items():
+        row: dict[str, dict[str, dict[str, float]]] = {}
+        for ref in references:
+            if ref == name or ref not in have:
+                continue
+            theirs = have[ref]
+            if len(mine) != len(theirs):
+                raise ValueError(
+                    f"paired jerk: {name} has {len(mine)} episodes' moves, {ref} {len(theirs)}"
+                )
+            a_eps = [np.asarray(e, float) for e in mine]
+            b_eps = [np.asarray(e, float) for e in theirs]
+            a0 = _jerk_figures(np.concatenate(a_eps)) if a_eps else np.full(3, np.nan)
+            b0 = _jerk_figures(np.concatenate(b_eps)) if b_eps else np.full(3, np.nan)
+            counts = _episode_draws(len(a_eps), draws, seed)
+            diffs = _drawn_figures(a_eps, counts) - _drawn_figures(b_eps, counts)
+            ok = np.isfinite(diffs).all(axis=1)
+            tail = 100 * (1 - interval) / 2
+            lo, hi = (
+                np.percentile(diffs[ok], [tail, 100 - tail], axis=0)
+                if ok.any()
+                else np.full((2, 3), np.nan)
+            )
+            row[ref] = {
+                fig: {
+                    "agent": float(a0[j]),
+                    "reference": float(b0[j]),
+                    "difference": float(a0[j] - b0[j]),
+                    "ratio": float(a0[j] / b0[j]) if b0[j] != 0 else float("nan"),
+                    "low": float(lo[j]),
+                    "high": float(hi[j]),
+                    "share_le": float((diffs[ok, j] <= 0).mean()) if ok.any() else float("nan"),
+                }
+                for j, fig in enumerate(JERK_FIGURES)
+            }
         out[name] = row
     return out
 
@@ -91,7 +209,45 @@ def policies_markdown(
             f"{100 * m['success_rate']:.1f} % | {m['exec_time_per_task_s']:.3f} s | {jerk} | "
             f"{score} |{cells}"
         )
+    return head + "\n".join(rows) + "\n" + _jerk_markdown(agents, refs)
+
+
+def _jerk_markdown(agents: dict[str, dict[str, Any]], refs: list[str]) -> str:
+    """The jerk figures against each reference, with their paired bootstrap intervals
+    (`paired_jerk`); empty when the run holds no per-episode moves (`max_jerks`, saved since
+    2026-12-25)."""
+    jerk = paired_jerk(agents, refs)
+    refs = [r for r in refs if any(r in row for row in jerk.values())]
+    if not refs:
+        return ""
+    b = JERK_BOOTSTRAP
+    head = (
+        f"\nMax jerk (paper's measure) − the reference's, over all successful moves; in brackets "
+        f"the {100 * b['interval']:.0f} % interval of a paired bootstrap over episodes "
+        f"({b['draws']:,} draws, seed {b['seed']}):\n\n"
+        "| agent |"
+        + "".join(f" {f} − {r}'s |" for r in refs for f in JERK_FIGURES)
+        + "\n"
+        + "| --- " * (1 + 3 * len(refs))
+        + "|\n"
+    )
+    rows = []
+    for name, row in jerk.items():
+        cells = "".join(
+            " – |" if r not in row else f" {_jerk_cell(row[r][f])} |"
+            for r in refs
+            for f in JERK_FIGURES
+        )
+        rows.append(f"| {name} |{cells}")
     return head + "\n".join(rows) + "\n"
+
+
+def _jerk_cell(d: dict[str, float]) -> str:
+    """ "+161 [−312, +640]"."""
+    if not np.isfinite(d["difference"]):
+        return "–"
+    lo, hi = ("–" if not np.isfinite(v) else f"{v:+,.0f}" for v in (d["low"], d["high"]))
+    return f"{d['difference']:+,.0f} [{lo}, {hi}]"
 
 
 def _paired_cell(d: dict[str, float] | None) -> str:
