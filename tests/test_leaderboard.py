@@ -13,7 +13,13 @@ import hap_gym
 from hap_gym.agents import make as make_agent
 from hap_gym.runner import run_episode
 from hap_gym.training.bench import bench_policies, straight_split
-from hap_gym.training.leaderboard import paired_differences, policies_markdown
+from hap_gym.training.leaderboard import (
+    _drawn_figures,
+    _episode_draws,
+    paired_differences,
+    paired_jerk,
+    policies_markdown,
+)
 
 
 def test_normalised_scores_against_independent_runs():
@@ -22,11 +28,13 @@ def test_normalised_scores_against_independent_runs():
     try:
         ret = {}
         segs = {}
+        per_episode = {}
         for a in ("greedy", "hap", "random"):
             agent = make_agent(a, env)
             eps = [run_episode(env, agent, 5 + e) for e in range(2)]
             ret[a] = [e.episode_return for e in eps]
             segs[a] = [s for e in eps for s in e.segments if s["success"]]
+            per_episode[a] = [[s["max_jerk"] for s in e.segments if s["success"]] for e in eps]
     finally:
         env.close()
     for a in ("greedy", "hap"):  # the straight / bent split, from the independent runs
@@ -50,8 +58,20 @@ def test_normalised_scores_against_independent_runs():
     assert g["paired"]["hap"]["mean"] == pytest.approx(d.mean())
     assert g["paired"]["hap"]["stderr"] == pytest.approx(d.std(ddof=1) / np.sqrt(2))
     assert out["agents"]["hap"]["paired"] == {}
+    # each episode's moves' jerk, from the independent runs; the summary's figures are theirs
+    for a in ("greedy", "hap"):
+        assert out["agents"][a]["max_jerks"] == per_episode[a]
+    pool = np.concatenate(g["max_jerks"])
+    assert g["max_jerk_mean"] == pytest.approx(pool.mean())
+    assert g["max_jerk_p95"] == pytest.approx(np.quantile(pool, 0.95))
+    hap_pool = np.concatenate(out["agents"]["hap"]["max_jerks"])
+    jd = g["paired_jerk"]["hap"]["p95"]
+    assert jd["difference"] == pytest.approx(np.quantile(pool, 0.95) - np.quantile(hap_pool, 0.95))
+    assert jd["low"] <= jd["high"]
+    assert out["jerk_bootstrap"] == {"draws": 2000, "seed": 0, "interval": 0.95}
     md = policies_markdown(out)
     assert f"| greedy | {g['mean_return']:.2f} ± {g['stderr_return']:.2f} |" in md
+    assert "| agent | mean − hap's | median − hap's | p95 − hap's |" in md
     assert f"{g['normalised_score']:.1f} ± {g['stderr_normalised_score']:.1f} |" in md
 
 
@@ -105,6 +125,82 @@ def test_paired_differences_by_hand():
     assert "| +2.00 ± 0.58 (+14.3 %, 3.46 s.e.) |" in md
     assert "| -1.00 ± 0.00 (-7.1 %, – s.e.) |" in md
     assert md.splitlines()[4].endswith("| – |")  # the reference's row
+
+
+def test_paired_jerk_by_hand():
+    """The jerk figures against a reference: the point values over the pooled moves, and a
+    bootstrap that resamples whole episodes, the same draw for both agents."""
+    ref = [[100.0, 300.0], [200.0], [50.0, 400.0, 600.0]]
+    low = [[10.0 * j for j in e] for e in ref]  # every move a tenth of the reference's
+    same = [list(e) for e in ref]
+    agents = {"ref": {"max_jerks": ref}, "low": {"max_jerks": low}, "same": {"max_jerks": same},
+              "old": {"returns": [1.0, 2.0, 3.0]}}  # fmt: skip
+    out = paired_jerk(agents, ["ref", "missing"], draws=500)
+    pool = np.array([100.0, 300.0, 200.0, 50.0, 400.0, 600.0])
+    m = out["low"]["ref"]
+    for fig, value in (("mean", pool.mean()), ("median", np.median(pool)),
+                       ("p95", np.quantile(pool, 0.95))):  # fmt: skip
+        assert m[fig]["reference"] == pytest.approx(value)
+        assert m[fig]["agent"] == pytest.approx(10.0 * value)
+        assert m[fig]["difference"] == pytest.approx(9.0 * value)
+        assert m[fig]["ratio"] == pytest.approx(10.0)
+        # every draw's pool is ten times the reference's: the difference is always above 0
+        assert 0 < m[fig]["low"] <= m[fig]["difference"] * 2 and m[fig]["share_le"] == 0.0
+    for fig in ("mean", "median", "p95"):  # the same moves: every draw's difference is 0
+        s = out["same"]["ref"][fig]
+        assert (s["difference"], s["low"], s["high"], s["share_le"]) == (0.0, 0.0, 0.0, 1.0)
+    assert out["ref"] == {} and "old" not in out and "missing" not in out["low"]
+    # the seeded draws repeat; another seed draws others
+    again = paired_jerk(agents, ["ref"], draws=500)
+    assert again["low"]["ref"]["p95"] == m["p95"]
+    rng = np.random.default_rng(0)
+    many = {n: {"max_jerks": [list(rng.exponential(500, 6)) for _ in range(15)]} for n in "ab"}
+    seed0, seed1 = (paired_jerk(many, ["b"], draws=500, seed=k)["a"]["b"]["p95"] for k in (0, 1))
+    assert seed0["difference"] == seed1["difference"] and seed0["low"] != seed1["low"]
+    with pytest.raises(ValueError, match="low has 3 episodes' moves, ref 2"):
+        paired_jerk({"ref": {"max_jerks": ref[:2]}, "low": agents["low"]}, ["ref"])
+    with pytest.raises(ValueError, match="draws must be >= 1"):
+        paired_jerk(agents, ["ref"], draws=0)
+    with pytest.raises(ValueError, match=r"interval must be in \(0, 1\)"):
+        paired_jerk(agents, ["ref"], interval=95)
+
+
+def test_drawn_figures_equal_the_pools_built_by_hand():
+    """The bootstrap's figures without building the pools equal np.mean / np.quantile over the
+    pools built move by move, with empty episodes and ties among the moves."""
+    rng = np.random.default_rng(7)
+    eps = [rng.exponential(1000, rng.integers(0, 9)).round(-2) for _ in range(12)]
+    eps[2] = np.zeros(0)
+    counts = _episode_draws(12, 300, 3)
+    assert counts.shape == (300, 12) and (counts.sum(axis=1) == 12).all()
+    got = _drawn_figures(eps, counts)
+    for row, c in zip(got, counts, strict=True):
+        pool = np.concatenate([np.repeat(e, k) for e, k in zip(eps, c, strict=True)])
+        want = [pool.mean(), *np.quantile(pool, [0.5, 0.95])] if pool.size else [np.nan] * 3
+        np.testing.assert_allclose(row, want, rtol=1e-12, atol=1e-9)
+    empty = _drawn_figures([np.zeros(0), np.zeros(0)], _episode_draws(2, 4, 0))
+    assert np.isnan(empty).all()
+
+
+def test_the_table_shows_the_jerk_intervals():
+    agents = {
+        name: {"returns": [-1.0, -2.0, -3.0], "mean_return": -2.0, "stderr_return": 0.5,
+               "success_rate": 1.0, "exec_time_per_task_s": 1.0, "max_jerk_mean": 1.0,
+               "max_jerk_median": 1.0, "max_jerk_p95": 1.0, "max_jerks": jerks}
+        for name, jerks in (("hap", [[100.0], [200.0], [300.0]]),
+                            ("pol", [[1100.0], [1200.0], [1300.0]]))
+    }  # fmt: skip
+    result = {"env": "e", "tasks": 1, "motion": "fast", "episodes": 3, "seed": 0,
+              "paired_references": ["hap"], "agents": agents}  # fmt: skip
+    md = policies_markdown(result)
+    assert "| agent | mean − hap's | median − hap's | p95 − hap's |" in md
+    assert (
+        "| pol | +1,000 [+1,000, +1,000] | +1,000 [+1,000, +1,000] | +1,000 [+1,000, +1,000] |"
+        in md
+    )
+    assert "| hap | – | – | – |" in md
+    del agents["pol"]["max_jerks"]  # a run saved before the moves were: no jerk table
+    assert "mean − hap's" not in policies_markdown(result)
 
 
 def test_cli_renders_a_saved_run(tmp_path):
