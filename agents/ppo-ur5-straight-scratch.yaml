@@ -1,6 +1,7 @@
 # PPO from scratch in fast mode on bookshelf-ur5, with the straight-line slot feature (is the straight
 # line to each of the 64 nearest candidates free?) from the start and a jerk term of 0.1 in the
-# training reward; trained by the command in assets/policies/ppo-ur5-straight-scratch/manifest.json (README:
+# training reward; selection rule v2's choice for the UR5 on 60 selection episodes, its bold
+# leaderboard row (README: "The eleventh round"); trained by the command in assets/policies/ppo-ur5-straight-scratch/manifest.json (README:
 # "Learned policies").
 kind: policy
 path: assets/policies/ppo-ur5-straight-scratch
