@@ -296,3 +296,30 @@ def test_manifest_records_the_code_version_at_the_start(tmp_path, monkeypatch):
         assert t.manifest("pointer", hyper, {})["code_version"] == "git:start"
     finally:
         t.env.close()
+
+
+def test_manifest_records_the_float_path(tmp_path, monkeypatch):
+    """The manifest records what picks the CPU code paths of the run's arithmetic: torch's
+    version and kernel capability, the pinning variables as set when the run started, the CPU.
+    (A stand-in variable: setting MKL's own here could change this process's later MKL calls.)"""
+    import torch
+
+    import hap_gym.learning.checkpoint as checkpoint
+    from hap_gym.training.train import Trainer
+
+    monkeypatch.setattr(checkpoint, "FLOAT_PATH_VARIABLES", ("HAP_GYM_T_PATH", "HAP_GYM_T_UNSET"))
+    monkeypatch.setenv("HAP_GYM_T_PATH", "AVX2")
+    monkeypatch.delenv("HAP_GYM_T_UNSET", raising=False)
+    t = Trainer(TrainConfig(env=ENV, algo="ppo", tasks=2), tmp_path / "run", progress=False)
+    try:
+        monkeypatch.setenv("HAP_GYM_T_PATH", "COMPATIBLE")  # set after the start: not the run's
+        t.reference = {"agents": {}}
+        got = t.manifest("pointer", {"ppo": {"mlp_net_arch": [8]}}, {})["float_path"]
+    finally:
+        t.env.close()
+    assert got["variables"] == {"HAP_GYM_T_PATH": "AVX2", "HAP_GYM_T_UNSET": None}
+    assert got["torch"] == torch.__version__
+    assert got["aten_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert got["cpu"] and got["cpu"] == checkpoint.float_path()["cpu"]
+    assert checkpoint.FLOAT_PATH_VARIABLES[0] in checkpoint.float_path()["variables"]
+    json.dumps(got)  # it goes into manifest.json

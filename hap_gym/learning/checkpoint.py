@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import platform
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -49,6 +51,37 @@ def code_version() -> str:
         return f"hap-gym {version('hap-gym')}"
     except PackageNotFoundError:
         return "unknown"
+
+
+#: the environment variables that pick torch's and MKL's CPU code paths
+FLOAT_PATH_VARIABLES = ("MKL_CBWR", "ATEN_CPU_CAPABILITY", "MKL_ENABLE_INSTRUCTIONS")
+
+
+def float_path() -> dict[str, Any]:
+    """What besides the code and the settings decides a training run's floating-point results:
+    torch's version, the CPU capability its own kernels dispatch to, the variables that pin
+    MKL's and torch's code paths (None where unset: MKL then picks the CPU's widest path), and
+    the CPU. The same command on another CPU path trains other weights (README: "Bit for bit,
+    and on which CPU"); with this in the manifest a user can tell which path to pin."""
+    cpu, flags = platform.processor() or platform.machine(), ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name" and cpu in ("", platform.machine()):
+                cpu = value.strip()
+            elif key.strip() == "flags" and not flags:
+                flags = value
+    except OSError:
+        pass
+    widest = next((f for f in ("avx512f", "avx2", "avx") if f in flags.split()), None)
+    return {
+        "torch": torch.__version__,
+        "aten_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "mkl": bool(torch.backends.mkl.is_available()),
+        "variables": {k: os.environ.get(k) for k in FLOAT_PATH_VARIABLES},
+        "cpu": cpu,
+        "cpu_widest_vector_flag": widest,
+    }
 
 
 def env_shape(env) -> dict[str, Any]:

@@ -78,11 +78,12 @@ class Trainer:
         self.curve_path = self.out / "curve.csv"
         self.tb = _tb_writer(self.out / "tb")
         self.evaluation: dict[str, Any] = {}
-        from hap_gym.learning.checkpoint import code_version
+        from hap_gym.learning.checkpoint import code_version, float_path
 
         # the code that runs is the checkout's at the start: a commit made while a long run
         # trains must not be recorded as its version
         self.code_version = code_version()
+        self.float_path = float_path()
 
     def log(self, msg: str) -> None:
         print(f"[train] {msg}", file=sys.stderr, flush=True)
@@ -192,6 +193,7 @@ class Trainer:
             "command": self.command,
             "settings": self.config.model_dump(mode="json"),
             "code_version": self.code_version,
+            "float_path": self.float_path,
             "evaluation": {"validation": self.evaluation, "reference": self.reference["agents"]},
         }
 
