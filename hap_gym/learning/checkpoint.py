@@ -53,16 +53,25 @@ def code_version() -> str:
         return "unknown"
 
 
-#: the environment variables that pick torch's and MKL's CPU code paths
-FLOAT_PATH_VARIABLES = ("MKL_CBWR", "ATEN_CPU_CAPABILITY", "MKL_ENABLE_INSTRUCTIONS")
+#: the environment variables that pick the CPU code paths of the run's arithmetic: MKL's and
+#: torch's kernels, numba's compile target (the envs' kernels), numpy's SIMD dispatch
+FLOAT_PATH_VARIABLES = (
+    "MKL_CBWR",
+    "ATEN_CPU_CAPABILITY",
+    "MKL_ENABLE_INSTRUCTIONS",
+    "NUMBA_CPU_NAME",
+    "NUMBA_CPU_FEATURES",
+    "NPY_DISABLE_CPU_FEATURES",
+)
 
 
 def float_path() -> dict[str, Any]:
     """What besides the code and the settings decides a training run's floating-point results:
     torch's version, the CPU capability its own kernels dispatch to, the variables that pin
-    MKL's and torch's code paths (None where unset: MKL then picks the CPU's widest path), and
-    the CPU. The same command on another CPU path trains other weights (README: "Bit for bit,
-    and on which CPU"); with this in the manifest a user can tell which path to pin."""
+    MKL's, torch's, numba's and numpy's code paths (None where unset: each then picks the
+    CPU's widest path), and the CPU. The same command on another CPU path trains other
+    weights (README: "Bit for bit, and on which CPU"); with this in the manifest a user can
+    tell which path a run took."""
     cpu, flags = platform.processor() or platform.machine(), ""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
