@@ -151,6 +151,24 @@ def precompile(jobs: int | None = None, stages: tuple[tuple[str, ...], ...] = ST
     return time.perf_counter() - t0
 
 
+def precompile_if_fresh() -> None:
+    """A job's first run on a fresh kernel cache (this source, this cache folder) compiles the
+    kernels on every core first (about 70 s on 2 cores, against 140 s in one process); a warm
+    cache, or one core, skips it. A failed compile is reported and the job compiles what it
+    needs itself."""
+    from hap_gym.util import numba_cache
+    from hap_gym.util.status import status
+
+    jobs = os.cpu_count() or 1
+    if not numba_cache.fresh or jobs < 2:
+        return
+    status("compiling the numba kernels, two processes at once (once for this source)")
+    try:
+        status(f"compiled in {precompile(jobs):.0f} s")
+    except RuntimeError as e:
+        status(f"the parallel compile failed ({e}); compiling as the job goes")
+
+
 if __name__ == "__main__":
     if sys.argv[1:]:
         compile_groups(sys.argv[1:])

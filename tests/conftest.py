@@ -15,6 +15,12 @@ import time
 
 import pytest
 
+# `hap-gym train` re-runs itself under the portable float pin by default (`util.float_pin`): its
+# numba kernels are then compiled for a generic x86-64, a second kernel cache that a cold run
+# would compile inside the tests. The tests train on the host's path; `tests/test_float_pin.py`
+# runs the pin itself.
+os.environ.setdefault("HAP_GYM_FLOAT_PATH", "host")
+
 from hap_gym.config.spec import load_env_spec
 from hap_gym.scene.world import World
 from hap_gym.viz.screenshot import missing_requirements, rerun_executable

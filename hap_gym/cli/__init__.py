@@ -48,6 +48,7 @@ def _one_line_warning(message, category, filename, lineno, line=None) -> str:  #
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # for a command that re-runs itself
     prog = f"{parser.prog} {args.command}"
     formatwarning, warnings.formatwarning = warnings.formatwarning, _one_line_warning
     try:

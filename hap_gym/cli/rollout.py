@@ -114,31 +114,13 @@ def run_demo(args: argparse.Namespace) -> int:
         "hap-gym demo: HAP vs the baselines on bookshelf-ur5, 3 episodes of 10 tasks",
         file=sys.stderr,
     )
-    _precompile_if_fresh()
+    from hap_gym.precompile import precompile_if_fresh
+
+    precompile_if_fresh()
     result = compare(resolve_env("bookshelf-ur5"), DEMO_AGENTS, 3, 10, 0, "full", rrd)
     print_comparison(result)
     print(f"\ntrace of every episode: {rrd}\nopen it with: {viewer_command(rrd)}")
     return 0
-
-
-def _precompile_if_fresh() -> None:
-    """A first run (no compiled kernels for this source yet) compiles them on every core
-    first (`hap_gym.precompile`: about 70 s on 2 cores, against 140 s in one process)."""
-    import os
-
-    from hap_gym.util import numba_cache
-    from hap_gym.util.status import status
-
-    jobs = os.cpu_count() or 1
-    if not numba_cache.fresh or jobs < 2:
-        return
-    from hap_gym.precompile import precompile
-
-    status("compiling the numba kernels, two processes at once (once for this source)")
-    try:
-        status(f"compiled in {precompile(jobs):.0f} s")
-    except RuntimeError as e:  # the demo compiles what it needs itself (one process)
-        status(f"the parallel compile failed ({e}); compiling as the demo goes")
 
 
 def check(args: argparse.Namespace) -> None:

@@ -9,15 +9,17 @@ records the resolved settings beside the command.
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from pathlib import Path
 from typing import Any, get_args
 
-from hap_gym.cli.inputs import counts, env_reference, resolve_env, task_count
+from hap_gym.cli.inputs import UsageError, counts, env_reference, resolve_env, task_count
 from hap_gym.cli.parser import env_arg, known
 from hap_gym.config.agents import PolicySeeds
 from hap_gym.config.training import ALGOS, TrainConfig, load_train_config
+from hap_gym.util import float_pin
 
 #: flag (argparse dest) -> the settings fields it sets; `--lr` sets the learning rate of every
 #: phase of the run's algorithm (see `_lr_fields`)
@@ -92,6 +94,11 @@ def config_from_args(args: argparse.Namespace, env: str) -> TrainConfig:
 
 
 def check(args: argparse.Namespace) -> None:
+    if args.float_path is None:
+        try:
+            args.float_path = float_pin.default_choice()
+        except ValueError as e:
+            raise UsageError("--float-path", f"its default: {e}") from None
     spec = resolve_env(args.env)
     if args.tasks is not None:
         task_count(spec, args.tasks)
@@ -99,7 +106,14 @@ def check(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Train; with `--float-path portable` (the default) in a new process under the pin unless
+    this one already runs under it (`util.float_pin`: the loader reads glibc's masks at start)."""
+    if args.float_path == "portable" and not float_pin.is_pinned(os.environ):
+        return float_pin.run_pinned([sys.executable, "-m", "hap_gym", *args.argv])
+    from hap_gym.precompile import precompile_if_fresh
     from hap_gym.training.train import train
+
+    precompile_if_fresh()  # the pin's first run: kernels for a generic x86-64, in portable/
 
     command = "hap-gym " + shlex.join(sys.argv[1:])
     train(args.settings, args.out, command=command, progress=not args.no_progress)
@@ -202,6 +216,15 @@ def add_parser(sub: Any) -> None:
         ("straight_free",),
         "PPO: the straight-line slot feature over this many nearest candidates (0: off)",
         type=int,
+    )
+    p.add_argument(
+        "--float-path",
+        choices=list(float_pin.CHOICES),
+        default=None,
+        help="portable: train under the pinned floating-point path, which every x86-64 CPU "
+        "runs the same way, so the command's weights repeat bit for bit on another machine; "
+        "host: the CPU's widest paths (faster kernels, weights tied to the CPU) (default "
+        f"portable, or ${float_pin.DEFAULT_VARIABLE})",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run, check=check)

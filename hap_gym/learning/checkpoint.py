@@ -21,6 +21,8 @@ from typing import Any
 import torch
 from safetensors.torch import load_file, save_file
 
+from hap_gym.util import float_pin
+
 FORMAT = "hap-gym-policy/1"
 WEIGHTS, MANIFEST = "weights.safetensors", "manifest.json"
 KINDS = ("pointer", "mlp")
@@ -62,16 +64,21 @@ FLOAT_PATH_VARIABLES = (
     "NUMBA_CPU_NAME",
     "NUMBA_CPU_FEATURES",
     "NPY_DISABLE_CPU_FEATURES",
+    "GLIBC_TUNABLES",
+    "ONEDNN_MAX_CPU_ISA",
+    "MKL_NUM_THREADS",
+    "OMP_NUM_THREADS",
 )
 
 
 def float_path() -> dict[str, Any]:
     """What besides the code and the settings decides a training run's floating-point results:
-    torch's version, the CPU capability its own kernels dispatch to, the variables that pin
-    MKL's, torch's, numba's and numpy's code paths (None where unset: each then picks the
-    CPU's widest path), and the CPU. The same command on another CPU path trains other
-    weights (README: "Bit for bit, and on which CPU"); with this in the manifest a user can
-    tell which path a run took."""
+    whether the run had the portable pin (`util.float_pin`; "host" otherwise), torch's version,
+    the CPU capability its own kernels dispatch to, the variables that pin MKL's, torch's,
+    numba's, numpy's and libm's code paths (None where unset: each then picks the CPU's widest
+    path), numba's compile target, the numpy SIMD targets left on, and the CPU. The same
+    command on another CPU path trains other weights (README: "Bit for bit, and on which CPU");
+    with this in the manifest a user can tell which path a run took."""
     cpu, flags = platform.processor() or platform.machine(), ""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -83,11 +90,20 @@ def float_path() -> dict[str, Any]:
     except OSError:
         pass
     widest = next((f for f in ("avx512f", "avx2", "avx") if f in flags.split()), None)
+    import numba.core.config
+    from llvmlite import binding
+    from numpy._core._multiarray_umath import __cpu_features__
+
     return {
+        "pin": "portable" if float_pin.is_pinned(os.environ) else "host",
         "torch": torch.__version__,
         "aten_cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "mkl": bool(torch.backends.mkl.is_available()),
         "variables": {k: os.environ.get(k) for k in FLOAT_PATH_VARIABLES},
+        "numba_cpu_name": numba.core.config.CPU_NAME or binding.get_host_cpu_name(),
+        "numpy_dispatch_on": [
+            t for t in float_pin.numpy_dispatch_targets() if __cpu_features__.get(t)
+        ],
         "cpu": cpu,
         "cpu_widest_vector_flag": widest,
     }

@@ -11,6 +11,8 @@ import tempfile
 import warnings
 from pathlib import Path
 
+from hap_gym.util import float_pin
+
 _PKG = Path(__file__).resolve().parent.parent  # the hap_gym package
 
 
@@ -69,7 +71,8 @@ def fallback_cache_root() -> Path:
 
 def cache_root() -> Path:
     """Where hap-gym keeps what it computes once (decompositions, numba kernels, self-collision
-    pairs): `$HAP_GYM_CACHE`, default `~/.cache/hap-gym`, created if missing. If it cannot be
+    pairs): `$HAP_GYM_CACHE`, default `~/.cache/hap-gym`, created if missing (its `portable/`
+    folder in a process under the portable float pin, `util.float_pin`). If it cannot be
     used (e.g. a part of the path is a file, or it is read-only), the cache moves to
     `fallback_cache_root()` with a warning; `CacheRootError` if that fails too."""
     wanted = Path(os.environ.get("HAP_GYM_CACHE") or Path.home() / ".cache" / "hap-gym")
@@ -92,5 +95,10 @@ def cache_root() -> Path:
             "(set HAP_GYM_CACHE to a writable folder)",
             stacklevel=2,
         )
+    if float_pin.is_pinned(os.environ):
+        # a run under the portable float pin computes its own decompositions and kernels: a
+        # host-path process's (IK configs 1 ulp apart, kernels for this CPU) would leak into it
+        root = root / "portable"
+        root.mkdir(parents=True, exist_ok=True)
     _CACHE_ROOTS[key] = root
     return root
