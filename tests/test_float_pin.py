@@ -89,12 +89,17 @@ def test_train_runs_itself_under_the_pin_unless_told_host(tmp_path, monkeypatch,
     from hap_gym.cli import main
 
     calls: list[list[str]] = []
-    monkeypatch.setattr(cli_train.float_pin, "run_pinned", lambda argv: calls.append(argv) or 7)
+    monkeypatch.setattr(
+        cli_train.float_pin, "run_pinned", lambda argv, drop=(): calls.append([*argv, *drop]) or 7
+    )
     trained: list[str] = []
     monkeypatch.setattr(training, "train", lambda s, out, **kw: trained.append(kw["command"]))
     argv = ["train", ENV, "--tasks", "2", "--timesteps", "64", "--out", str(tmp_path / "o")]
     assert main([*argv, "--float-path", "portable"]) == 7
-    assert calls == [[sys.executable, "-m", "hap_gym", *argv, "--float-path", "portable"]]
+    # the host's kernel folder (exported by this process's numba_cache) is not passed on
+    assert calls == [
+        [sys.executable, "-m", "hap_gym", *argv, "--float-path", "portable", "NUMBA_CACHE_DIR"]
+    ]
     assert trained == []
     monkeypatch.setenv("HAP_GYM_FLOAT_PATH", "portable")
     assert main(argv) == 7 and len(calls) == 2

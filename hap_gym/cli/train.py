@@ -109,7 +109,14 @@ def run(args: argparse.Namespace) -> int:
     """Train; with `--float-path portable` (the default) in a new process under the pin unless
     this one already runs under it (`util.float_pin`: the loader reads glibc's masks at start)."""
     if args.float_path == "portable" and not float_pin.is_pinned(os.environ):
-        return float_pin.run_pinned([sys.executable, "-m", "hap_gym", *args.argv])
+        from hap_gym.util import numba_cache
+
+        # the kernel folder this process exported is the host's: the pinned one has its own
+        ours = numba_cache.active is not None and os.environ.get("NUMBA_CACHE_DIR") == str(
+            numba_cache.active
+        )
+        argv = [sys.executable, "-m", "hap_gym", *args.argv]
+        return float_pin.run_pinned(argv, drop=("NUMBA_CACHE_DIR",) if ours else ())
     from hap_gym.precompile import precompile_if_fresh
     from hap_gym.training.train import train
 

@@ -91,11 +91,13 @@ def default_choice(environ: Mapping[str, str] = os.environ) -> str:
     return value
 
 
-def run_pinned(argv: Sequence[str]) -> int:
-    """Run `argv` in a new process under the pin (stdin, stdout and stderr shared with this
-    one); returns its exit status (128 + the signal's number if a signal ended it)."""
+def run_pinned(argv: Sequence[str], drop: Sequence[str] = ()) -> int:
+    """Run `argv` in a new process under the pin, without the variables `drop` (stdin, stdout
+    and stderr shared with this one); returns its exit status (128 + the signal's number if a
+    signal ended it)."""
+    env = {k: v for k, v in pinned_environ(os.environ).items() if k not in drop}
     try:
-        rc = subprocess.call(list(argv), env=pinned_environ(os.environ))
+        rc = subprocess.call(list(argv), env=env)
     except KeyboardInterrupt:
         return 130
     return 128 - rc if rc < 0 else rc
