@@ -320,6 +320,10 @@ def test_manifest_records_the_float_path(tmp_path, monkeypatch):
     assert got["variables"] == {"HAP_GYM_T_PATH": "AVX2", "HAP_GYM_T_UNSET": None}
     assert got["pin"] == "host"  # the suite trains on the host's path (conftest)
     assert got["numba_cpu_name"] and isinstance(got["numpy_dispatch_on"], list)
+    import numpy
+
+    assert got["packages"]["numpy"] == numpy.__version__
+    assert got["packages"]["torch"] == torch.__version__
     assert got["torch"] == torch.__version__
     assert got["aten_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     assert got["cpu"] and got["cpu"] == checkpoint.float_path()["cpu"]

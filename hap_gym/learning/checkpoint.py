@@ -76,9 +76,10 @@ def float_path() -> dict[str, Any]:
     whether the run had the portable pin (`util.float_pin`; "host" otherwise), torch's version,
     the CPU capability its own kernels dispatch to, the variables that pin MKL's, torch's,
     numba's, numpy's and libm's code paths (None where unset: each then picks the CPU's widest
-    path), numba's compile target, the numpy SIMD targets left on, and the CPU. The same
-    command on another CPU path trains other weights (README: "Bit for bit, and on which CPU");
-    with this in the manifest a user can tell which path a run took."""
+    path), numba's compile target, the numpy SIMD targets left on, the CPU and the versions of
+    the packages the run computes with. The same command on another CPU path trains other
+    weights (README: "Bit for bit, and on which CPU"); with this in the manifest a user can
+    tell which path a run took."""
     cpu, flags = platform.processor() or platform.machine(), ""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -106,7 +107,36 @@ def float_path() -> dict[str, Any]:
         ],
         "cpu": cpu,
         "cpu_widest_vector_flag": widest,
+        "packages": package_versions(),
     }
+
+
+#: the installed packages whose arithmetic a training run executes (no lockfile pins them: a
+#: later install may resolve newer ones, whose kernels can differ by an ulp)
+RUN_PACKAGES = (
+    "numpy",
+    "numba",
+    "llvmlite",
+    "scipy",
+    "torch",
+    "pybullet",
+    "gymnasium",
+    "stable-baselines3",
+    "sb3-contrib",
+)
+
+
+def package_versions() -> dict[str, str | None]:
+    """The installed version of each of `RUN_PACKAGES` (None if absent)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out: dict[str, str | None] = {}
+    for name in RUN_PACKAGES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
 
 
 def env_shape(env) -> dict[str, Any]:
