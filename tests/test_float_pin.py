@@ -92,6 +92,10 @@ def test_train_runs_itself_under_the_pin_unless_told_host(tmp_path, monkeypatch,
     monkeypatch.setattr(
         cli_train.float_pin, "run_pinned", lambda argv, drop=(): calls.append([*argv, *drop]) or 7
     )
+    import hap_gym.precompile
+
+    compiled: list[int] = []  # the pinned run's first-run compile (not in this test's budget)
+    monkeypatch.setattr(hap_gym.precompile, "precompile_if_fresh", lambda: compiled.append(1))
     trained: list[str] = []
     monkeypatch.setattr(training, "train", lambda s, out, **kw: trained.append(kw["command"]))
     argv = ["train", ENV, "--tasks", "2", "--timesteps", "64", "--out", str(tmp_path / "o")]
@@ -105,10 +109,10 @@ def test_train_runs_itself_under_the_pin_unless_told_host(tmp_path, monkeypatch,
     assert main(argv) == 7 and len(calls) == 2
     for k, v in float_pin.pinned_environ(os.environ).items():  # already pinned: no new process
         monkeypatch.setenv(k, v)
-    assert main(argv) == 0 and len(calls) == 2 and len(trained) == 1
+    assert main(argv) == 0 and len(calls) == 2 and len(trained) == 1 and compiled == [1]
     monkeypatch.setenv("HAP_GYM_FLOAT_PATH", "host")
     monkeypatch.delenv("MKL_CBWR")
-    assert main(argv) == 0 and len(calls) == 2 and len(trained) == 2
+    assert main(argv) == 0 and len(calls) == 2 and len(trained) == 2 and compiled == [1]
     monkeypatch.setenv("HAP_GYM_FLOAT_PATH", "avx")
     capsys.readouterr()
     assert main(argv) == 2

@@ -117,10 +117,12 @@ def run(args: argparse.Namespace) -> int:
         )
         argv = [sys.executable, "-m", "hap_gym", *args.argv]
         return float_pin.run_pinned(argv, drop=("NUMBA_CACHE_DIR",) if ours else ())
-    from hap_gym.precompile import precompile_if_fresh
     from hap_gym.training.train import train
 
-    precompile_if_fresh()  # the pin's first run: kernels for a generic x86-64, in portable/
+    if args.float_path == "portable":  # the pin's first run: kernels for a generic x86-64
+        from hap_gym.precompile import precompile_if_fresh
+
+        precompile_if_fresh()
 
     command = "hap-gym " + shlex.join(sys.argv[1:])
     train(args.settings, args.out, command=command, progress=not args.no_progress)
